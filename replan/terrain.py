@@ -95,29 +95,33 @@ class Terrain:
         return self.mesh.first_hit(p, down)[1]
 
 
-def heightmap_mesh(z: np.ndarray, spacing_m: float, origin: tuple[float, float] = (0.0, 0.0)) -> Mesh:
+def heightmap_mesh(
+    z: np.ndarray, spacing_m: float, origin: tuple[float, float] = (0.0, 0.0)
+) -> Mesh:
     """Triangulate a regular grid of heights, two faces per cell, normals pointing up.
 
     Parameters
     ----------
     z : (ny, nx) float64
-        Heights (z up), row j at y = origin[1] + j * spacing_m, column i at x = origin[0] + i * spacing_m.
+        Heights (z up): row j at y = y0 + j * spacing_m, column i at x = x0 + i * spacing_m.
     spacing_m : float
     origin : (x0, y0)
 
     Raises
     ------
     ValueError
-        If z is not 2-D with at least 2 x 2 samples, holds NaN or inf, or the spacing is not positive.
+        If z is not 2-D with at least 2 x 2 samples, holds NaN or inf, or the spacing is not
+        positive.
     """
     z = np.asarray(z, np.float64)
     if z.ndim != 2 or min(z.shape) < 2:
-        raise ValueError(f"a heightmap must be 2-D with at least 2 x 2 samples; got shape {z.shape}")
+        raise ValueError(f"a heightmap must be 2-D with at least 2 x 2 samples; got {z.shape}")
     bad = ~np.isfinite(z)
     if bad.any():
         j, i = np.argwhere(bad)[0]
         raise ValueError(
-            f"heightmap has {int(bad.sum())} non-finite values (NaN or inf); first at row {j}, column {i}"
+            f"heightmap has {int(bad.sum())} non-finite values (NaN or inf); "
+            f"first at row {j}, column {i}"
         )
     if not (np.isfinite(spacing_m) and spacing_m > 0):
         raise ValueError(f"spacing_m must be positive; got {spacing_m}")

@@ -1,4 +1,4 @@
-"""The vehicle: cameras, sheet lasers, speeds and the limits it must stay within; Tri-TON's values."""
+"""The vehicle: cameras, sheet lasers, speeds and the limits it must keep; Tri-TON's values."""
 
 from __future__ import annotations
 

@@ -1,0 +1,161 @@
+"""Candidate view points for uncovered faces, and the checks that a pose may be flown to.
+
+The paper's rule (section IV-B, eq. 1-5): one view point per face at distance D with the face
+at the image centre; the downward camera first (its heading is free), the forward camera if
+the downward one does not see the face, else the face cannot be observed. Whether a view point
+"sees" its face is decided by the shared evaluator, so the rule and the scoring never disagree.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from replan.clearance import ClearanceField
+from replan.coverage import visibility
+from replan.planning import PlanningProblem
+from replan.vehicle import Camera
+
+__all__ = ["ViewCandidates", "paper_viewpoints", "centred_view_poses", "feasible_poses"]
+
+
+@dataclass(frozen=True, eq=False)
+class ViewCandidates:
+    """Candidate view points and what each covers.
+
+    Attributes
+    ----------
+    poses : (n, 4) float64
+    cameras : (n,) str
+        Camera of each candidate.
+    target_face : (n,) int64
+        The face each candidate was computed for.
+    visibility : (n, F) csr bool
+        Faces of the believed mesh each candidate covers (shared evaluator).
+    unobservable : (u,) int64
+        Faces for which no camera gave a usable view point.
+    """
+
+    poses: np.ndarray
+    cameras: np.ndarray
+    target_face: np.ndarray
+    visibility: sp.csr_matrix
+    unobservable: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.poses.shape[0])
+
+
+def centred_view_poses(
+    centres: np.ndarray, normals: np.ndarray, camera: Camera, distance_m: float, yaw_free: float
+) -> np.ndarray:
+    """Poses that put each face centre on the camera's optical axis at ``distance_m`` (eq. 1-5).
+
+    A downward camera is placed straight above the face with heading ``yaw_free``; another camera
+    faces against the horizontal part of the face normal, ψ = atan2(-n_y, -n_x), and stands back
+    D' = D cos(c_a) horizontally and D sin(-c_a) above, with c_a the camera's depression.
+
+    Parameters
+    ----------
+    centres, normals : (k, 3) float64
+    camera : Camera
+    distance_m : float
+    yaw_free : float
+        Heading for a downward camera, radians.
+
+    Returns
+    -------
+    (k, 4) float64
+    """
+    k = centres.shape[0]
+    if camera.looks_down:
+        yaw = np.full(k, float(yaw_free))
+        pos = centres + np.array([0.0, 0.0, distance_m])
+    else:
+        yaw = np.arctan2(-normals[:, 1], -normals[:, 0])
+        ca = np.deg2rad(camera.depression_deg)
+        horizontal = distance_m * np.cos(ca)
+        pos = centres - horizontal * np.column_stack([np.cos(yaw), np.sin(yaw), np.zeros(k)])
+        pos[:, 2] = centres[:, 2] - distance_m * np.sin(ca)
+    return np.column_stack([pos, yaw])
+
+
+def feasible_poses(problem: PlanningProblem, poses: np.ndarray) -> np.ndarray:
+    """(n,) bool: inside the horizontal limits, within the altitude window over the believed mesh,
+    and at least the clearance away from it."""
+    p = np.asarray(poses, np.float64).reshape(-1, 4)
+    lim = problem.limits
+    ok = (p[:, 0] >= lim.x_min_m) & (p[:, 0] <= lim.x_max_m)
+    ok &= (p[:, 1] >= lim.y_min_m) & (p[:, 1] <= lim.y_max_m)
+    if not ok.any():
+        return ok
+    down = np.tile([0.0, 0.0, -1.0], (p.shape[0], 1))
+    _, altitude = problem.mesh.first_hit(p[:, :3], down)
+    ok &= (altitude >= lim.altitude_min_m) & (altitude <= lim.altitude_max_m)
+    if problem.clearance_m > 0 and ok.any():
+        field = ClearanceField(problem.mesh, cap_m=max(problem.clearance_m * 2, 0.1))
+        ok[ok] = field.distance(p[ok, :3]) >= problem.clearance_m
+    return ok
+
+
+def paper_viewpoints(
+    problem: PlanningProblem,
+    faces: np.ndarray,
+    distance_m: float,
+    enforce_limits: bool = True,
+) -> ViewCandidates:
+    """The paper's candidates: one per face, downward camera first, then the others in order.
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+    faces : (k,) int
+        Faces to compute view points for.
+    distance_m : float
+        D, the view distance (must be below the criteria's d_max).
+    enforce_limits : bool
+        Drop view points outside the limits or too close to the mesh (the paper did not, and
+        had to clip its way points when flying them).
+    """
+    if not (np.isfinite(distance_m) and 0 < distance_m < problem.criteria.d_max_m):
+        raise ValueError(
+            f"distance_m={distance_m} must be in (0, d_max_m={problem.criteria.d_max_m})"
+        )
+    faces = np.asarray(faces, np.int64)
+    mesh = problem.mesh
+    cameras = sorted(problem.vehicle.cameras, key=lambda c: not c.looks_down)
+    todo = faces.copy()
+    poses, names, targets, rows = [], [], [], []
+    for camera in cameras:
+        if todo.size == 0:
+            break
+        cand = centred_view_poses(
+            mesh.centres[todo], mesh.normals[todo], camera, distance_m, problem.start[3]
+        )
+        vis = visibility(mesh, cand, camera, problem.criteria)
+        found = np.asarray(vis[np.arange(todo.size), todo]).ravel().astype(bool)
+        if enforce_limits and found.any():
+            found[found] = feasible_poses(problem, cand[found])
+        poses.append(cand[found])
+        names += [camera.name] * int(found.sum())
+        targets.append(todo[found])
+        rows.append(vis[np.flatnonzero(found)])
+        todo = todo[~found]
+    if poses:
+        all_poses = np.vstack(poses)
+        all_vis = sp.vstack(rows, format="csr") if rows else sp.csr_matrix((0, mesh.n_faces))
+        all_targets = np.concatenate(targets)
+    else:
+        all_poses = np.zeros((0, 4))
+        all_vis = sp.csr_matrix((0, mesh.n_faces), dtype=bool)
+        all_targets = np.zeros(0, np.int64)
+    return ViewCandidates(
+        poses=all_poses,
+        cameras=np.asarray(names, dtype=object),
+        target_face=all_targets.astype(np.int64),
+        visibility=sp.csr_matrix(all_vis, dtype=bool),
+        unobservable=np.sort(todo),
+    )

@@ -1,0 +1,241 @@
+"""What a planner is given and what it returns: `PlanningProblem`, `Waypoint`, `Plan`, `Planner`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from replan.geometry import as_poses, wrap_angle
+from replan.mesh import Mesh
+from replan.vehicle import Limits, Vehicle
+
+if TYPE_CHECKING:
+    from replan.coverage import CoverageReport, Criteria
+
+__all__ = ["PlanningProblem", "Waypoint", "Plan", "Planner", "PLAN_STATUSES"]
+
+#: Every status a plan may carry. ``ok``: a plan from a heuristic or a solver that finished;
+#: ``optimal``: every solver stage proved optimality; ``time_limit``: a stage stopped at its time
+#: limit and the plan is its best solution; ``empty``: nothing to plan for; ``infeasible``: no
+#: plan satisfies the constraints; ``failed``: the planner raised.
+PLAN_STATUSES = ("ok", "optimal", "time_limit", "empty", "infeasible", "failed")
+
+
+@dataclass(frozen=True, eq=False)
+class PlanningProblem:
+    """Everything the calculation phase knows when it plans the re-observation.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The believed mesh, reconstructed on site.
+    report : CoverageReport
+        Coverage of ``mesh`` by the images taken so far; planners target ``report.uncovered``.
+    vehicle : Vehicle
+    start : (4,) float64
+        Vehicle pose x, y, z, yaw when the calculation phase ends.
+    criteria : Criteria
+        The evaluator's criteria; a view point covers a face when they hold.
+    turn_weight_m_per_rad : float or None
+        W of the paper's cost a_ij + W b_ij. None: the vehicle's speed over its yaw rate, so that
+        the cost is the duration in metres of surge.
+    limits : Limits or None
+        Where way points may be; None: the vehicle's limits.
+    clearance_m : float
+        Distance to keep from the believed mesh.
+    time_limit_s : float
+        Budget for solver stages that take one.
+    """
+
+    mesh: Mesh
+    report: CoverageReport
+    vehicle: Vehicle
+    start: np.ndarray
+    criteria: Criteria
+    turn_weight_m_per_rad: float | None = None
+    limits: Limits | None = None
+    clearance_m: float = 0.3
+    time_limit_s: float = 30.0
+
+    def __post_init__(self) -> None:
+        start = as_poses(self.start, name="start pose")[0]
+        start.setflags(write=False)
+        object.__setattr__(self, "start", start)
+        if self.limits is None:
+            object.__setattr__(self, "limits", self.vehicle.limits)
+        if self.turn_weight_m_per_rad is None:
+            w = self.vehicle.speed_mps / self.vehicle.yaw_rate_rps
+            object.__setattr__(self, "turn_weight_m_per_rad", float(w))
+        w = self.turn_weight_m_per_rad
+        if not (np.isfinite(w) and w >= 0):
+            raise ValueError(f"turn_weight_m_per_rad must be finite and >= 0; got {w}")
+        if not (np.isfinite(self.clearance_m) and self.clearance_m >= 0):
+            raise ValueError(f"clearance_m must be finite and >= 0; got {self.clearance_m}")
+        if not (np.isfinite(self.time_limit_s) and self.time_limit_s > 0):
+            raise ValueError(f"time_limit_s must be positive; got {self.time_limit_s}")
+        if self.report.covered.shape[0] != self.mesh.n_faces:
+            raise ValueError(
+                f"the coverage report has {self.report.covered.shape[0]} faces but the mesh has "
+                f"{self.mesh.n_faces}"
+            )
+
+    @property
+    def W(self) -> float:  # noqa: N802 - the paper's name
+        """The turning weight W, metres per radian."""
+        return float(self.turn_weight_m_per_rad)
+
+    @property
+    def uncovered(self) -> np.ndarray:
+        """(U,) int64: faces not yet covered."""
+        return self.report.uncovered
+
+
+@dataclass(frozen=True, eq=False)
+class Waypoint:
+    """A pose to fly to and image from.
+
+    Parameters
+    ----------
+    x, y, z : float
+        Position, metres (z up).
+    yaw : float
+        Heading, radians, wrapped to (-pi, pi].
+    camera : str
+        The camera this view point is for.
+    faces : (k,) int64
+        Faces of the believed mesh this way point is meant to cover (with ``camera``).
+    """
+
+    x: float
+    y: float
+    z: float
+    yaw: float
+    camera: str
+    faces: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    def __post_init__(self) -> None:
+        values = (self.x, self.y, self.z, self.yaw)
+        if not np.isfinite(values).all():
+            raise ValueError(f"way point coordinates must be finite; got {values}")
+        for name, value in zip(("x", "y", "z"), values[:3], strict=True):
+            object.__setattr__(self, name, float(value))
+        object.__setattr__(self, "yaw", float(wrap_angle(self.yaw)))
+        faces = np.asarray(self.faces, dtype=np.int64).reshape(-1)
+        faces.setflags(write=False)
+        object.__setattr__(self, "faces", faces)
+
+    @property
+    def pose(self) -> np.ndarray:
+        """(4,) float64: x, y, z, yaw."""
+        return np.array([self.x, self.y, self.z, self.yaw])
+
+    @property
+    def position(self) -> np.ndarray:
+        """(3,) float64."""
+        return np.array([self.x, self.y, self.z])
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """A planner's answer: way points in flying order and the transit to each.
+
+    Parameters
+    ----------
+    planner : str
+        Registered name of the planner that made it.
+    params : dict
+        The planner's parameters, for the record.
+    start : (4,) float64
+        The pose the plan starts from.
+    waypoints : tuple of Waypoint
+        In flying order.
+    legs : tuple of (k_i, 3) float64
+        Leg i is the transit polyline from the previous way point (``start`` for i = 0) to way
+        point i, both ends included.
+    status : str
+        One of :data:`PLAN_STATUSES`.
+    stage_times_s : dict
+        Wall-clock time of each stage.
+    notes : tuple of str
+        What the planner wants a reader to know (a fallback it took, a limit it hit).
+    min_clearance_m : float
+        Smallest distance from any leg to the believed mesh (inf if unknown or no legs).
+    """
+
+    planner: str
+    params: dict[str, Any]
+    start: np.ndarray
+    waypoints: tuple[Waypoint, ...] = ()
+    legs: tuple[np.ndarray, ...] = ()
+    status: str = "ok"
+    stage_times_s: dict[str, float] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+    min_clearance_m: float = float("inf")
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "waypoints", tuple(self.waypoints))
+        object.__setattr__(self, "notes", tuple(self.notes))
+        start = as_poses(self.start, name="plan start")[0]
+        object.__setattr__(self, "start", start)
+        if self.status not in PLAN_STATUSES:
+            raise ValueError(f"unknown plan status {self.status!r}; known: {PLAN_STATUSES}")
+        legs = tuple(np.asarray(leg, np.float64).reshape(-1, 3) for leg in self.legs)
+        if not legs and self.waypoints:
+            pts = self._points()
+            legs = tuple(np.stack([a, b]) for a, b in zip(pts[:-1], pts[1:], strict=True))
+        if len(legs) != len(self.waypoints):
+            raise ValueError(
+                f"a plan needs one leg per way point; got {len(legs)} legs for "
+                f"{len(self.waypoints)} way points"
+            )
+        points = self._points()
+        for i, leg in enumerate(legs):
+            if leg.shape[0] < 2:
+                raise ValueError(f"leg {i} has {leg.shape[0]} points; a leg needs both ends")
+            if not (
+                np.allclose(leg[0], points[i], atol=1e-6)
+                and np.allclose(leg[-1], points[i + 1], atol=1e-6)
+            ):
+                raise ValueError(f"leg {i} does not run from {points[i]} to {points[i + 1]}")
+        object.__setattr__(self, "legs", legs)
+
+    def _points(self) -> np.ndarray:
+        return np.vstack([self.start[:3], *[w.position for w in self.waypoints]])
+
+    @property
+    def n_waypoints(self) -> int:
+        return len(self.waypoints)
+
+    @property
+    def is_empty(self) -> bool:
+        return not self.waypoints
+
+    @property
+    def poses(self) -> np.ndarray:
+        """(n, 4) float64 poses of the way points in flying order."""
+        if not self.waypoints:
+            return np.zeros((0, 4))
+        return np.stack([w.pose for w in self.waypoints])
+
+    def summary(self) -> str:
+        """One line for people: planner, status, way point count, notes."""
+        notes = f"; {'; '.join(self.notes)}" if self.notes else ""
+        return f"{self.planner}: {self.status}, {self.n_waypoints} way points{notes}"
+
+
+@runtime_checkable
+class Planner(Protocol):
+    """A re-planning method. ``__init__`` only stores parameters; all work happens in ``plan``.
+
+    A planner never scores itself: coverage comes from :mod:`replan.coverage` and cost from
+    :func:`replan.cost.plan_cost`, the same for every planner.
+    """
+
+    name: str
+    params: Any
+
+    def plan(self, problem: PlanningProblem, seed: int = 0) -> Plan:
+        """Plan the re-observation; must not mutate ``problem``; same seed, same plan."""
+        ...
