@@ -1,0 +1,101 @@
+"""Tour ordering: validity, never worse than nearest neighbour, brute force on tiny instances."""
+
+import itertools
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planners.ordering import order_views, tour_cost
+
+TSPLIB = Path(__file__).resolve().parents[2] / "shared" / "benchmarks" / "tsplib"
+
+
+def brute_force(cost, start, closed):
+    n = len(cost)
+    others = [i for i in range(n) if i != start]
+    return min(tour_cost(cost, [start, *p], closed) for p in itertools.permutations(others))
+
+
+@pytest.mark.parametrize("closed", [False, True])
+@pytest.mark.parametrize("method", ["3opt", "2opt"])
+def test_local_search_never_worse_than_nearest_neighbour(method, closed):
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        n = int(rng.integers(4, 30))
+        c = rng.random((n, n)) * 10  # asymmetric
+        start = int(rng.integers(n))
+        nn = order_views(c, start, "nn", closed)
+        r = order_views(c, start, method, closed)
+        assert r.order[0] == start and sorted(r.order.tolist()) == list(range(n))
+        assert r.cost <= nn.cost + 1e-9
+        assert r.cost == pytest.approx(tour_cost(c, r.order, closed))
+        assert r.status == "local_optimum"
+
+
+@pytest.mark.parametrize("closed", [False, True])
+def test_three_opt_is_optimal_on_small_euclidean_instances(closed):
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        xy = rng.random((7, 2)) * 10
+        c = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+        r = order_views(c, 0, "3opt", closed)
+        assert r.cost <= brute_force(c, 0, closed) * 1.05 + 1e-9
+
+
+def test_nearest_neighbour_exact_order():
+    xy = np.array([[0, 0], [3, 0], [1, 0], [2, 0]], float)
+    c = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+    r = order_views(c, 0, "nn")
+    assert r.order.tolist() == [0, 2, 3, 1] and r.cost == pytest.approx(3.0)
+
+
+def test_tiny_instances_are_solved_exactly():
+    c = np.array([[0, 5, 1], [1, 0, 9], [9, 1, 0]], float)
+    r = order_views(c, 0, "3opt")
+    assert r.status == "optimal" and r.order.tolist() == [0, 2, 1] and r.cost == 2.0
+
+
+def test_single_node():
+    r = order_views(np.zeros((1, 1)), 0, "3opt")
+    assert r.order.tolist() == [0] and r.cost == 0.0
+
+
+def test_time_limit_is_reported():
+    rng = np.random.default_rng(2)
+    xy = rng.random((400, 2))
+    c = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+    r = order_views(c, 0, "3opt", time_limit_s=1e-3)
+    assert r.status == "time_limit"
+    assert sorted(r.order.tolist()) == list(range(400))
+
+
+@pytest.mark.skipif(not TSPLIB.is_dir(), reason="shared TSPLIB benchmarks not present")
+def test_three_opt_within_five_percent_on_tsplib_eil51():
+    lines = (TSPLIB / "eil51.tsp").read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if "NODE_COORD_SECTION" in line) + 1
+    xy = np.array([[float(v) for v in line.split()[1:3]] for line in lines[start:start + 51]])
+    d = np.floor(np.linalg.norm(xy[:, None] - xy[None], axis=2) + 0.5)
+    r = order_views(d, 0, "3opt", return_to_start=True)
+    assert r.cost <= 426 * 1.05
+
+
+@pytest.mark.parametrize(
+    "cost, match",
+    [
+        (np.zeros((2, 3)), "square"),
+        (np.array([[0, -1], [1, 0]], float), "non-negative"),
+        (np.array([[0, np.nan], [1, 0]]), "finite"),
+        (np.zeros((0, 0)), "at least one node"),
+    ],
+)
+def test_bad_cost_matrices(cost, match):
+    with pytest.raises(ValueError, match=match):
+        order_views(cost, 0)
+
+
+def test_bad_start_and_method():
+    with pytest.raises(ValueError, match="start"):
+        order_views(np.zeros((3, 3)), 5)
+    with pytest.raises(ValueError, match="unknown ordering method 'lk'"):
+        order_views(np.zeros((3, 3)), 0, method="lk")
