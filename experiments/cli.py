@@ -55,6 +55,87 @@ def cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_survey(args: argparse.Namespace) -> int:
+    from replan import terrain as terrains
+    from replan.plot import save_point_cloud_figure, save_terrain_figure
+    from replan.reconstruct import reconstruct_mesh_timed, reconstruction_error, tank_tables
+    from replan.survey import lawnmower, simulate_survey
+    from replan.terrain import Terrain
+    from replan.vehicle import TRI_TON
+
+    t = terrains.load(args.terrain, seed=args.seed)
+    clock = time.perf_counter()
+    log = simulate_survey(t, TRI_TON, lawnmower(t, TRI_TON), seed=args.seed)
+    survey_s = time.perf_counter() - clock
+    rec = reconstruct_mesh_timed(log.points)
+    out = Path(args.out) if args.out else RESULTS / "survey" / t.name
+    out.mkdir(parents=True, exist_ok=True)
+    save_point_cloud_figure(
+        log.points,
+        log.point_track,
+        out / "point_cloud.png",
+        title=f"{t.name}: {log.n_points} laser points by track (Fig. 15)",
+    )
+    believed = Terrain(f"{t.name} (reconstructed)", rec.mesh, t.bounds_xy_m)
+    save_terrain_figure(believed, out / "mesh.png")
+    err = reconstruction_error(rec.mesh, t)
+    print(f"survey: {log.n_points} points, {len(log.images)} images in {survey_s:.2f} s")
+    steps = ", ".join(f"{k} {v:.2f} s" for k, v in rec.step_s.items())
+    print(f"mesh: {rec.mesh.n_faces} faces ({steps})")
+    print(
+        f"reconstruction error: mean {err.mean_m * 100:.2f} cm, p95 {err.p95_m * 100:.2f} cm, "
+        f"max {err.max_m * 100:.2f} cm"
+    )
+    if t.name == "tank":
+        print("\nTables III and IV (measured from the cloud before and after denoising):")
+        print(tank_tables(log.points).to_string(index=False))
+    print(f"\nwrote {out}/point_cloud.png and {out}/mesh.png")
+    return 0
+
+
+def cmd_mission(args: argparse.Namespace) -> int:
+    import planners
+    from replan import terrain as terrains
+    from replan.mission import MissionConfig, run_mission
+
+    planner = planners.make(args.planner, **_params(args.param))
+    config = MissionConfig(rounds=args.rounds, waypoint_handling=args.waypoints)
+    t = terrains.load(args.terrain, seed=args.seed)
+    result = run_mission(t, planner, config=config, seed=args.seed)
+    print(result.plan.summary())
+    with pd.option_context("display.width", 200, "display.max_columns", 40):
+        print(result.table().round(3).to_string(index=False))
+    return 0
+
+
+def _params(pairs: list[str]) -> dict:
+    """Parse ``name=value`` planner parameters, values as Python literals where they parse."""
+    import ast
+
+    out = {}
+    for pair in pairs or []:
+        if "=" not in pair:
+            raise ValueError(f"planner parameters are name=value; got {pair!r}")
+        name, value = pair.split("=", 1)
+        try:
+            out[name] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            out[name] = value
+    return out
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from experiments import paper_tank
+
+    print("Reproducing the paper's tank experiment (Table VI) ...")
+    table, missions = paper_tank.run(seed=args.seed)
+    paper_tank.write(table, missions)
+    with pd.option_context("display.width", 200, "display.max_columns", 40):
+        print(table.to_string(index=False))
+    print(f"\nwrote {paper_tank.OUT}/ (table.csv, table.md, figures)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="replan", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -67,6 +148,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="PNG path (default results/terrains/TERRAIN.png)")
     p.set_defaults(func=cmd_show)
+
+    p = sub.add_parser("survey", help="simulate the initial survey and reconstruct the mesh")
+    p.add_argument("terrain")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="folder (default results/survey/TERRAIN)")
+    p.set_defaults(func=cmd_survey)
+
+    p = sub.add_parser("mission", help="run a whole mission with one planner")
+    p.add_argument("--terrain", default="tank")
+    p.add_argument("--planner", default="paper")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--rounds", type=int, default=1)
+    p.add_argument("--waypoints", default="check", help="check | clip | ignore_limits")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE", help="planner parameter")
+    p.set_defaults(func=cmd_mission)
+
+    p = sub.add_parser("demo", help="the main job: reproduce the paper's tank experiment")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_demo)
     return parser
 
 

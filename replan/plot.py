@@ -37,6 +37,7 @@ __all__ = [
     "save_coverage_figure",
     "plot_plan",
     "save_plan_figure",
+    "save_point_cloud_figure",
 ]
 
 #: RGB colours for faces by coverage, as in the paper's Fig. 19.
@@ -321,4 +322,47 @@ def save_plan_figure(
     ax.set_title(f"{title}\n{plan.summary()}", fontsize=9)
     ax.figure.set_size_inches(10, 6)
     ax.figure.savefig(path, dpi=dpi, bbox_inches="tight")
+    return path
+
+
+def save_point_cloud_figure(
+    points: np.ndarray,
+    track: np.ndarray,
+    path: str | Path,
+    title: str = "",
+    max_points: int = 60_000,
+    dpi: int = 110,
+) -> Path:
+    """Write a PNG of a laser point cloud in 3-D and from above, coloured by survey track (as
+    the paper's Fig. 15). At most ``max_points`` points are drawn (an even subsample)."""
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    track = np.asarray(track).reshape(-1)
+    if track.shape[0] != p.shape[0]:
+        raise ValueError(f"track has {track.shape[0]} entries for {p.shape[0]} points")
+    step = max(1, int(np.ceil(p.shape[0] / max_points)))
+    p, track = p[::step], track[::step]
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig = Figure(figsize=(15, 5.5))
+    FigureCanvasAgg(fig)
+    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+    ax2 = fig.add_subplot(1, 2, 2)
+    cmap = colormaps["tab10"]
+    for k in np.unique(track):
+        sel = track == k
+        color = cmap(int(k) % 10)
+        ax3.scatter(p[sel, 0], p[sel, 1], p[sel, 2], s=0.3, color=color, label=f"track {k + 1}")
+        ax2.scatter(p[sel, 0], p[sel, 1], s=0.3, color=color)
+    if p.shape[0]:
+        extent = np.maximum(np.ptp(p, axis=0), 1e-3)
+        ax3.set_box_aspect((extent[0], extent[1], extent[2] * 2.0))
+    ax3.set_xlabel("x [m]")
+    ax3.set_ylabel("y [m]")
+    ax3.set_zlabel("z [m] (x2)")
+    ax3.legend(markerscale=20, fontsize=7)
+    ax2.set_aspect("equal")
+    ax2.set_xlabel("x [m]")
+    ax2.set_ylabel("y [m]")
+    fig.suptitle(title)
+    fig.savefig(path, dpi=dpi, bbox_inches="tight")
     return path

@@ -1,0 +1,1047 @@
+"""On-site mesh generation from the survey's point cloud (the paper's Fig. 2), and its accuracy
+against the ground truth.
+
+The steps, each its own function with its parameters in a frozen dataclass:
+
+0. :func:`voxel_thin` - one point (the centroid) per voxel of a few cm. Not in Fig. 2; it is
+   here because the raw light-section cloud is dense (returns a few mm apart along each laser
+   line, ~0.5 M points for the tank) and a k-nearest-neighbour query over all of it takes
+   seconds on a 2-core machine, while the mesh needs only a point every few cm.
+1. :func:`remove_noise` - statistical outlier removal plus a radius-density filter.
+2. :func:`triangulate` - 2.5-D Delaunay triangulation on x-y, dropping slivers and gap bridges.
+3. :func:`decimate` - quadric error metric decimation.
+4. :func:`split_long_edges` - conforming edge bisection until every edge is short enough to
+   be captured in one image.
+
+:func:`reconstruct_mesh` chains them; :func:`reconstruct_mesh_timed` also reports each step's
+time and point counts.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+import trimesh
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import Delaunay, QhullError, cKDTree
+
+from replan.mesh import Mesh
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from replan.terrain import Terrain
+
+__all__ = [
+    "ThinParams",
+    "NoiseParams",
+    "TriangulateParams",
+    "DecimateParams",
+    "ReconstructParams",
+    "Reconstruction",
+    "ReconstructionError",
+    "voxel_thin",
+    "remove_noise",
+    "grid_thin_xy",
+    "triangulate",
+    "decimate",
+    "split_long_edges",
+    "reconstruct_mesh",
+    "reconstruct_mesh_timed",
+    "reconstruction_error",
+    "sample_surface",
+    "distance_to_mesh",
+    "measure_tank",
+    "tank_tables",
+]
+
+
+# -- parameters -----------------------------------------------------------------------------------
+def _positive(owner: str, label: str, value: float) -> None:
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{owner}: {label}={value} must be positive and finite")
+
+
+def _count_at_least(owner: str, label: str, value: int, low: int) -> None:
+    if int(value) != value or value < low:
+        raise ValueError(f"{owner}: {label}={value} must be an integer >= {low}")
+
+
+@dataclass(frozen=True)
+class ThinParams:
+    """Voxel-grid thinning: the centroid of the points in each cube of side ``voxel_m``."""
+
+    voxel_m: float = 0.02
+
+    def __post_init__(self) -> None:
+        _positive("ThinParams", "voxel_m", self.voxel_m)
+
+
+@dataclass(frozen=True)
+class NoiseParams:
+    """Outlier removal (see :func:`remove_noise`).
+
+    Parameters
+    ----------
+    k_neighbours : int
+        Neighbours whose mean distance the statistical filter compares (>= 1).
+    std_ratio : float
+        A point is an outlier if its mean neighbour distance exceeds the cloud's mean by more
+        than this many standard deviations (> 0).
+    radius_m : float
+        Radius of the density filter (> 0).
+    min_neighbours : int
+        Fewest other points within ``radius_m`` for a point to be kept (>= 1).
+    """
+
+    k_neighbours: int = 8
+    std_ratio: float = 2.0
+    radius_m: float = 0.08
+    min_neighbours: int = 4
+
+    def __post_init__(self) -> None:
+        _count_at_least("NoiseParams", "k_neighbours", self.k_neighbours, 1)
+        _positive("NoiseParams", "std_ratio", self.std_ratio)
+        _positive("NoiseParams", "radius_m", self.radius_m)
+        _count_at_least("NoiseParams", "min_neighbours", self.min_neighbours, 1)
+
+
+@dataclass(frozen=True)
+class TriangulateParams:
+    """2.5-D Delaunay triangulation (see :func:`triangulate`).
+
+    Parameters
+    ----------
+    cell_m : float
+        Side of the x-y grid the cloud is thinned to first (> 0).
+    max_edge_m : float
+        Triangles with a horizontal edge longer than this bridge a gap in the data and are
+        dropped (> cell_m).
+    min_angle_deg : float
+        Triangles whose smallest horizontal angle is under this are slivers and are dropped,
+        in [0, 60).
+    max_spike_m : float or None
+        A thinned point farther than this from the least-squares plane of its ``spike_k``
+        nearest neighbours, and farther than ``spike_ratio`` times their scatter about it, is a
+        spike and is dropped (None: keep all). Backscatter a few cm off the surface passes the
+        density filters of :func:`remove_noise`; alone in its cell it would become a spike.
+    spike_k : int
+        Neighbours of the spike test (>= 3).
+    spike_ratio : float
+        See ``max_spike_m`` (> 0); it spares points on edges and corners, whose neighbours fit
+        no plane well.
+    """
+
+    cell_m: float = 0.05
+    max_edge_m: float = 0.3
+    min_angle_deg: float = 3.0
+    max_spike_m: float | None = 0.02
+    spike_k: int = 8
+    spike_ratio: float = 4.0
+
+    def __post_init__(self) -> None:
+        _positive("TriangulateParams", "cell_m", self.cell_m)
+        _positive("TriangulateParams", "max_edge_m", self.max_edge_m)
+        if self.max_edge_m <= self.cell_m:
+            raise ValueError(
+                f"TriangulateParams: max_edge_m={self.max_edge_m} must exceed "
+                f"cell_m={self.cell_m}, or every triangle would be dropped"
+            )
+        if not (np.isfinite(self.min_angle_deg) and 0.0 <= self.min_angle_deg < 60.0):
+            raise ValueError(
+                f"TriangulateParams: min_angle_deg={self.min_angle_deg} must be in [0, 60)"
+            )
+        if self.max_spike_m is not None:
+            _positive("TriangulateParams", "max_spike_m", self.max_spike_m)
+        _count_at_least("TriangulateParams", "spike_k", self.spike_k, 3)
+        _positive("TriangulateParams", "spike_ratio", self.spike_ratio)
+
+
+@dataclass(frozen=True)
+class DecimateParams:
+    """Quadric error metric decimation (see :func:`decimate`).
+
+    Give ``target_faces`` or ``target_reduction`` (the fraction of faces to remove), not both;
+    ``target_faces`` wins when both are set. ``aggressiveness`` is fast-simplification's
+    ``agg`` (0 careful .. 10 fast). ``preserve_border`` keeps the vertices on the mesh's open
+    rim (its outline and holes) in place, so they neither shrink nor cut corners.
+    """
+
+    target_reduction: float | None = 0.8
+    target_faces: int | None = None
+    aggressiveness: float = 7.0
+    preserve_border: bool = True
+
+    def __post_init__(self) -> None:
+        if self.target_faces is None and self.target_reduction is None:
+            raise ValueError("DecimateParams: give target_faces or target_reduction")
+        if self.target_faces is not None:
+            _count_at_least("DecimateParams", "target_faces", self.target_faces, 1)
+        if self.target_reduction is not None and not (0.0 <= self.target_reduction < 1.0):
+            raise ValueError(
+                f"DecimateParams: target_reduction={self.target_reduction} must be in [0, 1)"
+            )
+        if not (np.isfinite(self.aggressiveness) and 0.0 <= self.aggressiveness <= 10.0):
+            raise ValueError(
+                f"DecimateParams: aggressiveness={self.aggressiveness} must be in [0, 10]"
+            )
+
+
+@dataclass(frozen=True)
+class ReconstructParams:
+    """Parameters of every step of :func:`reconstruct_mesh`.
+
+    ``max_edge_m`` is :func:`split_long_edges`' limit: 0.3 m keeps every face well inside one
+    image (the downward camera sees 2.6 m x 1.9 m from 2 m).
+    """
+
+    thin: ThinParams = field(default_factory=ThinParams)
+    noise: NoiseParams = field(default_factory=NoiseParams)
+    triangulate: TriangulateParams = field(default_factory=TriangulateParams)
+    decimate: DecimateParams = field(default_factory=DecimateParams)
+    max_edge_m: float = 0.3
+
+    def __post_init__(self) -> None:
+        for label, kind in (
+            ("thin", ThinParams),
+            ("noise", NoiseParams),
+            ("triangulate", TriangulateParams),
+            ("decimate", DecimateParams),
+        ):
+            if not isinstance(getattr(self, label), kind):
+                raise ValueError(
+                    f"ReconstructParams: {label} must be a {kind.__name__}; "
+                    f"got {type(getattr(self, label)).__name__}"
+                )
+        _positive("ReconstructParams", "max_edge_m", self.max_edge_m)
+
+
+# -- input checks ---------------------------------------------------------------------------------
+def _as_cloud(points: np.ndarray, name: str = "points") -> np.ndarray:
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (P, 3); got {p.shape}")
+    bad = ~np.isfinite(p).all(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(
+            f"{name} holds {int(bad.sum())} non-finite points (NaN or inf); first is point {i}: "
+            f"{p[i].tolist()}"
+        )
+    return p
+
+
+def _check_spread_xy(p: np.ndarray, name: str = "points") -> None:
+    if p.shape[0] < 3:
+        raise ValueError(f"{name}: a mesh needs at least 3 points; got {p.shape[0]}")
+    xy = p[:, :2] - p[:, :2].mean(axis=0)
+    sv = np.linalg.svd(xy, compute_uv=False)
+    if sv[0] == 0 or sv[-1] <= 1e-9 * sv[0]:
+        raise ValueError(
+            f"{name}: all {p.shape[0]} points are collinear in x-y (singular values "
+            f"{sv[0]:.3g}, {sv[-1]:.3g}); a 2.5-D triangulation needs them spread in a plane"
+        )
+
+
+# -- step 0: thinning -----------------------------------------------------------------------------
+def voxel_thin(
+    points: np.ndarray, params: ThinParams | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Replace the points in each voxel by their centroid.
+
+    Parameters
+    ----------
+    points : (P, 3) float64
+    params : ThinParams, optional
+
+    Returns
+    -------
+    thinned : (Q, 3) float64
+        One centroid per occupied voxel, in order of the voxel's key.
+    counts : (Q,) int64
+        Points that fell in each voxel.
+    """
+    params = ThinParams() if params is None else params
+    p = _as_cloud(points)
+    if p.shape[0] == 0:
+        return np.zeros((0, 3)), np.zeros(0, np.int64)
+    group, _ = _grid_groups(p, params.voxel_m)
+    counts = np.bincount(group)
+    centroid = np.column_stack([np.bincount(group, weights=p[:, k]) / counts for k in range(3)])
+    return centroid, counts.astype(np.int64)
+
+
+def _grid_groups(p: np.ndarray, cell_m: float) -> tuple[np.ndarray, int]:
+    """(P,) int64 group index per point for a grid of ``cell_m`` over p's columns."""
+    ijk = np.floor((p - p.min(axis=0)) / cell_m).astype(np.int64)
+    dims = ijk.max(axis=0) + 1
+    if float(np.prod(dims.astype(np.float64))) < 2**62:
+        key = np.ravel_multi_index(ijk.T, dims)
+        uniq, group = np.unique(key, return_inverse=True)
+    else:  # pragma: no cover - clouds kilometres wide at mm cells
+        uniq, group = np.unique(ijk, axis=0, return_inverse=True)
+    return group.ravel(), len(uniq)
+
+
+# -- step 1: noise removal ------------------------------------------------------------------------
+def remove_noise(
+    points: np.ndarray, params: NoiseParams | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Remove outliers with statistical outlier removal and a radius-density filter.
+
+    The paper cites "Sun's method" [4] plus "the spatial relations among the points"; we do not
+    have that reference's text, so this implements the two standard filters of the Point Cloud
+    Library instead, both of which remove what the light-section system's noise is - isolated
+    returns from backscatter in the water column:
+
+    * statistical outlier removal (Rusu et al., 2008, PCL ``StatisticalOutlierRemoval``): for
+      each point, the mean distance to its ``k_neighbours`` nearest neighbours; points whose
+      mean exceeds the cloud's mean by ``std_ratio`` standard deviations are outliers;
+    * radius outlier removal (PCL ``RadiusOutlierRemoval``): points with fewer than
+      ``min_neighbours`` others within ``radius_m`` are outliers (computed from the same
+      nearest-neighbour query: the ``min_neighbours``-th neighbour must lie within the radius).
+
+    A point is kept if it passes both. Both thresholds are local-density tests, so on a cloud of
+    very uneven density (thin it first, see :func:`voxel_thin`) sparse but real surfaces such as
+    far walls can go too - as the paper saw ("the surface of the wall disappeared partly").
+
+    Parameters
+    ----------
+    points : (P, 3) float64
+    params : NoiseParams, optional
+
+    Returns
+    -------
+    kept_points : (K, 3) float64
+    kept_mask : (P,) bool
+
+    Raises
+    ------
+    ValueError
+        On non-finite points or a wrong shape.
+    """
+    params = NoiseParams() if params is None else params
+    p = _as_cloud(points)
+    n = p.shape[0]
+    k = max(params.k_neighbours, params.min_neighbours)
+    if n <= k:
+        raise ValueError(
+            f"remove_noise needs more than {k} points (k_neighbours={params.k_neighbours}, "
+            f"min_neighbours={params.min_neighbours}); got {n}"
+        )
+    dist, _ = cKDTree(p).query(p, k=k + 1, workers=-1)
+    dist = dist[:, 1:]  # the first neighbour is the point itself
+    mean_d = dist[:, : params.k_neighbours].mean(axis=1)
+    statistical = mean_d <= mean_d.mean() + params.std_ratio * mean_d.std()
+    dense = dist[:, params.min_neighbours - 1] <= params.radius_m
+    keep = statistical & dense
+    return p[keep], keep
+
+
+# -- step 2: triangulation ------------------------------------------------------------------------
+def grid_thin_xy(points: np.ndarray, cell_m: float) -> np.ndarray:
+    """About one point per ``cell_m`` in x-y: the x-y centroid and the median z of a cell's points.
+
+    Cells whose centroids lie within half a cell of each other (a laser line running along a
+    cell boundary fills both cells' edges) are merged, so that no two output points are
+    closer than that: two points a few mm apart in x-y with a few mm of noise in z would make
+    steep faces on a flat floor. The median keeps a cell robust to what noise is left; at a
+    vertical wall a cell holds points all up the wall and its median sits half way, so the wall
+    becomes two steep faces a cell wide (a 2.5-D surface cannot hold a vertical face).
+
+    Parameters
+    ----------
+    points : (P, 3) float64
+    cell_m : float
+
+    Returns
+    -------
+    (Q, 3) float64
+    """
+    p = _as_cloud(points)
+    _positive("grid_thin_xy", "cell_m", cell_m)
+    if p.shape[0] == 0:
+        return np.zeros((0, 3))
+    group, n_groups = _grid_groups(p[:, :2], cell_m)
+    counts = np.bincount(group, minlength=n_groups)
+    cx = np.bincount(group, weights=p[:, 0], minlength=n_groups) / counts
+    cy = np.bincount(group, weights=p[:, 1], minlength=n_groups) / counts
+    pairs = cKDTree(np.column_stack([cx, cy])).query_pairs(0.5 * cell_m, output_type="ndarray")
+    if len(pairs):
+        graph = coo_matrix(
+            (np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n_groups, n_groups)
+        )
+        n_groups, merged = connected_components(graph, directed=False)
+        group = merged[group]
+        counts = np.bincount(group, minlength=n_groups)
+        cx = np.bincount(group, weights=p[:, 0], minlength=n_groups) / counts
+        cy = np.bincount(group, weights=p[:, 1], minlength=n_groups) / counts
+    order = np.lexsort((p[:, 2], group))
+    start = np.r_[0, np.cumsum(counts)[:-1]]
+    z_sorted = p[order, 2]
+    lo = z_sorted[start + (counts - 1) // 2]
+    hi = z_sorted[start + counts // 2]
+    return np.column_stack([cx, cy, 0.5 * (lo + hi)])
+
+
+def triangulate(points: np.ndarray, params: TriangulateParams | None = None) -> Mesh:
+    """A 2.5-D triangle mesh of a cloud: Delaunay triangulation of its x-y projection.
+
+    The cloud is first thinned to one point per ``cell_m`` x-y cell (:func:`grid_thin_xy`) and
+    spikes are dropped (see ``TriangulateParams.max_spike_m``). Triangles with a horizontal
+    edge longer than ``max_edge_m`` (they bridge holes in the data, e.g. laser shadows behind a
+    target, or the concave parts of the hull) and slivers (smallest horizontal angle under
+    ``min_angle_deg``) are dropped, as are degenerate faces. Every face
+    is wound so that its normal points up (n_z > 0).
+
+    A 2.5-D mesh holds one height per x-y position: it cannot represent overhangs, and a
+    vertical wall becomes a band of steep faces one cell wide.
+
+    Parameters
+    ----------
+    points : (P, 3) float64
+    params : TriangulateParams, optional
+
+    Returns
+    -------
+    Mesh
+
+    Raises
+    ------
+    ValueError
+        On fewer than 3 points, points collinear in x-y, NaNs, or if no triangle survives.
+    """
+    params = TriangulateParams() if params is None else params
+    p = _as_cloud(points)
+    _check_spread_xy(p)
+    q = grid_thin_xy(p, params.cell_m)
+    if q.shape[0] < 3:
+        raise ValueError(
+            f"triangulate: the cloud thins to {q.shape[0]} point(s) on a {params.cell_m} m grid; "
+            f"a mesh needs at least 3 (use a smaller cell_m)"
+        )
+    if params.max_spike_m is not None and q.shape[0] > params.spike_k:
+        q = q[~_spikes(q, params)]
+    _check_spread_xy(q, name="thinned points")
+    try:
+        tri = Delaunay(q[:, :2]).simplices.astype(np.int64)
+    except QhullError as exc:  # pragma: no cover - caught by the collinearity check above
+        raise ValueError(f"triangulate: Delaunay triangulation failed: {exc}") from exc
+    xy = q[:, :2][tri]  # (F, 3, 2)
+    e = xy[:, [1, 2, 0]] - xy  # edges a->b, b->c, c->a
+    length = np.linalg.norm(e, axis=2)
+    cross = e[:, 0, 0] * e[:, 2, 1] - e[:, 0, 1] * e[:, 2, 0]  # (b-a) x (c-a) * -1
+    signed = -cross  # twice the signed x-y area
+    area2 = np.abs(signed)
+    # smallest angle: opposite the shortest edge; sin(angle) = 2A / (product of the other two)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        longest_two = np.sort(length, axis=1)[:, 1:].prod(axis=1)
+        sin_min = np.where(longest_two > 0, area2 / longest_two, 0.0)
+    keep = (length.max(axis=1) <= params.max_edge_m) & (
+        sin_min >= np.sin(np.deg2rad(params.min_angle_deg))
+    )
+    tri = tri[keep]
+    flip = signed[keep] < 0
+    tri[flip] = tri[flip][:, ::-1]
+    if tri.shape[0] == 0:
+        raise ValueError(
+            f"triangulate: no triangle survives max_edge_m={params.max_edge_m} and "
+            f"min_angle_deg={params.min_angle_deg} on {q.shape[0]} thinned points"
+        )
+    return _clean(Mesh(q, tri))
+
+
+def _spikes(q: np.ndarray, params: TriangulateParams) -> np.ndarray:
+    """(Q,) bool: points far from the plane fitted to their neighbours (not to themselves)."""
+    _, idx = cKDTree(q).query(q, k=params.spike_k + 1, workers=-1)
+    nb = q[idx[:, 1:]]  # (Q, k, 3), the point itself left out
+    centre = nb.mean(axis=1)
+    rel = nb - centre[:, None, :]
+    eigval, eigvec = np.linalg.eigh(rel.transpose(0, 2, 1) @ rel / params.spike_k)
+    normal = eigvec[:, :, 0]  # eigenvalues ascend: the plane's normal comes first
+    offset = np.abs(np.einsum("ni,ni->n", q - centre, normal))
+    scatter = np.sqrt(np.maximum(eigval[:, 0], 0.0))
+    return (offset > params.max_spike_m) & (offset > params.spike_ratio * scatter)
+
+
+def _clean(mesh: Mesh) -> Mesh:
+    """Drop degenerate faces and unused vertices."""
+    used = np.zeros(mesh.n_vertices, bool)
+    used[mesh.faces.ravel()] = True
+    if mesh.degenerate.any() or not used.all():
+        return mesh.without_faces(mesh.degenerate)
+    return mesh
+
+
+# -- step 3: decimation ---------------------------------------------------------------------------
+def decimate(mesh: Mesh, params: DecimateParams | None = None) -> Mesh:
+    """Reduce the face count with quadric error metrics (Garland & Heckbert, 1997).
+
+    Uses ``fast_simplification.simplify`` (Sven Forstmann's Fast-Quadric-Mesh-Simplification).
+    Degenerate faces the collapses leave are dropped and, if every input face pointed up (a
+    2.5-D mesh, as :func:`triangulate` makes), so are the few faces a collapse folds over
+    (normal pointing down: a handful per 10 000 on the tank), so the result may hold slightly
+    fewer faces than the target and a few pinholes.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    params : DecimateParams, optional
+
+    Returns
+    -------
+    Mesh
+    """
+    import fast_simplification
+
+    params = DecimateParams() if params is None else params
+    if params.target_faces is not None:
+        if params.target_faces >= mesh.n_faces:
+            return mesh
+        kwargs = {"target_count": int(params.target_faces)}
+    else:
+        if params.target_reduction == 0.0:
+            return mesh
+        kwargs = {"target_reduction": float(params.target_reduction)}
+    v, f = fast_simplification.simplify(
+        np.array(mesh.vertices, dtype=np.float64, order="C"),  # a writable copy, as it needs
+        np.array(mesh.faces, dtype=np.int32, order="C"),
+        agg=float(params.aggressiveness),
+        preserve_border=bool(params.preserve_border),
+        **kwargs,
+    )
+    if len(f) == 0:
+        raise ValueError(f"decimate: the target {kwargs} leaves no face of {mesh.n_faces}")
+    out = Mesh(v, f)
+    drop = out.degenerate
+    if (mesh.normals[:, 2] > 0).all():
+        drop = drop | (out.normals[:, 2] <= 0)  # folds: keep a 2.5-D mesh 2.5-D
+    if drop.all():
+        raise ValueError(f"decimate: the target {kwargs} leaves only degenerate or folded faces")
+    return _clean(out.without_faces(drop)) if drop.any() else _clean(out)
+
+
+# -- step 4: splitting long edges -----------------------------------------------------------------
+def split_long_edges(mesh: Mesh, max_edge_m: float, max_rounds: int = 64) -> Mesh:
+    """Bisect edges until none is longer than ``max_edge_m``; the surface is unchanged.
+
+    Each round splits every edge longer than the limit at its midpoint, shared by both faces
+    on it (so the mesh stays conforming: no T-junctions, unlike
+    :meth:`Mesh.subdivided`), and re-triangulates each face by the number of its split edges
+    (1 -> 2 faces, 2 -> 3, 3 -> 4, keeping the winding). New edges are never longer than the
+    longest old edge of their face, so the rounds end.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    max_edge_m : float
+    max_rounds : int
+
+    Returns
+    -------
+    Mesh
+        Same area (to rounding), every edge <= ``max_edge_m``.
+    """
+    _positive("split_long_edges", "max_edge_m", max_edge_m)
+    v = np.asarray(mesh.vertices, np.float64)
+    f = np.asarray(mesh.faces, np.int64)
+    for _ in range(max_rounds):
+        fe = np.sort(f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+        key, inverse = np.unique(fe[:, 0] * len(v) + fe[:, 1], return_inverse=True)
+        edges = np.column_stack([key // len(v), key % len(v)])
+        length = np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1)
+        long = length > max_edge_m
+        if not long.any():
+            return Mesh(v, f)
+        mid_of_edge = np.full(len(edges), -1, np.int64)
+        mid_of_edge[long] = len(v) + np.arange(int(long.sum()))
+        v = np.concatenate([v, 0.5 * (v[edges[long, 0]] + v[edges[long, 1]])])
+        face_mid = mid_of_edge[inverse.reshape(-1, 3)]  # (F, 3): midpoint of edge k, or -1
+        n_split = (face_mid >= 0).sum(axis=1)
+        out = [f[n_split == 0]]
+
+        # rotate each face so that its split pattern starts at edge 0
+        def rotated(
+            sel: np.ndarray, r: np.ndarray, f: np.ndarray = f, face_mid: np.ndarray = face_mid
+        ) -> tuple[np.ndarray, np.ndarray]:
+            idx = (r[:, None] + np.arange(3)[None, :]) % 3
+            rows = np.flatnonzero(sel)[:, None]
+            return f[rows, idx], face_mid[rows, idx]
+
+        one = n_split == 1
+        if one.any():
+            fv, fm = rotated(one, np.argmax(face_mid[one] >= 0, axis=1))
+            a, b, c, m = fv[:, 0], fv[:, 1], fv[:, 2], fm[:, 0]
+            out += [np.column_stack([a, m, c]), np.column_stack([m, b, c])]
+        two = n_split == 2
+        if two.any():
+            unsplit = np.argmax(face_mid[two] < 0, axis=1)
+            fv, fm = rotated(two, (unsplit + 1) % 3)  # edges 0 (a-b) and 1 (b-c) are split
+            a, b, c, mab, mbc = fv[:, 0], fv[:, 1], fv[:, 2], fm[:, 0], fm[:, 1]
+            out.append(np.column_stack([mab, b, mbc]))
+            diag_a = np.linalg.norm(v[a] - v[mbc], axis=1) <= np.linalg.norm(v[mab] - v[c], axis=1)
+            out.append(
+                np.where(
+                    diag_a[:, None], np.column_stack([a, mab, mbc]), np.column_stack([a, mab, c])
+                )
+            )
+            out.append(
+                np.where(
+                    diag_a[:, None], np.column_stack([a, mbc, c]), np.column_stack([mab, mbc, c])
+                )
+            )
+        three = n_split == 3
+        if three.any():
+            a, b, c = f[three, 0], f[three, 1], f[three, 2]
+            mab, mbc, mca = face_mid[three, 0], face_mid[three, 1], face_mid[three, 2]
+            out += [
+                np.column_stack([a, mab, mca]),
+                np.column_stack([mab, b, mbc]),
+                np.column_stack([mca, mbc, c]),
+                np.column_stack([mab, mbc, mca]),
+            ]
+        f = np.concatenate(out)
+    raise ValueError(
+        f"split_long_edges: edges still exceed max_edge_m={max_edge_m} after {max_rounds} rounds"
+    )
+
+
+# -- the chain ------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class Reconstruction:
+    """The result of :func:`reconstruct_mesh_timed`.
+
+    Attributes
+    ----------
+    mesh : Mesh
+    step_s : dict of str to float
+        Wall-clock seconds of each step, in order: ``voxel_thin``, ``remove_noise``,
+        ``triangulate``, ``decimate``, ``split_long_edges``.
+    counts : dict of str to int
+        ``points_in``, ``points_thinned``, ``points_denoised``, ``faces_triangulated``,
+        ``faces_decimated``, ``faces``.
+    denoised_points : (K, 3) float64
+        The cloud the mesh was built from (after thinning and noise removal).
+    """
+
+    mesh: Mesh
+    step_s: dict[str, float]
+    counts: dict[str, int]
+    denoised_points: np.ndarray
+
+    @property
+    def total_s(self) -> float:
+        return float(sum(self.step_s.values()))
+
+
+def reconstruct_mesh_timed(
+    points: np.ndarray, params: ReconstructParams | None = None
+) -> Reconstruction:
+    """:func:`reconstruct_mesh`, also returning each step's time and the counts between steps.
+
+    Raises
+    ------
+    ValueError
+        As the steps do: fewer than 3 points, collinear points, NaNs, bad parameters.
+    """
+    params = ReconstructParams() if params is None else params
+    if not isinstance(params, ReconstructParams):
+        raise ValueError(f"params must be a ReconstructParams; got {type(params).__name__}")
+    p = _as_cloud(points)
+    _check_spread_xy(p)
+    step_s: dict[str, float] = {}
+    counts = {"points_in": int(p.shape[0])}
+
+    t = time.perf_counter()
+    thinned, _ = voxel_thin(p, params.thin)
+    step_s["voxel_thin"] = time.perf_counter() - t
+    counts["points_thinned"] = int(thinned.shape[0])
+
+    t = time.perf_counter()
+    denoised, _ = remove_noise(thinned, params.noise)
+    step_s["remove_noise"] = time.perf_counter() - t
+    counts["points_denoised"] = int(denoised.shape[0])
+
+    t = time.perf_counter()
+    mesh = triangulate(denoised, params.triangulate)
+    step_s["triangulate"] = time.perf_counter() - t
+    counts["faces_triangulated"] = mesh.n_faces
+
+    t = time.perf_counter()
+    mesh = decimate(mesh, params.decimate)
+    step_s["decimate"] = time.perf_counter() - t
+    counts["faces_decimated"] = mesh.n_faces
+
+    t = time.perf_counter()
+    mesh = _clean(split_long_edges(mesh, params.max_edge_m))
+    step_s["split_long_edges"] = time.perf_counter() - t
+    counts["faces"] = mesh.n_faces
+    return Reconstruction(mesh, step_s, counts, denoised)
+
+
+def reconstruct_mesh(points: np.ndarray, params: ReconstructParams | None = None) -> Mesh:
+    """The mesh the vehicle builds on site from its point cloud (Fig. 2).
+
+    Thin (voxel grid) -> remove noise -> 2.5-D Delaunay -> QEM decimation -> split long edges.
+    The result has no degenerate face, every normal points up and no edge exceeds
+    ``params.max_edge_m``.
+
+    Parameters
+    ----------
+    points : (P, 3) float64
+    params : ReconstructParams, optional
+
+    Returns
+    -------
+    Mesh
+
+    Raises
+    ------
+    ValueError
+        On fewer than 3 points, points collinear in x-y, NaNs, or parameters out of range.
+    """
+    return reconstruct_mesh_timed(points, params).mesh
+
+
+# -- accuracy -------------------------------------------------------------------------------------
+def sample_surface(mesh: Mesh, n: int, seed: int | np.random.Generator = 0) -> np.ndarray:
+    """(n, 3) float64 points uniformly distributed over the mesh's area (deterministic per seed)."""
+    _count_at_least("sample_surface", "n", n, 1)
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    cdf = np.cumsum(mesh.areas)
+    face = np.minimum(np.searchsorted(cdf, rng.random(n) * cdf[-1], side="right"), mesh.n_faces - 1)
+    u, w = rng.random(n), rng.random(n)
+    flip = u + w > 1.0
+    u, w = np.where(flip, 1.0 - u, u), np.where(flip, 1.0 - w, w)
+    t = mesh.triangles[face]
+    return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + w[:, None] * (t[:, 2] - t[:, 0])
+
+
+def distance_to_mesh(points: np.ndarray, mesh: Mesh, k: int = 16) -> np.ndarray:
+    """Exact distance from each point to the nearest point of a mesh's surface.
+
+    Candidate faces are the ``k`` whose centroids are nearest; a point whose answer could lie on
+    a face outside that set (its ``k``-th centroid is nearer than its best distance plus the
+    largest face's circumradius bound) is retried with twice as many, until none is in doubt.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+    mesh : Mesh
+
+    Returns
+    -------
+    (n,) float64
+    """
+    p = _as_cloud(points)
+    tree = cKDTree(mesh.centres)
+    # no point of a face lies farther from its centroid than its farthest vertex
+    reach = float(np.linalg.norm(mesh.triangles - mesh.centres[:, None, :], axis=2).max())
+    out = np.full(p.shape[0], np.inf)
+    todo = np.arange(p.shape[0])
+    k = min(k, mesh.n_faces)
+    while todo.size:
+        cd, ci = tree.query(p[todo], k=k, workers=-1)
+        cd, ci = cd.reshape(len(todo), -1), ci.reshape(len(todo), -1)
+        pts = np.repeat(p[todo], ci.shape[1], axis=0)
+        closest = trimesh.triangles.closest_point(mesh.triangles[ci.ravel()], pts)
+        d = np.linalg.norm(closest - pts, axis=1).reshape(ci.shape).min(axis=1)
+        out[todo] = d
+        if k >= mesh.n_faces:
+            break
+        doubt = cd[:, -1] < d + reach
+        todo = todo[doubt]
+        k = min(2 * k, mesh.n_faces)
+    return out
+
+
+@dataclass(frozen=True)
+class ReconstructionError:
+    """Distances between a reconstructed surface and the true one, metres.
+
+    ``mean_m``, ``p95_m``, ``max_m`` pool both directions (symmetric). ``mesh_to_terrain_*``
+    measure accuracy (how far what was built lies from the truth); ``terrain_to_mesh_*``
+    completeness (how far the truth lies from what was built: large where nothing was seen).
+    """
+
+    mean_m: float
+    p95_m: float
+    max_m: float
+    mesh_to_terrain_mean_m: float
+    mesh_to_terrain_p95_m: float
+    mesh_to_terrain_max_m: float
+    terrain_to_mesh_mean_m: float
+    terrain_to_mesh_p95_m: float
+    terrain_to_mesh_max_m: float
+    n_samples: int
+
+
+def reconstruction_error(
+    mesh: Mesh,
+    terrain: Terrain | Mesh,
+    n_samples: int = 20_000,
+    seed: int = 0,
+    within_xy_m: tuple[float, float, float, float] | None = None,
+) -> ReconstructionError:
+    """Distances between two surfaces, both directions, from area-weighted samples.
+
+    ``n_samples`` points are drawn uniformly over each surface (fixed ``seed``); each is
+    measured exactly to the other surface (:func:`distance_to_mesh`).
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The reconstruction.
+    terrain : Terrain or Mesh
+        The ground truth.
+    n_samples : int
+        Samples per surface (before cropping).
+    seed : int
+    within_xy_m : (x_min, x_max, y_min, y_max), optional
+        Keep only samples (on either surface) inside this horizontal box, e.g. the area the
+        survey saw, or a patch of floor.
+
+    Returns
+    -------
+    ReconstructionError
+
+    Raises
+    ------
+    ValueError
+        If no sample lies inside ``within_xy_m``.
+    """
+    truth = terrain if isinstance(terrain, Mesh) else terrain.mesh
+    _count_at_least("reconstruction_error", "n_samples", n_samples, 1)
+    rng_a, rng_b = np.random.default_rng(seed).spawn(2)
+    a = sample_surface(mesh, n_samples, rng_a)
+    b = sample_surface(truth, n_samples, rng_b)
+    if within_xy_m is not None:
+        x0, x1, y0, y1 = within_xy_m
+
+        def inside(q: np.ndarray) -> np.ndarray:
+            return (q[:, 0] >= x0) & (q[:, 0] <= x1) & (q[:, 1] >= y0) & (q[:, 1] <= y1)
+
+        a, b = a[inside(a)], b[inside(b)]
+        if len(a) == 0 or len(b) == 0:
+            raise ValueError(
+                f"reconstruction_error: no samples of the "
+                f"{'reconstruction' if len(a) == 0 else 'ground truth'} lie within {within_xy_m}"
+            )
+    d_ab = distance_to_mesh(a, truth)
+    d_ba = distance_to_mesh(b, mesh)
+    both = np.concatenate([d_ab, d_ba])
+    return ReconstructionError(
+        mean_m=float(both.mean()),
+        p95_m=float(np.percentile(both, 95)),
+        max_m=float(both.max()),
+        mesh_to_terrain_mean_m=float(d_ab.mean()),
+        mesh_to_terrain_p95_m=float(np.percentile(d_ab, 95)),
+        mesh_to_terrain_max_m=float(d_ab.max()),
+        terrain_to_mesh_mean_m=float(d_ba.mean()),
+        terrain_to_mesh_p95_m=float(np.percentile(d_ba, 95)),
+        terrain_to_mesh_max_m=float(d_ba.max()),
+        n_samples=int(len(both)),
+    )
+
+
+# -- the tank's dimensions (Tables III and IV) ----------------------------------------------------
+_TANK_ROWS = (
+    ("length of the target (a)", "cm"),
+    ("length of the target (b)", "cm"),
+    ("length of the target (c)", "cm"),
+    ("theta", "deg"),
+    ("gap between target 1 and 2", "cm"),
+    ("vertical distance from floor", "cm"),
+)
+
+
+def _mode_refined(z: np.ndarray, bin_m: float = 0.005, window_m: float = 0.02) -> float:
+    """The most populated height, refined as the median of the points within ``window_m``."""
+    edges = np.arange(z.min(), z.max() + 2 * bin_m, bin_m)
+    hist, edges = np.histogram(z, bins=edges)
+    centre = edges[np.argmax(hist)] + bin_m / 2.0
+    return float(np.median(z[np.abs(z - centre) <= window_m]))
+
+
+def _edge(values: np.ndarray, high: bool, band_m: float = 0.02) -> float:
+    """Where a wall stands: the median of the values within ``band_m`` of the extreme (taken at
+    the 0.2 % quantile so that a few stray points do not move it)."""
+    if high:
+        extreme = np.quantile(values, 0.998)
+        return float(np.median(values[values >= extreme - band_m]))
+    extreme = np.quantile(values, 0.002)
+    return float(np.median(values[values <= extreme + band_m]))
+
+
+def _robust_line(xz: np.ndarray, rounds: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """A total-least-squares line through (n, 2) points, refitted to its inliers (residual within
+    twice the median, at least 1 cm) so that stray points of a neighbouring face drop out."""
+    keep = np.ones(len(xz), bool)
+    for _ in range(rounds):
+        centre = xz[keep].mean(axis=0)
+        _, _, vt = np.linalg.svd(xz[keep] - centre, full_matrices=False)
+        residual = np.abs((xz - centre) @ vt[1])
+        new = residual <= max(0.01, 2.0 * float(np.median(residual[keep])))
+        if new.sum() < 10 or np.array_equal(new, keep):
+            break
+        keep = new
+    return centre, vt[0]
+
+
+def measure_tank(
+    cloud: np.ndarray | Mesh,
+    spec=None,
+    n_mesh_samples: int = 400_000,
+    seed: int = 0,
+) -> pd.DataFrame:
+    """Measure the tank's Table III dimensions from a point cloud or a mesh.
+
+    The method uses no ground truth beyond the scene's layout (two targets on a flat floor,
+    target 1 first along +x, its inclined face on its +x side):
+
+    * floor: the most populated height (5 mm histogram), refined by a median;
+    * targets: a 5 cm x-y grid of median heights; cells more than 5 cm above the floor (and
+      holding a fifth of the typical count of points or more), 8-connected; the two largest
+      components, each grown by a cell, ordered by x; their points more than 5 cm up;
+    * a: the distance between target 1's side walls (along y), each located as the median of
+      the points within 2 cm of the 0.2 % extreme;
+    * b: target 1's flat top (its most populated height) above the floor;
+    * theta and c: a total-least-squares line through target 1's inclined face in x-z (points
+      of an interior y band, between the top's height and the floor, away from the walls);
+      theta is its angle to the floor and c its slant length between the top's height and the
+      back wall;
+    * gap: from target 1's back wall to target 2's front wall (along x, same band);
+    * vertical distance from floor: the floor's depth.
+
+    A dimension that cannot be measured (too few points, e.g. after over-tight denoising) is NaN,
+    shown as "-" in the paper's Table IV.
+
+    Parameters
+    ----------
+    cloud : (P, 3) float64 or Mesh
+        A mesh is measured from ``n_mesh_samples`` area-weighted samples of its surface.
+    spec : TankSpec, optional
+        The ground truth to print beside the measurements (default ``TANK_SPEC``).
+    n_mesh_samples, seed : int
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``parameter``, ``unit``, ``ground_truth``, ``measured``, ``error`` (measured -
+        ground truth), one row per Table III parameter, lengths in cm, angles in degrees.
+    """
+    import pandas as pd
+    from scipy import ndimage
+
+    from replan.benchmark_terrains import TANK_SPEC
+
+    spec = TANK_SPEC if spec is None else spec
+    p = sample_surface(cloud, n_mesh_samples, seed) if isinstance(cloud, Mesh) else _as_cloud(cloud)
+    if p.shape[0] < 10:
+        raise ValueError(f"measure_tank needs a cloud of at least 10 points; got {p.shape[0]}")
+    nan = float("nan")
+    a = b = c = theta = gap = nan
+    floor_z = _mode_refined(p[:, 2])
+
+    targets: list[np.ndarray] = []
+    cell = 0.05
+    lo = p[:, :2].min(axis=0)
+    ij = np.floor((p[:, :2] - lo) / cell).astype(np.int64)
+    shape = tuple(ij.max(axis=0) + 1)
+    flat = np.ravel_multi_index(ij.T, shape)
+    count = np.bincount(flat, minlength=int(np.prod(shape))).reshape(shape)
+    cells = grid_thin_xy(p, cell)  # median height per occupied cell
+    cij = np.floor((cells[:, :2] - lo) / cell).astype(np.int64)
+    cij = np.minimum(cij, np.array(shape) - 1)
+    median_z = np.full(shape, -np.inf)
+    median_z[cij[:, 0], cij[:, 1]] = cells[:, 2]
+    typical = float(np.median(count[count > 0]))
+    solid = (median_z > floor_z + 0.05) & (count >= max(2.0, 0.2 * typical))
+    labels, n_lab = ndimage.label(solid, structure=np.ones((3, 3)))
+    if n_lab:
+        sizes = np.bincount(labels.ravel())[1:]
+        raised = (p[:, 2] > floor_z + 0.05) & (p[:, 2] < floor_z + 2.0)
+        for k in np.argsort(sizes)[::-1][:2] + 1:
+            # one cell more all round: a wall's cell may hold mostly floor, but its points count
+            grown = ndimage.binary_dilation(labels == k, structure=np.ones((3, 3)))
+            member = raised & grown[ij[:, 0], ij[:, 1]]
+            if member.sum() >= 50:
+                targets.append(p[member])
+        targets.sort(key=lambda t: float(t[:, 0].mean()))
+
+    if targets:
+        t1 = targets[0]
+        y_lo, y_hi = _edge(t1[:, 1], high=False), _edge(t1[:, 1], high=True)
+        a = y_hi - y_lo
+        y_mid, half = 0.5 * (y_lo + y_hi), max(0.5 * a - 0.15, 0.05)
+        band1 = t1[np.abs(t1[:, 1] - y_mid) < half]
+        if len(band1) >= 50:
+            top_z = _mode_refined(band1[:, 2])
+            b = top_z - floor_z
+            x_front, x_back = _edge(band1[:, 0], high=False), _edge(band1[:, 0], high=True)
+            # the inclined face: below the top, above the floor, clear of both walls
+            face = band1[
+                (band1[:, 2] < top_z - 0.04)
+                & (band1[:, 2] > floor_z + 0.08)
+                & (band1[:, 0] > x_front + 0.05)
+                & (band1[:, 0] < x_back - 0.03)
+            ]
+            if len(face) >= 20:
+                centre, (dx, dz) = _robust_line(face[:, [0, 2]])
+                if abs(dx) > 1e-9 and abs(dz) > 1e-9:
+                    slope = dz / dx
+                    theta = float(np.degrees(np.arctan(abs(slope))))
+                    x_top = centre[0] + (top_z - centre[1]) / slope
+                    z_foot = centre[1] + slope * (x_back - centre[0])
+                    c = float(np.hypot(x_back - x_top, top_z - z_foot))
+            if len(targets) > 1:
+                t2 = targets[1]
+                band2 = t2[np.abs(t2[:, 1] - y_mid) < half]
+                if len(band2) >= 20:
+                    gap = _edge(band2[:, 0], high=False) - x_back
+
+    truth = (
+        100 * spec.length_a_m,
+        100 * spec.height_b_m,
+        100 * spec.slope_c_m,
+        spec.slope_theta_deg,
+        100 * spec.gap_m,
+        -100 * spec.floor_z_m,
+    )
+    measured = (100 * a, 100 * b, 100 * c, theta, 100 * gap, -100 * floor_z)
+    return pd.DataFrame(
+        {
+            "parameter": [r[0] for r in _TANK_ROWS],
+            "unit": [r[1] for r in _TANK_ROWS],
+            "ground_truth": truth,
+            "measured": measured,
+            "error": np.subtract(measured, truth),
+        }
+    )
+
+
+def tank_tables(points: np.ndarray, params: ReconstructParams | None = None) -> pd.DataFrame:
+    """Tables III and IV side by side: the tank measured before and after denoising.
+
+    "Before" is the raw cloud; "after" the cloud the mesh is built from (voxel-thinned, then
+    :func:`remove_noise` with ``params.noise``).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``parameter``, ``unit``, ``ground_truth``, ``before_denoising``,
+        ``after_denoising``.
+    """
+    params = ReconstructParams() if params is None else params
+    p = _as_cloud(points)
+    before = measure_tank(p)
+    thinned, _ = voxel_thin(p, params.thin)
+    after = measure_tank(remove_noise(thinned, params.noise)[0])
+    out = before[["parameter", "unit", "ground_truth"]].copy()
+    out["before_denoising"] = before["measured"].to_numpy()
+    out["after_denoising"] = after["measured"].to_numpy()
+    return out

@@ -1,0 +1,923 @@
+"""The initial observation phase: a lawn-mower survey path, and a simulation of flying it that
+records the light-section laser point cloud, the camera images and the flown trajectory.
+
+Flight model (used for the survey and, through :func:`fly_waypoints`, for re-planned paths):
+the vehicle starts at the first way point; for each leg it turns on the spot to the leg's
+horizontal heading at ``vehicle.yaw_rate_dps``, moves in a straight line at ``vehicle.speed_mps``
+(3-D distance; a purely vertical leg keeps its heading), and at the next way point turns on the
+spot to that way point's yaw. Images taken "at a way point" are taken once that last turn is done,
+so their pose is the way point's full pose.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+
+from replan.geometry import as_poses, wrap_angle
+from replan.images import Image
+from replan.terrain import Terrain
+from replan.vehicle import TRI_TON, Camera, Vehicle
+
+__all__ = [
+    "SensorNoise",
+    "RangingParams",
+    "Flight",
+    "SurveyLog",
+    "lawnmower",
+    "leg_tracks",
+    "fly_waypoints",
+    "simulate_survey",
+    "check_waypoints",
+    "laser_rays",
+]
+
+#: Legs whose horizontal headings differ by less than this are one straight run (radians).
+_SAME_HEADING_RAD = 1e-3
+#: Legs shorter than this horizontally are vertical: they keep the current heading (metres).
+_VERTICAL_LEG_M = 1e-6
+
+
+# -- parameters -----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SensorNoise:
+    """Measurement errors of the survey.
+
+    Parameters
+    ----------
+    range_sigma_m : float
+        Standard deviation of the Gaussian error along each laser ray, metres (>= 0).
+    outlier_fraction : float
+        Fraction of laser returns in [0, 1) replaced by a false return short of the true hit, as
+        backscatter from particles in the water column: uniformly spread over the lit sheet's
+        area, so the false range r has density proportional to r on [0, hit range].
+    image_failure_prob : float
+        Probability in [0, 1] that an image is disturbed (``Image.ok`` false; criterion [a]).
+    drift_xy_m_per_sqrt_s, drift_z_m_per_sqrt_s : float
+        Navigation drift: the vehicle's position estimate is the true position plus a Gaussian
+        random walk whose standard deviation grows as this times sqrt(elapsed seconds), as
+        dead reckoning with a DVL does. 0 (default) turns drift off.
+    drift_yaw_deg_per_sqrt_s : float
+        The same for the heading estimate (a FOG drifts very little), degrees.
+    """
+
+    range_sigma_m: float = 0.005
+    outlier_fraction: float = 0.01
+    image_failure_prob: float = 0.02
+    drift_xy_m_per_sqrt_s: float = 0.0
+    drift_z_m_per_sqrt_s: float = 0.0
+    drift_yaw_deg_per_sqrt_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        for label in (
+            "range_sigma_m",
+            "drift_xy_m_per_sqrt_s",
+            "drift_z_m_per_sqrt_s",
+            "drift_yaw_deg_per_sqrt_s",
+        ):
+            value = getattr(self, label)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"SensorNoise: {label}={value} must be finite and >= 0")
+        if not (0.0 <= self.outlier_fraction < 1.0):
+            raise ValueError(
+                f"SensorNoise: outlier_fraction={self.outlier_fraction} must be in [0, 1)"
+            )
+        _check_probability("SensorNoise: image_failure_prob", self.image_failure_prob)
+
+    @property
+    def drifts(self) -> bool:
+        """True if any navigation drift is switched on."""
+        return (
+            self.drift_xy_m_per_sqrt_s > 0
+            or self.drift_z_m_per_sqrt_s > 0
+            or self.drift_yaw_deg_per_sqrt_s > 0
+        )
+
+
+@dataclass(frozen=True)
+class RangingParams:
+    """The light-section ranging simulation.
+
+    Parameters
+    ----------
+    rays_per_laser : int
+        Rays cast across each sheet laser's fan per terrain sample (>= 2). The default, 800,
+        spaces the returns 3-7 mm apart across the centre of the fan and under 1 cm at its edges
+        on a flat floor 2 m below (forward laser, the sparser one: 4.6 m range).
+    max_range_m : float
+        Returns farther than this are not seen (light is absorbed), metres.
+    """
+
+    rays_per_laser: int = 800
+    max_range_m: float = 10.0
+
+    def __post_init__(self) -> None:
+        if int(self.rays_per_laser) != self.rays_per_laser or self.rays_per_laser < 2:
+            raise ValueError(
+                f"RangingParams: rays_per_laser={self.rays_per_laser} must be an integer >= 2"
+            )
+        if not (np.isfinite(self.max_range_m) and self.max_range_m > 0):
+            raise ValueError(f"RangingParams: max_range_m={self.max_range_m} must be positive")
+
+
+# -- results --------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class Flight:
+    """A flown path: the images it took and the vehicle's poses over time.
+
+    Attributes
+    ----------
+    waypoints : (n, 4) float64
+        The commanded way points (x, y, z, yaw).
+    flown_waypoints : (n, 4) float64
+        The poses actually reached (equal to ``waypoints`` unless pose noise was asked for).
+    waypoint_time_s : (n,) float64
+        When each way point was reached and turned to its yaw.
+    images : list of Image
+        In time order; at equal times, in the vehicle's camera order.
+    trajectory : (T, 5) float64
+        t, x, y, z, yaw sampled at the control rate, plus the final pose.
+    """
+
+    waypoints: np.ndarray
+    flown_waypoints: np.ndarray
+    waypoint_time_s: np.ndarray
+    images: list[Image]
+    trajectory: np.ndarray
+    _seg_t0: np.ndarray = field(repr=False)
+    _seg_t1: np.ndarray = field(repr=False)
+    _seg_p0: np.ndarray = field(repr=False)
+    _seg_p1: np.ndarray = field(repr=False)
+    _seg_yaw0: np.ndarray = field(repr=False)
+    _seg_dyaw: np.ndarray = field(repr=False)
+    _seg_leg: np.ndarray = field(repr=False)
+
+    @property
+    def start_time_s(self) -> float:
+        return float(self.waypoint_time_s[0])
+
+    @property
+    def end_time_s(self) -> float:
+        return float(self.waypoint_time_s[-1])
+
+    @property
+    def duration_s(self) -> float:
+        return self.end_time_s - self.start_time_s
+
+    def poses_at(self, time_s: np.ndarray) -> np.ndarray:
+        """The vehicle's true poses at the given times (clamped to the flight).
+
+        Parameters
+        ----------
+        time_s : (m,) float64
+
+        Returns
+        -------
+        (m, 4) float64: x, y, z, yaw.
+        """
+        i, frac = self._locate(time_s)
+        pos = self._seg_p0[i] + frac[:, None] * (self._seg_p1[i] - self._seg_p0[i])
+        yaw = wrap_angle(self._seg_yaw0[i] + frac * self._seg_dyaw[i])
+        return np.column_stack([pos, yaw])
+
+    def legs_at(self, time_s: np.ndarray) -> np.ndarray:
+        """(m,) int64: which leg (0 = way point 0 -> 1) the vehicle is on at each time."""
+        return self._seg_leg[self._locate(time_s)[0]]
+
+    def _locate(self, time_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        t = np.clip(
+            np.atleast_1d(np.asarray(time_s, np.float64)), self._seg_t0[0], self._seg_t1[-1]
+        )
+        i = np.clip(np.searchsorted(self._seg_t0, t, side="right") - 1, 0, len(self._seg_t0) - 1)
+        span = self._seg_t1[i] - self._seg_t0[i]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            frac = np.where(span > 0, (t - self._seg_t0[i]) / np.where(span > 0, span, 1.0), 1.0)
+        return i, np.clip(frac, 0.0, 1.0)
+
+
+@dataclass(frozen=True, eq=False)
+class SurveyLog:
+    """Everything the initial survey recorded.
+
+    Attributes
+    ----------
+    points : (P, 3) float64
+        Laser returns in the world frame, as the vehicle computes them from its navigation
+        estimate (equal to the true pose when drift is off).
+    point_track : (P,) int64
+        Survey track each point was measured on (see :func:`leg_tracks`), for colouring as the
+        paper's Fig. 15 does.
+    point_laser : (P,) int64
+        Index into ``vehicle.lasers`` (``laser_names``) of the laser that measured each point.
+    point_time_s : (P,) float64
+        Terrain sample time of each point.
+    point_is_outlier : (P,) bool
+        Ground truth for tests: the point is a simulated backscatter return, not the surface.
+    images : list of Image
+        Every camera at every image sample and at the survey's turning way points. Their poses
+        are the navigation estimate (the flown pose when drift is off).
+    trajectory : (T, 5) float64
+        t, x, y, z, yaw as truly flown, at the control rate.
+    waypoints : (n, 4) float64
+        The way points flown.
+    laser_names : tuple of str
+    n_rays : int
+        Rays cast in total (hits and misses).
+    """
+
+    points: np.ndarray
+    point_track: np.ndarray
+    point_laser: np.ndarray
+    point_time_s: np.ndarray
+    point_is_outlier: np.ndarray
+    images: list[Image]
+    trajectory: np.ndarray
+    waypoints: np.ndarray
+    laser_names: tuple[str, ...]
+    n_rays: int
+
+    @property
+    def n_points(self) -> int:
+        return int(self.points.shape[0])
+
+    @property
+    def n_tracks(self) -> int:
+        return int(self.point_track.max()) + 1 if self.n_points else 0
+
+
+# -- the lawn-mower path --------------------------------------------------------------------------
+def lawnmower(
+    terrain: Terrain,
+    vehicle: Vehicle = TRI_TON,
+    altitude_m: float = 2.0,
+    track_spacing_m: float | None = None,
+    overlap: float = 0.2,
+    heading: str = "x",
+    n_tracks: int | None = None,
+    follow_radius_m: float = 1.0,
+    waypoint_spacing_m: float = 0.25,
+) -> np.ndarray:
+    """Way points of a lawn-mower survey at constant altitude over the terrain.
+
+    The area is the terrain's ``bounds_xy_m`` clipped to the vehicle's x-y limits. Tracks run
+    along ``heading``, alternately forwards and backwards, joined by transits at their ends.
+    Each track is inset by half the downward camera's footprint so that the footprint's edge
+    meets the area's edge (along and across the tracks). Across the tracks, the count is chosen
+    from the footprint width ``w = 2 h tan(fov_h / 2)`` (the image horizontal lies across the
+    track) and the overlap: the nearest whole number of tracks to what spacing ``w (1 -
+    overlap)`` asks for, but never so few that neighbouring footprints leave a gap; the tracks
+    are then spread evenly, so the realised overlap is near, not exactly, ``overlap``. For the
+    ``tank`` (6.8 m wide, 2.6 m footprint at 2 m) that is the paper's three tracks, 2.10 m
+    apart (realised overlap 0.19).
+
+    Height follows the terrain as the paper's altitude control does, but safely: the terrain's
+    highest point within ``follow_radius_m`` (horizontally) of the path is taken (a max filter
+    over a 0.1 m grid of :meth:`Terrain.surface_z`), smoothed by a running mean over
+    ``follow_radius_m`` of path length (which keeps it at or above the true terrain, since
+    the mean's window is inside the max's), and ``altitude_m`` is added; the result is clipped
+    into the vehicle's altitude window over the point straight below. Way points are placed
+    every ``waypoint_spacing_m`` along the path and those that lie on a straight line with
+    their neighbours are dropped, so a flat track has just its two ends.
+
+    Parameters
+    ----------
+    terrain : Terrain
+    vehicle : Vehicle
+        Needs a downward-looking camera unless ``track_spacing_m`` is given.
+    altitude_m : float
+        Survey altitude, within the vehicle's altitude window.
+    track_spacing_m : float, optional
+        Fixed spacing between tracks; the count is then the fewest at no more than this spacing.
+    overlap : float
+        Nominal fraction in [0, 1) of the footprint shared by neighbouring tracks.
+    heading : {"x", "y"}
+        Direction of the tracks.
+    n_tracks : int, optional
+        Fixed number of tracks (overrides the spacing and overlap rules).
+    follow_radius_m : float
+        Horizontal radius of the terrain following's look-around, metres (> 0).
+    waypoint_spacing_m : float
+        Spacing of candidate way points along the path, metres (> 0).
+
+    Returns
+    -------
+    (n, 4) float64: x, y, z, yaw, yaw along each track (0 or pi for "x", +-pi/2 for "y").
+
+    Raises
+    ------
+    ValueError
+        On a parameter out of range (named with its value) or an area outside the limits.
+    """
+    lim = vehicle.limits
+    if not (np.isfinite(altitude_m) and lim.altitude_min_m <= altitude_m <= lim.altitude_max_m):
+        raise ValueError(
+            f"altitude_m={altitude_m} must lie in the vehicle's altitude window "
+            f"[{lim.altitude_min_m}, {lim.altitude_max_m}]"
+        )
+    if not (np.isfinite(overlap) and 0.0 <= overlap < 1.0):
+        raise ValueError(f"overlap={overlap} must be in [0, 1)")
+    if heading not in ("x", "y"):
+        raise ValueError(f"heading={heading!r} must be 'x' or 'y'")
+    if track_spacing_m is not None and not (np.isfinite(track_spacing_m) and track_spacing_m > 0):
+        raise ValueError(f"track_spacing_m={track_spacing_m} must be positive")
+    if n_tracks is not None and (int(n_tracks) != n_tracks or n_tracks < 1):
+        raise ValueError(f"n_tracks={n_tracks} must be a positive integer")
+    for label, value in (
+        ("follow_radius_m", follow_radius_m),
+        ("waypoint_spacing_m", waypoint_spacing_m),
+    ):
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{label}={value} must be positive")
+
+    camera = _downward_camera(vehicle)
+    if camera is None and track_spacing_m is None and n_tracks is None:
+        raise ValueError(
+            f"vehicle {vehicle.name!r} has no downward camera (depression -90 deg) to size the "
+            f"tracks from; give track_spacing_m or n_tracks"
+        )
+    fov_h, fov_v = (camera.fov_h_deg, camera.fov_v_deg) if camera else (0.0, 0.0)
+    width_m = 2.0 * altitude_m * np.tan(np.deg2rad(fov_h) / 2.0)
+    length_m = 2.0 * altitude_m * np.tan(np.deg2rad(fov_v) / 2.0)
+
+    bx = (max(terrain.bounds_xy_m[0], lim.x_min_m), min(terrain.bounds_xy_m[1], lim.x_max_m))
+    by = (max(terrain.bounds_xy_m[2], lim.y_min_m), min(terrain.bounds_xy_m[3], lim.y_max_m))
+    if not (bx[0] < bx[1] and by[0] < by[1]):
+        raise ValueError(
+            f"terrain {terrain.name!r}: its area x {terrain.bounds_xy_m[:2]}, "
+            f"y {terrain.bounds_xy_m[2:]} lies outside the vehicle's limits {lim}"
+        )
+    along, across = (bx, by) if heading == "x" else (by, bx)
+    u0, u1 = _inset(along, length_m)
+    v0, v1 = _inset(across, width_m)
+    span = v1 - v0
+    if n_tracks is not None:
+        n = int(n_tracks)
+    elif track_spacing_m is not None:
+        n = int(np.ceil(span / track_spacing_m - 1e-9)) + 1
+    else:
+        nominal = width_m * (1.0 - overlap)
+        n = int(np.round(span / nominal)) + 1
+        while n > 1 and span / (n - 1) > width_m:
+            n += 1
+    n = max(n, 1)
+    vs = np.linspace(v0, v1, n) if n > 1 else np.array([(v0 + v1) / 2.0])
+
+    # corner points of the path in (u, v); odd tracks run backwards
+    starts = np.where(np.arange(n) % 2 == 0, u0, u1)
+    ends = np.where(np.arange(n) % 2 == 0, u1, u0)
+    corners_uv = np.column_stack([np.column_stack([starts, ends]).ravel(), np.repeat(vs, 2)])
+    forward_yaw = 0.0 if heading == "x" else np.pi / 2.0
+    track_yaw = np.where(np.arange(n) % 2 == 0, forward_yaw, wrap_angle(forward_yaw + np.pi))
+    corners_xy = corners_uv if heading == "x" else corners_uv[:, ::-1]
+    corner_yaw = np.repeat(track_yaw, 2)
+
+    xy, yaw, corner = _densify(corners_xy, corner_yaw, waypoint_spacing_m)
+    z = _follow_terrain(terrain, xy, altitude_m, follow_radius_m, (bx, by))
+    under = terrain.surface_z(xy)
+    z = np.minimum(z, under + lim.altitude_max_m)
+    z = np.maximum(z, under + lim.altitude_min_m)
+    keep = corner | ~_collinear(np.column_stack([xy, z]))
+    return np.column_stack([xy[keep], z[keep], yaw[keep]])
+
+
+def _downward_camera(vehicle: Vehicle) -> Camera | None:
+    for c in vehicle.cameras:
+        if c.looks_down:
+            return c
+    return None
+
+
+def _inset(interval: tuple[float, float], footprint_m: float) -> tuple[float, float]:
+    lo, hi = interval[0] + footprint_m / 2.0, interval[1] - footprint_m / 2.0
+    if lo > hi:
+        mid = (interval[0] + interval[1]) / 2.0
+        return mid, mid
+    return lo, hi
+
+
+def _densify(
+    corners_xy: np.ndarray, corner_yaw: np.ndarray, spacing_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points every <= spacing_m along the polyline; interior points head along their segment."""
+    xy, yaw, corner = [corners_xy[:1]], [corner_yaw[:1]], [np.array([True])]
+    for a in range(len(corners_xy) - 1):
+        p, q = corners_xy[a], corners_xy[a + 1]
+        length = float(np.hypot(*(q - p)))
+        k = max(int(np.ceil(length / spacing_m - 1e-9)), 1)
+        s = np.arange(1, k + 1)[:, None] / k
+        xy.append(p + s * (q - p))
+        seg_yaw = np.arctan2(*(q - p)[::-1]) if length > 0 else corner_yaw[a + 1]
+        y = np.full(k, seg_yaw)
+        y[-1] = corner_yaw[a + 1]
+        yaw.append(y)
+        c = np.zeros(k, bool)
+        c[-1] = True
+        corner.append(c)
+    xy_all = np.concatenate(xy)
+    yaw_all = np.concatenate(yaw)
+    corner_all = np.concatenate(corner)
+    # drop repeated points (a zero-length segment) but keep the later one's yaw
+    same = np.r_[np.all(np.isclose(xy_all[1:], xy_all[:-1], atol=1e-9), axis=1), False]
+    return xy_all[~same], yaw_all[~same], corner_all[~same]
+
+
+def _follow_terrain(
+    terrain: Terrain,
+    xy: np.ndarray,
+    altitude_m: float,
+    radius_m: float,
+    area: tuple[tuple[float, float], tuple[float, float]],
+) -> np.ndarray:
+    """Height of a terrain-following path: smoothed local maximum of the terrain + altitude."""
+    cell_m = min(0.1, radius_m / 2.0)
+    lo = np.minimum(xy.min(axis=0), [area[0][0], area[1][0]]) - radius_m - cell_m
+    hi = np.maximum(xy.max(axis=0), [area[0][1], area[1][1]]) + radius_m + cell_m
+    gx = np.arange(lo[0], hi[0] + cell_m, cell_m)
+    gy = np.arange(lo[1], hi[1] + cell_m, cell_m)
+    mx, my = np.meshgrid(gx, gy)
+    dem = terrain.surface_z(np.column_stack([mx.ravel(), my.ravel()])).reshape(mx.shape)
+    if np.isnan(dem).all():
+        raise ValueError(f"terrain {terrain.name!r} has no surface beneath the survey path")
+    dem = np.where(np.isnan(dem), -np.inf, dem)
+    # disc of radius_m plus one cell, so nearest-cell look-ups below stay conservative
+    r = int(np.ceil(radius_m / cell_m)) + 1
+    oy, ox = np.mgrid[-r : r + 1, -r : r + 1]
+    disc = (ox**2 + oy**2) * cell_m**2 <= (radius_m + cell_m) ** 2
+    top = ndimage.maximum_filter(dem, footprint=disc, mode="nearest")
+
+    # the path's arc length, finely resampled for the running mean
+    seg = np.hypot(*np.diff(xy, axis=0).T)
+    s = np.r_[0.0, np.cumsum(seg)]
+    fine_s = np.arange(0.0, s[-1] + cell_m, cell_m / 2.0)
+    fine_xy = np.column_stack([np.interp(fine_s, s, xy[:, 0]), np.interp(fine_s, s, xy[:, 1])])
+    ix = np.clip(np.rint((fine_xy[:, 0] - gx[0]) / cell_m).astype(int), 0, len(gx) - 1)
+    iy = np.clip(np.rint((fine_xy[:, 1] - gy[0]) / cell_m).astype(int), 0, len(gy) - 1)
+    profile = top[iy, ix]
+    if not np.isfinite(profile).any():
+        raise ValueError(f"terrain {terrain.name!r} has no surface beneath the survey path")
+    profile = np.where(np.isfinite(profile), profile, np.nanmax(profile[np.isfinite(profile)]))
+    half = max(int(round(radius_m / 2.0 / (cell_m / 2.0))), 0)
+    smooth = ndimage.uniform_filter1d(profile, size=2 * half + 1, mode="nearest")
+    # the running mean may not drop below the raw maximum (it never should; guard rounding)
+    smooth = np.maximum(smooth, ndimage.minimum_filter1d(profile, size=2 * half + 1))
+    return np.interp(s, fine_s, smooth) + altitude_m
+
+
+def _collinear(p: np.ndarray, tol_m: float = 1e-4) -> np.ndarray:
+    """(n,) bool: interior points lying on the segment between their neighbours."""
+    out = np.zeros(len(p), bool)
+    if len(p) < 3:
+        return out
+    a, b, c = p[:-2], p[1:-1], p[2:]
+    ac = c - a
+    length = np.linalg.norm(ac, axis=1)
+    t = np.einsum("ij,ij->i", b - a, ac) / np.where(length > 0, length**2, 1.0)
+    off = np.linalg.norm(a + t[:, None] * ac - b, axis=1)
+    out[1:-1] = (off < tol_m) & (t > 0) & (t < 1)
+    return out
+
+
+# -- flying way points ----------------------------------------------------------------------------
+def check_waypoints(terrain: Terrain, vehicle: Vehicle, waypoints: np.ndarray) -> np.ndarray:
+    """Validate way points against the vehicle's limits.
+
+    Returns
+    -------
+    (n, 4) float64 way points.
+
+    Raises
+    ------
+    ValueError
+        Naming each way point outside the limits and the limit it breaks (altitude measured
+        straight down to the terrain; nothing beneath counts as too high).
+    """
+    wp = as_poses(waypoints, name="waypoints")
+    if wp.shape[0] == 0:
+        raise ValueError("waypoints is empty; give at least one way point")
+    bad = vehicle.limits.violations(wp, terrain.altitude(wp[:, :3]))
+    if bad:
+        more = f" (and {len(bad) - 10} more)" if len(bad) > 10 else ""
+        raise ValueError(
+            f"{len(bad)} limit violation(s) of vehicle {vehicle.name!r}: "
+            + "; ".join(bad[:10])
+            + more
+        )
+    return wp
+
+
+def leg_tracks(waypoints: np.ndarray) -> np.ndarray:
+    """Which survey track each leg belongs to.
+
+    Legs are grouped into straight runs (consecutive legs of one horizontal heading; vertical
+    legs join the run they are in). Runs at least half as long as the longest are tracks,
+    numbered 0, 1, ... in flying order; the others (transits between tracks) take the number of
+    the track before them (of the first track, before it).
+
+    Parameters
+    ----------
+    waypoints : (n, 4) float64
+
+    Returns
+    -------
+    (max(n - 1, 1),) int64
+    """
+    wp = as_poses(waypoints, name="waypoints")
+    if len(wp) < 2:
+        return np.zeros(1, np.int64)
+    d = np.diff(wp[:, :2], axis=0)
+    length = np.hypot(d[:, 0], d[:, 1])
+    head = np.arctan2(d[:, 1], d[:, 0])
+    run = np.zeros(len(d), np.int64)
+    current, last_head = 0, None
+    for i in range(len(d)):
+        if length[i] > _VERTICAL_LEG_M:
+            if last_head is not None and abs(wrap_angle(head[i] - last_head)) > _SAME_HEADING_RAD:
+                current += 1
+            last_head = head[i]
+        run[i] = current
+    run_length = np.bincount(run, weights=length)
+    is_track = run_length >= 0.5 * run_length.max()
+    track_of_run = np.cumsum(is_track) - 1
+    track_of_run = np.maximum(track_of_run, 0)
+    return track_of_run[run].astype(np.int64)
+
+
+def fly_waypoints(
+    terrain: Terrain,
+    vehicle: Vehicle,
+    waypoints: np.ndarray,
+    seed: int | np.random.Generator = 0,
+    *,
+    image_at_waypoints: bool | np.ndarray = True,
+    periodic_images: bool = True,
+    image_failure_prob: float = 0.02,
+    pose_noise_m: float = 0.0,
+    yaw_noise_deg: float = 0.0,
+    t0_s: float = 0.0,
+    control_rate_hz: float = 1.0,
+) -> Flight:
+    """Fly way points (see the module's flight model) and record images and the trajectory.
+
+    Parameters
+    ----------
+    terrain : Terrain
+        Only for checking the limits (altitude over the terrain).
+    vehicle : Vehicle
+    waypoints : (n, 4) float64
+        x, y, z, yaw; the vehicle starts at the first.
+    seed : int or numpy.random.Generator
+    image_at_waypoints : bool or (n,) bool
+        Every camera takes an image at every way point (True), at none (False), or at those
+        where the mask is true.
+    periodic_images : bool
+        Every camera also takes an image every ``vehicle.image_sample_s`` from ``t0_s``.
+    image_failure_prob : float
+        Probability in [0, 1] that an image is disturbed (``ok`` false).
+    pose_noise_m, yaw_noise_deg : float
+        Standard deviation of the error with which each way point is reached (Gaussian, per
+        axis); the path is flown through the reached poses and images record them.
+    t0_s : float
+        Mission time at the first way point.
+    control_rate_hz : float
+        Rate of the recorded trajectory.
+
+    Returns
+    -------
+    Flight
+
+    Raises
+    ------
+    ValueError
+        On a way point outside the vehicle's limits (which one, which limit) or a parameter out
+        of range.
+    """
+    wp = check_waypoints(terrain, vehicle, waypoints)
+    _check_probability("image_failure_prob", image_failure_prob)
+    for label, value in (("pose_noise_m", pose_noise_m), ("yaw_noise_deg", yaw_noise_deg)):
+        if not (np.isfinite(value) and value >= 0):
+            raise ValueError(f"{label}={value} must be finite and >= 0")
+    if not (np.isfinite(control_rate_hz) and control_rate_hz > 0):
+        raise ValueError(f"control_rate_hz={control_rate_hz} must be positive")
+    if not np.isfinite(t0_s):
+        raise ValueError(f"t0_s={t0_s} must be finite")
+    mask = _waypoint_mask(image_at_waypoints, len(wp))
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    rng_pose, rng_image = rng.spawn(2)
+
+    flown = wp.copy()
+    if pose_noise_m > 0:
+        flown[:, :3] += rng_pose.normal(0.0, pose_noise_m, (len(wp), 3))
+    if yaw_noise_deg > 0:
+        flown[:, 3] = wrap_angle(
+            flown[:, 3] + rng_pose.normal(0.0, np.deg2rad(yaw_noise_deg), len(wp))
+        )
+    return _fly(
+        vehicle,
+        wp,
+        flown,
+        mask,
+        periodic_images,
+        image_failure_prob,
+        rng_image,
+        t0_s,
+        control_rate_hz,
+    )
+
+
+def _waypoint_mask(image_at_waypoints: bool | np.ndarray, n: int) -> np.ndarray:
+    if isinstance(image_at_waypoints, bool | np.bool_):
+        return np.full(n, bool(image_at_waypoints))
+    mask = np.asarray(image_at_waypoints)
+    if mask.shape != (n,) or mask.dtype != bool:
+        raise ValueError(
+            f"image_at_waypoints must be a bool or an ({n},) bool mask; got {mask.dtype} "
+            f"array of shape {mask.shape}"
+        )
+    return mask
+
+
+def _fly(
+    vehicle: Vehicle,
+    wp: np.ndarray,
+    flown: np.ndarray,
+    mask: np.ndarray,
+    periodic_images: bool,
+    failure_prob: float,
+    rng_image: np.random.Generator,
+    t0_s: float,
+    control_rate_hz: float,
+) -> Flight:
+    speed, yaw_rate = vehicle.speed_mps, vehicle.yaw_rate_rps
+    t0s, t1s, p0s, p1s, yaw0s, dyaws, legs = [], [], [], [], [], [], []
+    t, yaw = float(t0_s), float(flown[0, 3])
+    arrive = np.empty(len(flown))
+    arrive[0] = t
+
+    def add(duration: float, p0, p1, y0: float, dy: float, leg: int) -> None:
+        t0s.append(t)
+        t1s.append(t + duration)
+        p0s.append(p0)
+        p1s.append(p1)
+        yaw0s.append(y0)
+        dyaws.append(dy)
+        legs.append(leg)
+
+    for i in range(len(flown) - 1):
+        p, q = flown[i, :3], flown[i + 1, :3]
+        horiz = float(np.hypot(*(q[:2] - p[:2])))
+        if horiz > _VERTICAL_LEG_M:
+            head = float(np.arctan2(q[1] - p[1], q[0] - p[0]))
+            turn = float(wrap_angle(head - yaw))
+            if abs(turn) > 0:
+                add(abs(turn) / yaw_rate, p, p, yaw, turn, i)
+                t += abs(turn) / yaw_rate
+                yaw = head
+        dist = float(np.linalg.norm(q - p))
+        if dist > 0:
+            add(dist / speed, p, q, yaw, 0.0, i)
+            t += dist / speed
+        turn = float(wrap_angle(flown[i + 1, 3] - yaw))
+        if abs(turn) > 0:
+            add(abs(turn) / yaw_rate, q, q, yaw, turn, i)
+            t += abs(turn) / yaw_rate
+        yaw = float(flown[i + 1, 3])
+        arrive[i + 1] = t
+    if not t0s:  # a single way point, or nothing to do: a zero-length segment
+        add(0.0, flown[0, :3], flown[0, :3], yaw, 0.0, 0)
+    seg = dict(
+        _seg_t0=np.array(t0s),
+        _seg_t1=np.array(t1s),
+        _seg_p0=np.array(p0s, np.float64).reshape(-1, 3),
+        _seg_p1=np.array(p1s, np.float64).reshape(-1, 3),
+        _seg_yaw0=np.array(yaw0s),
+        _seg_dyaw=np.array(dyaws),
+        _seg_leg=np.array(legs, np.int64),
+    )
+    end = float(arrive[-1])
+    traj_t = np.arange(t0_s, end, 1.0 / control_rate_hz)
+    traj_t = np.r_[traj_t, end] if (len(traj_t) == 0 or traj_t[-1] < end) else traj_t
+    partial = Flight(wp, flown, arrive, [], np.zeros((0, 5)), **seg)
+    trajectory = np.column_stack([traj_t, partial.poses_at(traj_t)])
+
+    image_t, image_pose = arrive[mask], flown[mask]
+    if periodic_images:
+        periodic_t = np.arange(t0_s, end + 1e-9, vehicle.image_sample_s)
+        image_t = np.r_[image_t, periodic_t]
+        image_pose = np.concatenate([image_pose, partial.poses_at(periodic_t)])
+    order = np.argsort(image_t, kind="stable")
+    image_t, image_pose = image_t[order], image_pose[order]
+    n_cam = len(vehicle.cameras)
+    ok = rng_image.random((len(image_t), n_cam)) >= failure_prob
+    images = [
+        Image(cam.name, image_pose[k], float(image_t[k]), bool(ok[k, c]))
+        for k in range(len(image_t))
+        for c, cam in enumerate(vehicle.cameras)
+    ]
+    return Flight(wp, flown, arrive, images, trajectory, **seg)
+
+
+# -- the survey -----------------------------------------------------------------------------------
+def simulate_survey(
+    terrain: Terrain,
+    vehicle: Vehicle,
+    waypoints: np.ndarray,
+    seed: int = 0,
+    noise: SensorNoise | None = None,
+    ranging: RangingParams | None = None,
+    control_rate_hz: float = 1.0,
+) -> SurveyLog:
+    """Fly a survey and simulate what the light-section ranging system and the cameras record.
+
+    At every terrain sample (every ``vehicle.terrain_sample_s`` from the start) each sheet laser
+    is cast against the true terrain as a fan of ``ranging.rays_per_laser`` rays in the sheet's
+    plane (the central ray at the laser's depression in the body's x-z plane, spreading
+    ``fan_deg`` across the vehicle) from the vehicle's reference point; all rays of all samples
+    go to the ray caster in one call. A ray that hits nothing within ``max_range_m`` gives no
+    point. Returns get Gaussian range noise; a fraction of them are replaced by backscatter at
+    a random range short of the hit (see :class:`SensorNoise`). With drift on, points and image
+    poses are expressed with the drifting navigation estimate, as the vehicle would log them.
+
+    Images are taken by every camera every ``vehicle.image_sample_s`` and at every way point
+    where the vehicle turns (the ends of the tracks and transits; way points that only follow
+    the terrain along a track take none), each disturbed with ``noise.image_failure_prob``.
+
+    Parameters
+    ----------
+    terrain : Terrain
+    vehicle : Vehicle
+    waypoints : (n, 4) float64
+        E.g. from :func:`lawnmower`.
+    seed : int
+        The same seed gives the same log.
+    noise : SensorNoise, optional
+        Defaults to ``SensorNoise()``.
+    ranging : RangingParams, optional
+        Defaults to ``RangingParams()``.
+    control_rate_hz : float
+        Rate of the recorded trajectory.
+
+    Returns
+    -------
+    SurveyLog
+
+    Raises
+    ------
+    ValueError
+        On a way point outside the vehicle's limits (which one and which limit) or a parameter
+        out of range.
+    """
+    noise = SensorNoise() if noise is None else noise
+    ranging = RangingParams() if ranging is None else ranging
+    if not isinstance(noise, SensorNoise):
+        raise ValueError(f"noise must be a SensorNoise; got {type(noise).__name__}")
+    if not isinstance(ranging, RangingParams):
+        raise ValueError(f"ranging must be a RangingParams; got {type(ranging).__name__}")
+    if not vehicle.lasers:
+        raise ValueError(f"vehicle {vehicle.name!r} has no lasers to survey with")
+    wp = check_waypoints(terrain, vehicle, waypoints)
+    if not (np.isfinite(control_rate_hz) and control_rate_hz > 0):
+        raise ValueError(f"control_rate_hz={control_rate_hz} must be positive")
+    rng_image, rng_range, rng_outlier, rng_drift = np.random.default_rng(seed).spawn(4)
+
+    # a way point is an imaging stop where the vehicle turns: path ends and changes of direction
+    stop = np.ones(len(wp), bool)
+    if len(wp) > 2:
+        d = np.diff(wp[:, :2], axis=0)
+        head = np.arctan2(d[:, 1], d[:, 0])
+        straight = np.abs(wrap_angle(head[1:] - head[:-1])) < _SAME_HEADING_RAD
+        same_yaw = np.abs(wrap_angle(wp[1:-1, 3] - head[:-1])) < _SAME_HEADING_RAD
+        stop[1:-1] = ~(straight & same_yaw)
+
+    flight = _fly(
+        vehicle, wp, wp, stop, True, noise.image_failure_prob, rng_image, 0.0, control_rate_hz
+    )
+    images = flight.images
+    nav = _Drift(noise, rng_drift, flight.end_time_s) if noise.drifts else None
+    if nav is not None:
+        image_t = np.array([im.time_s for im in images])
+        believed = nav.apply_to_poses(image_t, np.stack([im.pose for im in images]))
+        images = [Image(im.camera, believed[k], im.time_s, im.ok) for k, im in enumerate(images)]
+    sample_t = np.arange(0.0, flight.end_time_s + 1e-9, vehicle.terrain_sample_s)
+    poses = flight.poses_at(sample_t)
+    tracks_of_leg = leg_tracks(wp)
+    sample_track = tracks_of_leg[np.minimum(flight.legs_at(sample_t), len(tracks_of_leg) - 1)]
+
+    n_s, n_l, n_r = len(sample_t), len(vehicle.lasers), int(ranging.rays_per_laser)
+    origins, dirs = laser_rays(vehicle, poses, n_r)
+    _, dist = terrain.mesh.first_hit(origins, dirs, ranging.max_range_m)
+
+    n_rays = len(dist)
+    rng_noise = rng_range.normal(0.0, noise.range_sigma_m, n_rays)
+    is_outlier = rng_outlier.random(n_rays) < noise.outlier_fraction
+    # uniform over the sheet's area (as particles evenly spread in the water): density ~ range
+    outlier_range = np.sqrt(rng_outlier.random(n_rays))
+    hit = np.isfinite(dist)
+    rng_m = np.where(is_outlier, outlier_range * dist, dist + rng_noise)
+    hit &= rng_m > 0
+    points = origins[hit] + rng_m[hit, None] * dirs[hit]
+    ray_sample = np.repeat(np.arange(n_s), n_l * n_r)[hit]
+    ray_laser = np.tile(np.repeat(np.arange(n_l), n_r), n_s)[hit]
+    if nav is not None:
+        points = nav.apply_to_points(sample_t[ray_sample], poses[ray_sample], points)
+
+    return SurveyLog(
+        points=points,
+        point_track=sample_track[ray_sample].astype(np.int64),
+        point_laser=ray_laser.astype(np.int64),
+        point_time_s=sample_t[ray_sample],
+        point_is_outlier=is_outlier[hit],
+        images=images,
+        trajectory=flight.trajectory,
+        waypoints=wp,
+        laser_names=tuple(las.name for las in vehicle.lasers),
+        n_rays=int(n_rays),
+    )
+
+
+def laser_rays(
+    vehicle: Vehicle, poses: np.ndarray, rays_per_laser: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The rays of every sheet laser at every pose.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+    poses : (S, 4) float64
+    rays_per_laser : int
+
+    Returns
+    -------
+    origins, directions : (S * L * R, 3) float64
+        Pose-major, then laser (``vehicle.lasers`` order), then ray across the fan; directions
+        are unit.
+    """
+    p = as_poses(poses)
+    n_s, n_lr = len(p), len(vehicle.lasers) * int(rays_per_laser)
+    body = np.concatenate(
+        [_fan_directions(las.depression_deg, las.fan_deg, rays_per_laser) for las in vehicle.lasers]
+    )  # (L*R, 3)
+    c, s = np.cos(p[:, 3])[:, None], np.sin(p[:, 3])[:, None]
+    dirs = np.stack(
+        [
+            c * body[None, :, 0] - s * body[None, :, 1],
+            s * body[None, :, 0] + c * body[None, :, 1],
+            np.broadcast_to(body[None, :, 2], (n_s, n_lr)),
+        ],
+        axis=-1,
+    ).reshape(-1, 3)
+    return np.repeat(p[:, :3], n_lr, axis=0), dirs
+
+
+def _fan_directions(depression_deg: float, fan_deg: float, n: int) -> np.ndarray:
+    """(n, 3) unit body-frame directions across a sheet laser's fan."""
+    d = np.deg2rad(depression_deg)
+    phi = np.deg2rad(np.linspace(-fan_deg / 2.0, fan_deg / 2.0, n))
+    central = np.array([np.cos(d), 0.0, np.sin(d)])
+    across = np.array([0.0, 1.0, 0.0])
+    return np.cos(phi)[:, None] * central + np.sin(phi)[:, None] * across
+
+
+class _Drift:
+    """A navigation estimate that drifts from the truth as a Gaussian random walk in time."""
+
+    def __init__(
+        self, noise: SensorNoise, rng: np.random.Generator, end_s: float, step_s: float = 1.0
+    ):
+        self._grid = np.arange(0.0, end_s + 2.0 * step_s, step_s)
+        sd = np.sqrt(step_s) * np.array(
+            [
+                noise.drift_xy_m_per_sqrt_s,
+                noise.drift_xy_m_per_sqrt_s,
+                noise.drift_z_m_per_sqrt_s,
+                np.deg2rad(noise.drift_yaw_deg_per_sqrt_s),
+            ]
+        )
+        steps = rng.normal(0.0, 1.0, (len(self._grid) - 1, 4)) * sd
+        self._walk = np.concatenate([np.zeros((1, 4)), np.cumsum(steps, axis=0)])
+
+    def offsets(self, t_s: np.ndarray) -> np.ndarray:
+        """(m, 4) float64: estimate minus truth (x, y, z, yaw) at the given times."""
+        t = np.asarray(t_s, np.float64)
+        return np.column_stack([np.interp(t, self._grid, self._walk[:, k]) for k in range(4)])
+
+    def apply_to_poses(self, t_s: np.ndarray, poses: np.ndarray) -> np.ndarray:
+        out = poses + self.offsets(t_s)
+        out[:, 3] = wrap_angle(out[:, 3])
+        return out
+
+    def apply_to_points(self, t_s: np.ndarray, poses: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Re-express points measured from the true poses with the drifting estimate."""
+        off = self.offsets(t_s)
+        rel = points - poses[:, :3]
+        c, s = np.cos(off[:, 3]), np.sin(off[:, 3])
+        rot = np.column_stack(
+            [c * rel[:, 0] - s * rel[:, 1], s * rel[:, 0] + c * rel[:, 1], rel[:, 2]]
+        )
+        return poses[:, :3] + off[:, :3] + rot
+
+
+def _check_probability(label: str, p: float) -> None:
+    if not (np.isfinite(p) and 0.0 <= p <= 1.0):
+        raise ValueError(f"{label}={p} must be a probability in [0, 1]")

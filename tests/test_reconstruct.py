@@ -1,0 +1,264 @@
+"""Mesh generation from a point cloud and its accuracy (replan.reconstruct)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from replan.mesh import Mesh
+from replan.reconstruct import (
+    DecimateParams,
+    NoiseParams,
+    ReconstructParams,
+    ThinParams,
+    TriangulateParams,
+    decimate,
+    distance_to_mesh,
+    measure_tank,
+    reconstruct_mesh,
+    reconstruct_mesh_timed,
+    reconstruction_error,
+    remove_noise,
+    split_long_edges,
+    tank_tables,
+    triangulate,
+    voxel_thin,
+)
+from replan.survey import lawnmower, simulate_survey
+from replan.terrain import heightmap_mesh, load
+from replan.vehicle import TRI_TON
+
+SIGMA_M = 0.005
+
+
+def noisy_plane(n: int = 40_000, z_m: float = -5.0, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(0.0, 4.0, (n, 2))
+    return np.column_stack([xy, z_m + rng.normal(0.0, SIGMA_M, n)])
+
+
+def bumpy_mesh(n: int = 61, spacing_m: float = 0.05) -> Mesh:
+    x = np.arange(n) * spacing_m
+    gx, gy = np.meshgrid(x, x)
+    z = -5.0 + 0.2 * np.sin(2.0 * gx) * np.cos(1.5 * gy)
+    return heightmap_mesh(z, spacing_m)
+
+
+@pytest.fixture(scope="module")
+def tank():
+    return load("tank")
+
+
+@pytest.fixture(scope="module")
+def tank_log(tank):
+    return simulate_survey(tank, TRI_TON, lawnmower(tank), seed=0)
+
+
+@pytest.fixture(scope="module")
+def tank_reconstruction(tank_log):
+    return reconstruct_mesh_timed(tank_log.points)
+
+
+# -- the chain on simple clouds -------------------------------------------------------------------
+def test_flat_floor_reconstructs_to_a_plane_within_the_noise():
+    mesh = reconstruct_mesh(noisy_plane())
+    z = mesh.vertices[:, 2] + 5.0
+    assert abs(z.mean()) < 0.001
+    assert z.std() < SIGMA_M  # medians of a few points per cell: below the raw noise
+    assert np.abs(z).max() < 4 * SIGMA_M
+    assert (mesh.normals[:, 2] > 0).all()
+    # mm of noise over faces of a few cm tilt them a few degrees
+    assert np.average(mesh.normals[:, 2], weights=mesh.areas) > 0.995
+    # a few slivers on the rim tilt past the paper's s_min (45 deg): a negligible area
+    assert mesh.areas[mesh.normals[:, 2] < 0.71].sum() < 1e-3 * mesh.area
+    assert not mesh.degenerate.any()
+    assert mesh.edge_lengths.max() <= ReconstructParams().max_edge_m + 1e-12
+    assert mesh.area == pytest.approx(16.0, rel=0.03)  # the hull's rim loses a little
+
+
+def test_outliers_far_from_the_surface_are_removed_and_the_surface_kept():
+    # a 4 m x 4 m floor sampled every ~2 cm and 1 % of false returns 0.1-2 m above it: isolated
+    # points whose nearest neighbours are tens of cm away, against ~2 cm on the surface
+    surface = noisy_plane(n=40_000)
+    rng = np.random.default_rng(1)
+    n_out = 400
+    outliers = np.column_stack([rng.uniform(0, 4, (n_out, 2)), -5.0 + rng.uniform(0.1, 2.0, n_out)])
+    cloud = np.concatenate([surface, outliers])
+    _, keep = remove_noise(cloud)
+    removed_outliers = (~keep[len(surface) :]).sum()
+    kept_surface = keep[: len(surface)].sum()
+    assert removed_outliers >= 0.99 * n_out
+    assert kept_surface >= 0.95 * len(surface)
+
+
+def test_survey_outliers_are_removed(tank, tank_log):
+    thinned, _ = voxel_thin(tank_log.points)
+    _, keep = remove_noise(thinned)
+    every = slice(None, None, 4)  # a quarter of the points is plenty to count, and 4x faster
+    thinned, keep = thinned[every], keep[every]
+    distance = distance_to_mesh(thinned, tank.mesh)
+    far = distance > 0.10
+    near = distance < 0.02
+    assert far.sum() > 500
+    assert (~keep[far]).mean() >= 0.99
+    assert keep[near].mean() >= 0.99
+
+
+# -- each step ------------------------------------------------------------------------------------
+def test_triangulate_normals_up_and_no_bridges():
+    rng = np.random.default_rng(2)
+    left = np.column_stack([rng.uniform(0, 1, (5000, 2)), np.zeros(5000)])
+    right = left + [2.0, 0.0, 0.0]  # a 1 m gap along x
+    mesh = triangulate(np.concatenate([left, right]), TriangulateParams(max_edge_m=0.3))
+    assert (mesh.normals[:, 2] > 0).all()
+    assert not mesh.degenerate.any()
+    assert not ((mesh.centres[:, 0] > 1.05) & (mesh.centres[:, 0] < 1.95)).any()
+
+
+def test_decimation_reaches_its_target_within_its_error_bound():
+    mesh = bumpy_mesh()
+    target = 1000
+    out = decimate(mesh, DecimateParams(target_faces=target))
+    assert 0.95 * target <= out.n_faces <= target
+    error = reconstruction_error(out, mesh, n_samples=5000)
+    # a 0.2 m-high bump field, 7200 -> 1000 faces: sub-mm on average, under 1 cm anywhere
+    assert error.mean_m < 0.002
+    assert error.max_m < 0.01
+    reduced = decimate(mesh, DecimateParams(target_reduction=0.5))
+    assert reduced.n_faces <= 0.5 * mesh.n_faces + 1
+
+
+@settings(max_examples=10, deadline=None)
+@given(
+    st.floats(min_value=0.02, max_value=0.5),
+    st.integers(min_value=0, max_value=10_000),
+)
+def test_split_long_edges_bounds_edges_and_keeps_area(max_edge_m, seed):
+    rng = np.random.default_rng(seed)
+    z = -5.0 + rng.normal(0.0, 0.3, (6, 7))
+    mesh = heightmap_mesh(z, 0.4)
+    out = split_long_edges(mesh, max_edge_m)
+    assert out.edge_lengths.max() <= max_edge_m
+    assert out.area == pytest.approx(mesh.area, rel=1e-9)
+    # conforming: every interior edge is shared by exactly two faces, the rim's length is kept
+    e = np.sort(out.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    _, uses = np.unique(e, axis=0, return_counts=True)
+    assert uses.max() == 2
+
+    def rim_length(m: Mesh) -> float:
+        e = np.sort(m.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+        u, c = np.unique(e, axis=0, return_counts=True)
+        rim = u[c == 1]
+        return float(np.linalg.norm(m.vertices[rim[:, 0]] - m.vertices[rim[:, 1]], axis=1).sum())
+
+    assert rim_length(out) == pytest.approx(rim_length(mesh), rel=1e-9)
+
+
+def test_distance_to_mesh_is_exact():
+    mesh = bumpy_mesh(n=11, spacing_m=0.2)
+    rng = np.random.default_rng(4)
+    q = np.column_stack([rng.uniform(-0.5, 2.5, (200, 2)), rng.uniform(-6.0, -4.0, 200)])
+    import trimesh
+
+    closest = np.stack(
+        [
+            trimesh.triangles.closest_point(mesh.triangles, np.repeat(p[None], mesh.n_faces, 0))
+            for p in q
+        ]
+    )
+    brute = np.linalg.norm(closest - q[:, None, :], axis=2).min(axis=1)
+    np.testing.assert_allclose(distance_to_mesh(q, mesh, k=4), brute, atol=1e-12)
+
+
+def test_reconstruction_error_of_a_shifted_plane():
+    plane = heightmap_mesh(np.zeros((5, 5)), 1.0)
+    lifted = Mesh(plane.vertices + [0.0, 0.0, 0.01], plane.faces)
+    error = reconstruction_error(lifted, plane, n_samples=2000)
+    assert error.mean_m == pytest.approx(0.01, abs=1e-9)
+    assert error.max_m == pytest.approx(0.01, abs=1e-9)
+    assert reconstruction_error(plane, plane, n_samples=500).max_m == pytest.approx(0, abs=1e-12)
+
+
+# -- the tank -------------------------------------------------------------------------------------
+def test_tank_mesh_is_clean(tank_reconstruction):
+    mesh = tank_reconstruction.mesh
+    assert not mesh.degenerate.any()
+    assert (mesh.normals[:, 2] > 0).all()
+    assert mesh.edge_lengths.max() <= ReconstructParams().max_edge_m
+    assert set(tank_reconstruction.step_s) == {
+        "voxel_thin",
+        "remove_noise",
+        "triangulate",
+        "decimate",
+        "split_long_edges",
+    }
+
+
+def test_tank_reconstruction_error(tank, tank_reconstruction):
+    floor_box = (1.5, 4.5, -3.0, 3.0)
+    floor = reconstruction_error(tank_reconstruction.mesh, tank, within_xy_m=floor_box)
+    assert floor.mean_m < 0.02
+    assert floor.mean_m < 0.003  # what it is: ~1 mm
+    assert floor.max_m < 0.05
+    mesh = tank_reconstruction.mesh
+    on_floor = (mesh.centres[:, 0] > 1.5) & (mesh.centres[:, 0] < 4.5)
+    assert (mesh.normals[on_floor, 2] < 0.71).sum() <= 3  # no spikes
+    whole = reconstruction_error(tank_reconstruction.mesh, tank, n_samples=10_000)
+    assert whole.mesh_to_terrain_mean_m < 0.01
+
+
+def test_tank_dimensions_from_the_cloud(tank_log):
+    table = tank_tables(tank_log.points)
+    for column in ("before_denoising", "after_denoising"):
+        error = (table[column] - table["ground_truth"]).abs().to_numpy()
+        assert (error[table["unit"] == "cm"] < 1.0).all(), table
+        assert (error[table["unit"] == "deg"] < 1.0).all(), table
+    one = measure_tank(tank_log.points)
+    assert list(one.columns) == ["parameter", "unit", "ground_truth", "measured", "error"]
+    assert len(one) == 6
+
+
+def test_same_seed_same_mesh(tank_log):
+    points = tank_log.points[::7]
+    a, b = reconstruct_mesh(points), reconstruct_mesh(points)
+    np.testing.assert_array_equal(a.vertices, b.vertices)
+    np.testing.assert_array_equal(a.faces, b.faces)
+
+
+# -- bad input ------------------------------------------------------------------------------------
+def test_bad_clouds():
+    with pytest.raises(ValueError, match=r"at least 3 points; got 2"):
+        reconstruct_mesh(np.zeros((2, 3)))
+    line = np.column_stack([np.linspace(0, 1, 50), np.linspace(0, 2, 50), np.zeros(50)])
+    with pytest.raises(ValueError, match=r"collinear in x-y"):
+        reconstruct_mesh(line)
+    with pytest.raises(ValueError, match=r"collinear in x-y"):
+        triangulate(line)
+    cloud = noisy_plane(n=100)
+    cloud[17, 1] = np.nan
+    with pytest.raises(ValueError, match=r"non-finite points .*first is point 17"):
+        reconstruct_mesh(cloud)
+    with pytest.raises(ValueError, match=r"shape \(P, 3\)"):
+        remove_noise(np.zeros((10, 2)))
+
+
+@pytest.mark.parametrize(
+    ("build", "message"),
+    [
+        (lambda: NoiseParams(k_neighbours=0), r"k_neighbours=0 must be an integer >= 1"),
+        (lambda: NoiseParams(std_ratio=-1.0), r"std_ratio=-1.0 must be positive"),
+        (lambda: ThinParams(voxel_m=0.0), r"voxel_m=0.0 must be positive"),
+        (lambda: TriangulateParams(max_edge_m=0.01), r"max_edge_m=0.01 must exceed cell_m=0.05"),
+        (lambda: TriangulateParams(min_angle_deg=60.0), r"min_angle_deg=60.0 must be in \[0, 60\)"),
+        (lambda: TriangulateParams(spike_k=2), r"spike_k=2 must be an integer >= 3"),
+        (lambda: DecimateParams(target_reduction=1.0), r"target_reduction=1.0 must be in \[0, 1\)"),
+        (lambda: DecimateParams(target_faces=0), r"target_faces=0 must be an integer >= 1"),
+        (lambda: ReconstructParams(max_edge_m=float("nan")), r"max_edge_m=nan must be positive"),
+        (lambda: split_long_edges(bumpy_mesh(n=3), -1.0), r"max_edge_m=-1.0 must be positive"),
+    ],
+)
+def test_bad_parameters(build, message):
+    with pytest.raises(ValueError, match=message):
+        build()

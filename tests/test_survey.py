@@ -1,0 +1,230 @@
+"""The lawn-mower path, the flight model and the simulated survey (replan.survey)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from replan.survey import (
+    RangingParams,
+    SensorNoise,
+    fly_waypoints,
+    lawnmower,
+    leg_tracks,
+    simulate_survey,
+)
+from replan.terrain import from_heightmap, load
+from replan.vehicle import TRI_TON
+
+FLOOR_Z_M = -4.95
+
+
+def flat_terrain(x_m: float = 12.0, y_m: float = 6.8, spacing_m: float = 0.2):
+    nx, ny = int(round(x_m / spacing_m)) + 1, int(round(y_m / spacing_m)) + 1
+    return from_heightmap(np.full((ny, nx), FLOOR_Z_M), spacing_m, (0.0, -y_m / 2.0), name="flat")
+
+
+@pytest.fixture(scope="module")
+def tank():
+    return load("tank")
+
+
+@pytest.fixture(scope="module")
+def tank_log(tank):
+    return simulate_survey(tank, TRI_TON, lawnmower(tank), seed=0)
+
+
+@pytest.fixture(scope="module")
+def flat():
+    return flat_terrain()
+
+
+# -- lawnmower ------------------------------------------------------------------------------------
+def test_tank_lawnmower_has_three_tracks_along_x_within_limits(tank):
+    wp = lawnmower(tank)
+    assert TRI_TON.limits.violations(wp, tank.altitude(wp[:, :3])) == []
+    track_y = np.unique(np.round(wp[:, 1], 6))
+    assert len(track_y) == 3
+    np.testing.assert_allclose(np.diff(track_y), 2.1013, atol=1e-3)  # 6.8 m less a 2.6 m footprint
+    assert set(np.round(np.abs(wp[:, 3]), 6)) <= {0.0, round(np.pi, 6)}
+    # altitude control: never below the survey altitude, never above the limit
+    alt = tank.altitude(wp[:, :3])
+    assert alt.min() >= 2.0 - 1e-6
+    assert alt.max() <= TRI_TON.limits.altitude_max_m
+    assert leg_tracks(wp).max() == 2
+
+
+def test_lawnmower_rises_over_the_targets_on_the_middle_track(tank):
+    wp = lawnmower(tank)
+    middle = wp[np.abs(wp[:, 1]) < 1e-6]
+    # target 1's top is 1.00 m above the floor: 2 m above it is z = -1.95
+    assert middle[:, 2].max() == pytest.approx(FLOOR_Z_M + 1.0 + 2.0, abs=1e-6)
+    assert middle[:, 2].min() == pytest.approx(FLOOR_Z_M + 2.0, abs=1e-6)
+
+
+def test_flat_tracks_keep_only_their_ends(flat):
+    wp = lawnmower(flat)
+    assert len(wp) == 2 * 3
+    np.testing.assert_allclose(wp[:, 2], FLOOR_Z_M + 2.0)
+
+
+def test_heading_y_and_fixed_counts(flat):
+    wp = lawnmower(flat, heading="y")
+    assert set(np.round(wp[:, 3], 6)) == {round(np.pi / 2, 6), round(-np.pi / 2, 6)}
+    assert len(np.unique(np.round(wp[:, 0], 6))) >= 5  # 12 m across at ~2.1 m spacing
+    wp5 = lawnmower(flat, n_tracks=5)
+    assert len(np.unique(np.round(wp5[:, 1], 6))) == 5
+    wp_s = lawnmower(flat, track_spacing_m=1.0)
+    ys = np.unique(np.round(wp_s[:, 1], 6))
+    assert np.diff(ys).max() <= 1.0 + 1e-9
+    assert len(ys) == 6  # 4.2 m between the outer tracks at <= 1 m
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"altitude_m": 5.0}, r"altitude_m=5.0 must lie in the vehicle's altitude window"),
+        ({"overlap": 1.0}, r"overlap=1.0 must be in \[0, 1\)"),
+        ({"heading": "z"}, r"heading='z' must be 'x' or 'y'"),
+        ({"n_tracks": 0}, r"n_tracks=0 must be a positive integer"),
+        ({"track_spacing_m": -1.0}, r"track_spacing_m=-1.0 must be positive"),
+    ],
+)
+def test_lawnmower_bad_parameters(flat, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        lawnmower(flat, **kwargs)
+
+
+# -- flight ---------------------------------------------------------------------------------------
+def test_flight_times_follow_speed_and_yaw_rate(flat):
+    z = FLOOR_Z_M + 2.0
+    wp = np.array([[1.0, 0.0, z, 0.0], [2.0, 0.0, z, 0.0], [2.0, 1.0, z, np.pi]])
+    flight = fly_waypoints(flat, TRI_TON, wp, seed=0, periodic_images=False)
+    # 1 m at 0.1 m/s; then turn 90 deg (18 s at 5 deg/s), 1 m, turn 90 deg
+    np.testing.assert_allclose(flight.waypoint_time_s, [0.0, 10.0, 10.0 + 18 + 10 + 18])
+    assert len(flight.images) == 3 * len(TRI_TON.cameras)
+    np.testing.assert_allclose(flight.images[-1].pose, wp[-1])
+    t = flight.trajectory[:, 0]
+    assert t[-1] == pytest.approx(flight.end_time_s)
+    assert np.diff(t).max() <= 1.0 + 1e-9
+    np.testing.assert_allclose(flight.poses_at(np.array([5.0]))[0], [1.5, 0.0, z, 0.0])
+
+
+def test_fly_waypoints_pose_noise_and_mask(flat):
+    z = FLOOR_Z_M + 2.0
+    wp = np.array([[1.0, 0.0, z, 0.0], [3.0, 0.0, z, 0.0], [3.0, 1.0, z, 1.0]])
+    flight = fly_waypoints(
+        flat, TRI_TON, wp, seed=3, pose_noise_m=0.05, image_at_waypoints=np.array([0, 0, 1], bool)
+    )
+    assert not np.allclose(flight.flown_waypoints, wp)
+    stop_images = [im for im in flight.images if im.time_s == flight.waypoint_time_s[-1]]
+    np.testing.assert_allclose(stop_images[0].pose, flight.flown_waypoints[-1])
+    with pytest.raises(ValueError, match=r"image_at_waypoints must be a bool or an \(3,\) bool"):
+        fly_waypoints(flat, TRI_TON, wp, image_at_waypoints=np.ones(2, bool))
+
+
+def test_waypoint_outside_limits_names_it(flat):
+    z = FLOOR_Z_M + 2.0
+    wp = np.array([[1.0, 0.0, z, 0.0], [13.0, 0.0, z, 0.0], [2.0, 0.0, FLOOR_Z_M + 0.5, 0.0]])
+    with pytest.raises(ValueError, match=r"way point 1: x=13.000 > x_max_m=12.0") as info:
+        simulate_survey(flat, TRI_TON, wp)
+    assert "way point 2: altitude=0.500 < altitude_min_m=1.0" in str(info.value)
+    with pytest.raises(ValueError, match=r"way point 1: x=13.000 > x_max_m=12.0"):
+        fly_waypoints(flat, TRI_TON, wp)
+
+
+def test_bad_noise_and_ranging_parameters():
+    with pytest.raises(ValueError, match=r"outlier_fraction=1.5 must be in \[0, 1\)"):
+        SensorNoise(outlier_fraction=1.5)
+    with pytest.raises(ValueError, match=r"range_sigma_m=-0.1 must be finite and >= 0"):
+        SensorNoise(range_sigma_m=-0.1)
+    with pytest.raises(ValueError, match=r"image_failure_prob=2 must be a probability"):
+        SensorNoise(image_failure_prob=2)
+    with pytest.raises(ValueError, match=r"rays_per_laser=1 must be an integer >= 2"):
+        RangingParams(rays_per_laser=1)
+
+
+# -- survey ---------------------------------------------------------------------------------------
+def test_flat_survey_noise_statistics(flat):
+    wp = lawnmower(flat)
+    log = simulate_survey(flat, TRI_TON, wp, seed=1, ranging=RangingParams(rays_per_laser=200))
+    assert np.isfinite(log.points).all()
+    surface = ~log.point_is_outlier
+    residual = log.points[surface, 2] - FLOOR_Z_M
+    # range noise 5 mm along rays 25-90 deg below horizontal: 2-5 mm in z
+    assert 0.002 < residual.std() < 0.005
+    assert abs(residual.mean()) < 2e-4
+    # 1 % outliers: binomial bounds at many sigma
+    n = log.n_points
+    assert abs(log.point_is_outlier.sum() - 0.01 * n) < 6 * np.sqrt(0.01 * n)
+    assert (log.points[log.point_is_outlier, 2] > FLOOR_Z_M + 0.02).mean() > 0.9
+    # images every 10 s plus the six stops, each by both cameras
+    n_times = int(log.trajectory[-1, 0] // 10.0) + 1 + len(wp)
+    assert len(log.images) == n_times * len(TRI_TON.cameras)
+
+
+def test_rays_that_miss_give_no_point():
+    small = from_heightmap(np.full((11, 11), FLOOR_Z_M), 0.2, (5.0, -1.0))  # 2 m x 2 m patch
+    z = FLOOR_Z_M + 2.0
+    wp = np.array([[5.5, 0.0, z, 0.0], [6.5, 0.0, z, 0.0]])
+    log = simulate_survey(small, TRI_TON, wp, ranging=RangingParams(rays_per_laser=100))
+    assert 0 < log.n_points < log.n_rays
+    assert np.isfinite(log.points).all()
+    inside = ~log.point_is_outlier
+    assert (log.points[inside, 0] >= 5.0 - 1e-6).all() and (log.points[inside, 0] <= 7.0).all()
+
+
+def test_same_seed_same_log(flat):
+    wp = lawnmower(flat)
+    ranging = RangingParams(rays_per_laser=100)
+    a = simulate_survey(flat, TRI_TON, wp, seed=7, ranging=ranging)
+    b = simulate_survey(flat, TRI_TON, wp, seed=7, ranging=ranging)
+    c = simulate_survey(flat, TRI_TON, wp, seed=8, ranging=ranging)
+    np.testing.assert_array_equal(a.points, b.points)
+    assert [im.ok for im in a.images] == [im.ok for im in b.images]
+    np.testing.assert_array_equal(a.trajectory, b.trajectory)
+    assert a.points.shape != c.points.shape or not np.array_equal(a.points, c.points)
+
+
+def test_image_failure_probability(flat):
+    wp = lawnmower(flat)
+    ranging = RangingParams(rays_per_laser=10)
+    never = simulate_survey(
+        flat, TRI_TON, wp, noise=SensorNoise(image_failure_prob=0.0), ranging=ranging
+    )
+    always = simulate_survey(
+        flat, TRI_TON, wp, noise=SensorNoise(image_failure_prob=1.0), ranging=ranging
+    )
+    assert all(im.ok for im in never.images)
+    assert not any(im.ok for im in always.images)
+
+
+def test_drift_moves_points_more_as_time_goes_on(flat):
+    wp = lawnmower(flat)
+    ranging = RangingParams(rays_per_laser=50)
+    exact = simulate_survey(
+        flat,
+        TRI_TON,
+        wp,
+        seed=2,
+        noise=SensorNoise(outlier_fraction=0.0, range_sigma_m=0.0),
+        ranging=ranging,
+    )
+    drift = SensorNoise(outlier_fraction=0.0, range_sigma_m=0.0, drift_xy_m_per_sqrt_s=0.01)
+    drifted = simulate_survey(flat, TRI_TON, wp, seed=2, noise=drift, ranging=ranging)
+    assert exact.points.shape == drifted.points.shape
+    shift = np.linalg.norm(drifted.points - exact.points, axis=1)
+    early = shift[exact.point_time_s < 20].mean()
+    late = shift[exact.point_time_s > 300].mean()
+    assert early < late
+    np.testing.assert_allclose(drifted.points[:, 2], exact.points[:, 2])  # only x-y drifts
+
+
+def test_tank_survey(tank_log):
+    assert tank_log.n_tracks == 3
+    assert set(np.unique(tank_log.point_track)) == {0, 1, 2}
+    assert set(np.unique(tank_log.point_laser)) == {0, 1}
+    assert tank_log.points.dtype == np.float64 and tank_log.points.shape[1] == 3
+    assert tank_log.n_points > 300_000
+    assert tank_log.trajectory.shape[1] == 5
+    assert {im.camera for im in tank_log.images} == {"forward", "downward"}
