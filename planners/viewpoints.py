@@ -33,7 +33,8 @@ class ViewCandidates:
     target_face : (n,) int64
         The face each candidate was computed for.
     visibility : (n, F) csr bool
-        Faces of the believed mesh each candidate covers (shared evaluator).
+        Which of the faces asked for each candidate covers (shared evaluator); the columns of
+        other faces are empty.
     unobservable : (u,) int64
         Faces for which no camera gave a usable view point.
     """
@@ -135,7 +136,7 @@ def paper_viewpoints(
         cand = centred_view_poses(
             mesh.centres[todo], mesh.normals[todo], camera, distance_m, problem.start[3]
         )
-        vis = visibility(mesh, cand, camera, problem.criteria)
+        vis = visibility(mesh, cand, camera, problem.criteria, faces=faces)
         found = np.asarray(vis[np.arange(todo.size), todo]).ravel().astype(bool)
         if enforce_limits and found.any():
             found[found] = feasible_poses(problem, cand[found])

@@ -223,7 +223,11 @@ class BestImages:
 
 
 def visibility(
-    mesh: Mesh, poses: np.ndarray, camera: Camera, criteria: Criteria = Criteria()
+    mesh: Mesh,
+    poses: np.ndarray,
+    camera: Camera,
+    criteria: Criteria = Criteria(),
+    faces: np.ndarray | None = None,
 ) -> sp.csr_matrix:
     """Which faces an image from each pose would cover: criteria [b]-[e] of section III-B.
 
@@ -248,6 +252,9 @@ def visibility(
     camera : Camera
         Only its depression is used; its fields of view must be in (0, 180) degrees.
     criteria : Criteria
+    faces : (k,) int, optional
+        Judge only these faces (the others' columns stay empty); every face still occludes.
+        A planner asks this for the uncovered faces, which is far cheaper than all of them.
 
     Returns
     -------
@@ -256,22 +263,32 @@ def visibility(
     Raises
     ------
     ValueError
-        If a pose is not finite (NaN or inf), or the camera's field of view is not in (0, 180).
+        If a pose is not finite (NaN or inf), the camera's field of view is not in (0, 180), or
+        a face index is out of range.
     """
     p = as_poses(poses)
     _check_camera(camera)
-    rows, faces = _visible_pairs(mesh, p, camera.depression_deg, criteria)
-    return _csr_from_pairs(rows, faces, (p.shape[0], mesh.n_faces))
+    if faces is not None:
+        faces = np.unique(np.asarray(faces, np.int64))
+        if faces.size and (faces[0] < 0 or faces[-1] >= mesh.n_faces):
+            bad = faces[0] if faces[0] < 0 else faces[-1]
+            raise ValueError(f"face index {bad} is out of range for {mesh.n_faces} faces")
+    rows, cols = _visible_pairs(mesh, p, camera.depression_deg, criteria, faces)
+    return _csr_from_pairs(rows, cols, (p.shape[0], mesh.n_faces))
 
 
 def _visible_pairs(
-    mesh: Mesh, poses: np.ndarray, depression_deg: float, criteria: Criteria
+    mesh: Mesh,
+    poses: np.ndarray,
+    depression_deg: float,
+    criteria: Criteria,
+    subset: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(pose, face) index pairs meeting [b]-[e], grouped by pose."""
-    if poses.shape[0] == 0:
+    """(pose, face) index pairs meeting [b]-[e], grouped by pose (only ``subset``'s faces)."""
+    if poses.shape[0] == 0 or (subset is not None and subset.size == 0):
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     axes = camera_axes(poses[:, 3], depression_deg)
-    rows, faces = _pairs_passing_angles(mesh, poses, axes, criteria)
+    rows, faces = _pairs_passing_angles(mesh, poses, axes, criteria, subset)
     starts = poses[rows, :3]
     ends = _pull_in_grazing_ends(mesh, starts, faces, criteria.occlusion_tolerance_m)
     blocked = _segments_blocked(mesh, starts, ends, criteria.occlusion_tolerance_m)
@@ -305,10 +322,17 @@ def _pull_in_grazing_ends(
 
 
 def _pairs_passing_angles(
-    mesh: Mesh, poses: np.ndarray, axes: np.ndarray, criteria: Criteria
+    mesh: Mesh,
+    poses: np.ndarray,
+    axes: np.ndarray,
+    criteria: Criteria,
+    subset: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(pose, face) pairs meeting [b], [c], [d] and front-facing, exactly, in float64."""
-    grid = _face_grid(mesh, criteria.d_max_m)
+    if subset is None:
+        grid = _face_grid(mesh, criteria.d_max_m)
+    else:
+        grid = _build_face_grid(mesh, criteria.d_max_m, subset)
     pose_of_cell, cell = _candidate_cells(grid, poses, axes, criteria)
     counts = grid.counts[cell]
     out_rows, out_faces = [], []
@@ -398,8 +422,9 @@ def _face_grid(mesh: Mesh, d_max_m: float) -> _FaceGrid:
     return per_mesh[d_max_m]
 
 
-def _build_face_grid(mesh: Mesh, d_max_m: float) -> _FaceGrid:
-    m = mesh.centres
+def _build_face_grid(mesh: Mesh, d_max_m: float, subset: np.ndarray | None = None) -> _FaceGrid:
+    faces = np.arange(mesh.n_faces) if subset is None else subset
+    m = mesh.centres[faces]
     # about 32 faces per cell on a surface: fewer cells cost less to test, smaller ones cull
     # tighter; bounded so that a cell stays small against a camera footprint
     density_per_m2 = mesh.n_faces / max(mesh.area, 1e-12)
@@ -407,10 +432,11 @@ def _build_face_grid(mesh: Mesh, d_max_m: float) -> _FaceGrid:
     key = np.floor((m - m.min(axis=0)) / cell_m).astype(np.int64)
     _, cell_of_face = np.unique(key, axis=0, return_inverse=True)
     cell_of_face = cell_of_face.ravel()
-    order = np.argsort(cell_of_face, kind="stable")
+    local = np.argsort(cell_of_face, kind="stable")
+    order = faces[local]
     counts = np.bincount(cell_of_face)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    sorted_m = m[order]
+    sorted_m = m[local]
     lo = np.minimum.reduceat(sorted_m, starts, axis=0)
     hi = np.maximum.reduceat(sorted_m, starts, axis=0)
     centres = 0.5 * (lo + hi)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from reference_coverage import reference_visibility
@@ -421,3 +422,25 @@ def test_camera_of_180_degrees_or_more_is_an_error():
     mesh = mesh_of(triangle([0, 0, -2.0], [0, 0, 1]))
     with pytest.raises(ValueError, match="fov_h_deg=190.0 must be in"):
         visibility(mesh, ORIGIN, DuckCamera())
+
+
+def test_visibility_of_a_face_subset_is_the_full_matrix_restricted_to_it():
+    from replan.terrain import load
+    from replan.vehicle import TRI_TON
+
+    mesh = load("tank").mesh
+    rng = np.random.default_rng(0)
+    poses = np.column_stack(
+        [rng.uniform(1, 11, 40), rng.uniform(-3, 3, 40), np.full(40, -3.0), rng.uniform(-3, 3, 40)]
+    )
+    subset = rng.choice(mesh.n_faces, 3000, replace=False)
+    for camera in TRI_TON.cameras:
+        full = visibility(mesh, poses, camera)
+        part = visibility(mesh, poses, camera, faces=subset)
+        mask = np.zeros(mesh.n_faces, bool)
+        mask[subset] = True
+        expected = full.multiply(sp.csr_matrix(mask[None, :])).astype(bool)
+        assert (part != expected).nnz == 0
+        assert part.nnz > 0
+    with pytest.raises(ValueError, match="face index 99999999 is out of range"):
+        visibility(mesh, poses, TRI_TON.cameras[0], faces=[99999999])
