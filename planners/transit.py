@@ -32,10 +32,10 @@ def straight_legs(start: np.ndarray, positions: np.ndarray) -> tuple[np.ndarray,
 
 def legs_clearance(mesh: Mesh, legs: tuple[np.ndarray, ...], step_m: float) -> np.ndarray:
     """(n,) float64: the smallest clearance to ``mesh`` along each leg, sampled every ``step_m``
-    (capped at 2 m: a leg that never comes within 2 m reports 2)."""
+    (capped at 1 m: a leg that never comes within 1 m reports 1)."""
     if not legs:
         return np.zeros(0)
-    field = ClearanceField(mesh, cap_m=2.0)
+    field = ClearanceField(mesh, cap_m=1.0)
     a = np.vstack([leg[:-1] for leg in legs])
     b = np.vstack([leg[1:] for leg in legs])
     owner = np.repeat(np.arange(len(legs)), [len(leg) - 1 for leg in legs])

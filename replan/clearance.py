@@ -77,21 +77,34 @@ class ClearanceField:
         Distances above this are reported as ``cap_m``.
     """
 
-    def __init__(self, mesh: Mesh, cap_m: float = 2.0):
+    #: Faces with longer edges are split for the queries only (the surface is the same): one
+    #: long thin face would otherwise widen every candidate search to its size.
+    QUERY_MAX_EDGE_M = 0.25
+    #: Candidate faces per point in the first, k-nearest pass.
+    NEAREST_FACES = 16
+
+    def __init__(self, mesh: Mesh, cap_m: float = 1.0):
         if not (np.isfinite(cap_m) and cap_m > 0):
             raise ValueError(f"cap_m must be positive and finite; got {cap_m}")
         self.mesh = mesh
         self.cap_m = float(cap_m)
 
     @cached_property
+    def _query_mesh(self) -> Mesh:
+        if self.mesh.edge_lengths.max() > 2 * self.QUERY_MAX_EDGE_M:
+            return self.mesh.subdivided(self.QUERY_MAX_EDGE_M)
+        return self.mesh
+
+    @cached_property
     def _tree(self) -> cKDTree:
-        return cKDTree(self.mesh.centres)
+        # unbalanced, uncompacted trees answer bounded queries several times faster here
+        return cKDTree(self._query_mesh.centres, balanced_tree=False, compact_nodes=False)
 
     @cached_property
     def _radius_m(self) -> float:
         """Largest distance from a face centre to one of its vertices."""
-        t = self.mesh.triangles
-        return float(np.linalg.norm(t - self.mesh.centres[:, None, :], axis=2).max())
+        m = self._query_mesh
+        return float(np.linalg.norm(m.triangles - m.centres[:, None, :], axis=2).max())
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """min(distance to the mesh, cap_m) for each point.
@@ -110,21 +123,32 @@ class ClearanceField:
         out = np.full(p.shape[0], self.cap_m)
         if p.shape[0] == 0:
             return out
-        d_centre, _ = self._tree.query(p, k=1)
-        # a face nearer than the nearest centre has its centre within that distance + radius
-        reach = np.minimum(d_centre, self.cap_m) + self._radius_m
-        near = d_centre - self._radius_m < self.cap_m
-        idx = np.flatnonzero(near)
+        tris = self._query_mesh.triangles
+        n_faces, radius = tris.shape[0], self._radius_m
+        # the k nearest centres first: exact when the best face found is no farther than the
+        # k-th centre less the radius (no face left out can be nearer), or than the cap
+        k = min(self.NEAREST_FACES, n_faces)
+        dk, ik = self._tree.query(p, k=k, distance_upper_bound=self.cap_m + radius)
+        dk, ik = dk.reshape(len(p), k), ik.reshape(len(p), k)
+        found = ik < n_faces
+        rows, cols = np.nonzero(found)
+        best = np.full(p.shape[0], np.inf)
+        np.minimum.at(best, rows, point_triangle_distance(p[rows], tris[ik[rows, cols]]))
+        out = np.minimum(best, self.cap_m)
+        # a missing k-th neighbour means every centre within cap + radius was listed
+        settled = ~found[:, -1] | (best <= dk[:, -1] - radius) | (dk[:, -1] - radius >= self.cap_m)
+        idx = np.flatnonzero(~settled)
         if idx.size == 0:
             return out
-        lists = self._tree.query_ball_point(p[idx], reach[idx])
+        # a face nearer than the best one found has its centre within that distance + radius
+        lists = self._tree.query_ball_point(p[idx], np.minimum(best[idx], self.cap_m) + radius)
         counts = np.fromiter((len(x) for x in lists), np.int64, idx.size)
         faces = np.fromiter((f for x in lists for f in x), np.int64, int(counts.sum()))
         owner = np.repeat(np.arange(idx.size), counts)
-        d = point_triangle_distance(p[idx][owner], self.mesh.triangles[faces])
-        best = np.full(idx.size, np.inf)
-        np.minimum.at(best, owner, d)
-        out[idx] = np.minimum(best, self.cap_m)
+        d = point_triangle_distance(p[idx][owner], tris[faces])
+        rest = np.full(idx.size, np.inf)
+        np.minimum.at(rest, owner, d)
+        out[idx] = np.minimum(rest, self.cap_m)
         return out
 
     def segment_clearance(self, a: np.ndarray, b: np.ndarray, step_m: float) -> np.ndarray:
