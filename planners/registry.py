@@ -15,6 +15,10 @@ __all__ = ["available", "make", "register", "planner_class"]
 
 _PLANNERS: dict[str, str] = {
     "paper": "planners.paper:PaperPlanner",
+    "greedy+ortools": "planners.composed:GreedyOrtools",
+    "ilp+3opt": "planners.composed:IlpThreeOpt",
+    "ilp+ortools": "planners.composed:IlpOrtools",
+    "ilp+ortools+ompl": "planners.composed:IlpOrtoolsOmpl",
 }
 
 

@@ -18,7 +18,14 @@ from replan.coverage import visibility
 from replan.planning import PlanningProblem
 from replan.vehicle import Camera
 
-__all__ = ["ViewCandidates", "paper_viewpoints", "centred_view_poses", "feasible_poses"]
+__all__ = [
+    "ViewCandidates",
+    "centred_view_poses",
+    "feasible_poses",
+    "paper_viewpoints",
+    "rich_viewpoints",
+    "seed_faces",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,6 +44,9 @@ class ViewCandidates:
         other faces are empty.
     unobservable : (u,) int64
         Faces for which no camera gave a usable view point.
+    free_heading : (n,) bool or None
+        Candidates whose covered faces hold at any of the ordering's heading copies (their yaw
+        may be chosen by the ordering); None: every heading is fixed.
     """
 
     poses: np.ndarray
@@ -44,6 +54,7 @@ class ViewCandidates:
     target_face: np.ndarray
     visibility: sp.csr_matrix
     unobservable: np.ndarray
+    free_heading: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -159,4 +170,105 @@ def paper_viewpoints(
         target_face=all_targets.astype(np.int64),
         visibility=sp.csr_matrix(all_vis, dtype=bool),
         unobservable=np.sort(todo),
+    )
+
+
+def seed_faces(mesh, faces: np.ndarray, spacing_m: float) -> np.ndarray:
+    """A spatially even subset of ``faces``: the face nearest the centre of each occupied cube
+    of side ``spacing_m`` (lowest index on ties), so candidate counts follow area, not face
+    count."""
+    faces = np.asarray(faces, np.int64)
+    if faces.size == 0:
+        return faces
+    c = mesh.centres[faces]
+    key = np.floor(c / spacing_m).astype(np.int64)
+    _, cell = np.unique(key, axis=0, return_inverse=True)
+    cell = cell.ravel()
+    off = np.linalg.norm(c - (key + 0.5) * spacing_m, axis=1)
+    order = np.lexsort((faces, off, cell))
+    first = order[np.r_[True, cell[order][1:] != cell[order][:-1]]]
+    return np.sort(faces[first])
+
+
+def rich_viewpoints(
+    problem: PlanningProblem,
+    faces: np.ndarray,
+    distances_m: tuple[float, ...] = (1.5, 2.0, 2.5),
+    heading_offsets_deg: tuple[float, ...] = (-30.0, 0.0, 30.0),
+    seed_spacing_m: float = 0.25,
+    n_free_headings: int = 4,
+) -> ViewCandidates:
+    """Several view points per seed face, every one flyable, so a selection has real choices.
+
+    For each seed face (see :func:`seed_faces`) and each distance D: a downward view straight
+    above it, and forward views facing against its horizontal normal turned by each heading
+    offset, the face at the image centre (eq. 1-5 generalised). Candidates outside the limits or
+    closer than the clearance to the mesh are dropped, and so are those that cover none of
+    ``faces``.
+
+    A downward camera's heading is free: its candidates are judged at ``n_free_headings``
+    headings 2 pi k / K and keep only the faces covered at every one of them, so an ordering may
+    give each the heading that suits the path (``cameras`` marks them; their pose's yaw is
+    heading 0) and the faces still hold.
+
+    Returns
+    -------
+    ViewCandidates
+        ``target_face`` is the seed face; ``free_heading`` (n,) bool marks downward candidates.
+    """
+    for d in distances_m:
+        if not (np.isfinite(d) and 0 < d < problem.criteria.d_max_m):
+            raise ValueError(f"distance {d} must be in (0, d_max_m={problem.criteria.d_max_m})")
+    if not (isinstance(n_free_headings, int) and n_free_headings >= 1):
+        raise ValueError(f"n_free_headings must be a positive integer; got {n_free_headings!r}")
+    if not (np.isfinite(seed_spacing_m) and seed_spacing_m > 0):
+        raise ValueError(f"seed_spacing_m must be positive; got {seed_spacing_m}")
+    mesh = problem.mesh
+    faces = np.asarray(faces, np.int64)
+    seeds = seed_faces(mesh, faces, seed_spacing_m)
+    m, n = mesh.centres[seeds], mesh.normals[seeds]
+    poses, names, targets, rows, free = [], [], [], [], []
+    for camera in problem.vehicle.cameras:
+        cand, tgt = [], []
+        for d in distances_m:
+            if camera.looks_down:
+                cand.append(centred_view_poses(m, n, camera, d, 0.0))
+                tgt.append(seeds)
+                continue
+            base = centred_view_poses(m, n, camera, d, 0.0)
+            for off in np.deg2rad(heading_offsets_deg):
+                yaw = base[:, 3] + off
+                ca = np.deg2rad(camera.depression_deg)
+                back = d * np.cos(ca) * np.column_stack([np.cos(yaw), np.sin(yaw)])
+                cand.append(np.column_stack([m[:, :2] - back, base[:, 2], yaw]))
+                tgt.append(seeds)
+        cand, tgt = np.vstack(cand), np.concatenate(tgt)
+        ok = feasible_poses(problem, cand)
+        cand, tgt = cand[ok], tgt[ok]
+        if camera.looks_down:
+            vis = None
+            for k in range(n_free_headings):
+                turned = cand.copy()
+                turned[:, 3] = 2 * np.pi * k / n_free_headings
+                v = visibility(mesh, turned, camera, problem.criteria, faces=faces)
+                vis = v if vis is None else vis.multiply(v)
+            vis = sp.csr_matrix(vis, dtype=bool)
+        else:
+            vis = visibility(mesh, cand, camera, problem.criteria, faces=faces)
+        useful = np.diff(vis.indptr) > 0
+        poses.append(cand[useful])
+        names += [camera.name] * int(useful.sum())
+        targets.append(tgt[useful])
+        rows.append(vis[np.flatnonzero(useful)])
+        free.append(np.full(int(useful.sum()), camera.looks_down))
+    covered = np.zeros(mesh.n_faces, bool)
+    for r in rows:
+        covered[r.indices] = True
+    return ViewCandidates(
+        poses=np.vstack(poses),
+        cameras=np.asarray(names, dtype=object),
+        target_face=np.concatenate(targets).astype(np.int64),
+        visibility=sp.vstack(rows, format="csr").astype(bool),
+        unobservable=np.setdiff1d(faces, np.flatnonzero(covered)),
+        free_heading=np.concatenate(free),
     )

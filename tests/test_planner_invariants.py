@@ -21,8 +21,15 @@ from replan.terrain import load
 from replan.vehicle import TRI_TON
 
 #: Cheap parameters per planner, so the suite stays fast; absent planners run on defaults.
+_FAST = {"ordering_time_limit_s": 1.0, "selection_time_limit_s": 5.0}
 PLANNER_TEST_PARAMS: dict[str, dict] = {
     "paper": {"min_cover": 6},
+    "greedy+ortools": _FAST,
+    "ilp+3opt": _FAST,
+    "ilp+ortools": _FAST,
+    "ilp+ortools+ompl": _FAST,
+    "ilp+ortools+ompl+refine": _FAST,
+    "joint": {"time_limit_s": 5.0},
 }
 
 #: Known failures: (planner, check) -> the reason. Empty is the goal.
