@@ -57,6 +57,10 @@ class ComposedParams:
         at most this many views, covering the most area (maximum coverage).
     selection_time_limit_s, ordering_time_limit_s : float or None
         Solver limits; None: the problem's ``time_limit_s`` (selection) and OR-Tools' default.
+    ordering_solution_limit : int or None
+        OR-Tools' guided local search stops after this many solutions: a deterministic budget
+        (same seed, same plan on any machine) unless the time limit, a cap, comes first.
+        None: search until the time limit (not reproducible).
     group_link_m, min_group_area_m2 : float
         As the paper's planner: which uncovered faces are planned for.
     leg_check_step_m : float
@@ -74,6 +78,7 @@ class ComposedParams:
     view_budget: int | None = None
     selection_time_limit_s: float | None = None
     ordering_time_limit_s: float | None = None
+    ordering_solution_limit: int | None = 100
     group_link_m: float = 0.3
     min_group_area_m2: float = 0.02
     leg_check_step_m: float = 0.05
@@ -85,14 +90,8 @@ class ComposedParams:
         object.__setattr__(self, "heading_offsets_deg", tuple(self.heading_offsets_deg))
         if not self.view_distances_m:
             raise ValueError("view_distances_m must list at least one distance")
-        if self.view_budget is not None and (
-            isinstance(self.view_budget, bool)
-            or int(self.view_budget) != self.view_budget
-            or self.view_budget < 1
-        ):
-            raise ValueError(
-                f"view_budget must be None or a positive integer; got {self.view_budget!r}"
-            )
+        _check_optional_count("view_budget", self.view_budget)
+        _check_optional_count("ordering_solution_limit", self.ordering_solution_limit)
         for name in ("selection_time_limit_s", "ordering_time_limit_s"):
             value = getattr(self, name)
             if value is not None and not (np.isfinite(value) and value > 0):
@@ -106,6 +105,11 @@ class ComposedParams:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive; got {value}")
+
+
+def _check_optional_count(name: str, value) -> None:
+    if value is not None and (isinstance(value, bool) or int(value) != value or value < 1):
+        raise ValueError(f"{name} must be None or a positive integer; got {value!r}")
 
 
 class ComposedPlanner:
@@ -226,6 +230,7 @@ class ComposedPlanner:
             method="ortools" if self.ordering == "ortools" else "3opt",
             time_limit_s=p.ordering_time_limit_s,
             distances_m=distances,
+            solution_limit=p.ordering_solution_limit,
         )
         times["order"] = time.perf_counter() - clock
         if tour.status == "time_limit":

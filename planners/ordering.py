@@ -1,8 +1,10 @@
-"""Ordering view points: nearest neighbour, 3-opt and 2-opt/Or-opt on any square cost matrix.
+"""Ordering view points: nearest neighbour, 3-opt, 2-opt/Or-opt and OR-Tools routing on any
+square cost matrix, and tours with free-heading nodes (turning cost with heading copies).
 
 Open paths (the default: start at ``start``, end anywhere) are solved as closed tours with a
 dummy node that every node reaches for free and that leads only to ``start``; costs may be
-asymmetric, so a reversed segment is re-priced in its new direction.
+asymmetric, so a reversed segment is re-priced in its new direction. This is the one module
+that wraps OR-Tools (imported inside the functions that use it).
 """
 
 from __future__ import annotations
@@ -12,14 +14,35 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["TourResult", "order_views", "tour_cost", "as_cost_matrix", "TOUR_METHODS"]
+from replan.geometry import wrap_angle
 
-TOUR_METHODS = ("nn", "3opt", "2opt")
+__all__ = [
+    "TourResult",
+    "HeadingTourResult",
+    "order_views",
+    "order_views_with_headings",
+    "tour_cost",
+    "as_cost_matrix",
+    "nearest_neighbour",
+    "TOUR_METHODS",
+    "HEADING_METHODS",
+    "TOUR_STATUSES",
+    "ORTOOLS_COST_SCALE",
+    "default_ortools_time_limit_s",
+]
+
+TOUR_METHODS = ("nn", "3opt", "2opt", "ortools", "lkh")
+HEADING_METHODS = ("ortools", "3opt")
 
 #: Tour statuses: ``heuristic`` (a construction, no local optimality claimed),
 #: ``local_optimum`` (no improving move of the method's neighbourhood is left),
 #: ``time_limit`` (stopped at the time limit with its best tour), ``optimal`` (proved).
 TOUR_STATUSES = ("heuristic", "local_optimum", "time_limit", "optimal")
+
+#: OR-Tools works on int64 arc costs: the largest cost is scaled to this, so each arc's
+#: rounding error is at most 0.5 / ORTOOLS_COST_SCALE = 5e-10 of the largest cost, and a tour
+#: of n arcs sums to at most n * 1e9, far from int64 overflow (9.2e18).
+ORTOOLS_COST_SCALE = 1e9
 
 
 @dataclass(frozen=True)
@@ -78,6 +101,7 @@ def order_views(
     return_to_start: bool = False,
     time_limit_s: float | None = None,
     initial: np.ndarray | None = None,
+    solution_limit: int | None = None,
 ) -> TourResult:
     """Order nodes to visit them all from ``start`` at low total cost.
 
@@ -88,17 +112,42 @@ def order_views(
         ignored.
     start : int
         The first node.
-    method : {"nn", "3opt", "2opt"}
+    method : {"nn", "3opt", "2opt", "ortools", "lkh"}
         ``nn``: nearest neighbour from ``start`` (lowest index on ties). ``3opt``: 3-opt local
         search (all seven reconnections of three removed edges) from ``initial`` or the nearest
         neighbour tour. ``2opt``: the cheaper 2-opt plus Or-opt (moving segments of up to three
-        nodes) for large instances.
+        nodes) for large instances. ``ortools``: OR-Tools routing with guided local search from
+        ``initial`` or the nearest neighbour tour (so never worse than either), on costs
+        scaled to int64 (the largest to :data:`ORTOOLS_COST_SCALE`; each arc's rounding error
+        is below 1e-9 of the largest cost); the open path ends at a dummy node that every node
+        reaches for free. ``lkh``: LKH-3 through the optional ``elkai`` package (not a
+        dependency: its licence is academic/non-commercial), same integer scaling.
     return_to_start : bool
         Closed tour if true; open path ending anywhere if false.
     time_limit_s : float, optional
-        Stop the local search when it runs out; the status is then ``time_limit``.
+        Stop the local search when it runs out; the status is then ``time_limit``. For
+        ``ortools`` the default is ``min(30, 1 + n / 50)`` seconds; guided local search always
+        runs to its limit, so its status is ``time_limit`` (never ``optimal``: nothing is
+        proved), or ``local_optimum`` if it stopped early by itself.
     initial : (n,) int, optional
         Starting tour for the local search (must start with ``start``).
+    solution_limit : int, optional
+        ``ortools`` only: stop guided local search after this many solutions. Unlike a time
+        limit this is deterministic (same input, same tour, on any machine); the time limit
+        stays as a cap. Status ``heuristic`` when it stops there.
+
+    Returns
+    -------
+    TourResult
+        ``cost`` is recomputed in float64 from ``cost``, whatever the method.
+
+    Raises
+    ------
+    ValueError
+        On a non-square, empty, non-finite or negative cost matrix, a bad start, method, time
+        limit or initial tour.
+    ImportError
+        For ``lkh`` when ``elkai`` is not installed.
     """
     c = as_cost_matrix(cost)
     n = c.shape[0]
@@ -115,11 +164,17 @@ def order_views(
             raise ValueError(f"initial must list every node of 0..{n - 1} once, from {start}")
     else:
         order = nearest_neighbour(c, start)
+    if method == "lkh":
+        _import_elkai()
     if method == "nn":
         return TourResult(order, tour_cost(c, order, return_to_start), "heuristic")
     if n <= 3:
         order = _brute_force(c, start, return_to_start)
         return TourResult(order, tour_cost(c, order, return_to_start), "optimal")
+    if method == "ortools":
+        return _order_ortools(c, start, return_to_start, time_limit_s, order, solution_limit)
+    if method == "lkh":
+        return _order_lkh(c, start, return_to_start, order)
 
     deadline = None if time_limit_s is None else time.perf_counter() + time_limit_s
     closed, tour = _as_closed(c, order, return_to_start)
@@ -288,3 +343,424 @@ def _two_opt_or_opt(c: np.ndarray, tour: np.ndarray, deadline: float | None):
                     improved = True
                     break
     return tour, True
+
+
+def default_ortools_time_limit_s(n_nodes: int) -> float:
+    """Guided local search's default time limit: 1 s plus 1 s per 50 nodes, at most 30 s."""
+    return min(30.0, 1.0 + n_nodes / 50.0)
+
+
+def _scaled_int_costs(c: np.ndarray) -> np.ndarray:
+    """(N, N) int64: ``c`` scaled so that its largest entry is ORTOOLS_COST_SCALE."""
+    top = float(c.max()) if c.size else 0.0
+    scale = ORTOOLS_COST_SCALE / top if top > 0 else 1.0
+    return np.rint(c * scale).astype(np.int64)
+
+
+def _solve_routing(
+    arc_cost: np.ndarray,
+    start: int,
+    end: int,
+    groups: list[list[int]],
+    initial: list[int],
+    time_limit_s: float,
+    solution_limit: int | None = None,
+) -> tuple[list[int], str]:
+    """One-vehicle OR-Tools routing with guided local search.
+
+    Parameters
+    ----------
+    arc_cost : (N, N) int64
+        Arc costs between routing nodes.
+    start, end : int
+        The vehicle's first and last node (equal for a closed tour).
+    groups : list of lists of int
+        Mandatory disjunctions: exactly one node of each group is visited; nodes in no group
+        (other than start and end) are visited.
+    initial : list of int
+        A feasible route (nodes between start and end) to start the search from.
+    time_limit_s : float
+
+    Returns
+    -------
+    (nodes visited between start and end in order, status)
+    """
+    from ortools.constraint_solver import pywrapcp, routing_enums_pb2
+
+    n_nodes = arc_cost.shape[0]
+    if start == end:
+        manager = pywrapcp.RoutingIndexManager(n_nodes, 1, start)
+    else:
+        manager = pywrapcp.RoutingIndexManager(n_nodes, 1, [start], [end])
+    routing = pywrapcp.RoutingModel(manager)
+    # a matrix stays in C++; a Python callback would be called for every arc evaluation
+    transit = routing.RegisterTransitMatrix(arc_cost.tolist())
+    routing.SetArcCostEvaluatorOfAllVehicles(transit)
+    for group in groups:
+        # no penalty: exactly one (max_cardinality 1) of the group's nodes must be visited
+        routing.AddDisjunction([manager.NodeToIndex(i) for i in group])
+    params = pywrapcp.DefaultRoutingSearchParameters()
+    params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
+    params.local_search_metaheuristic = (
+        routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
+    )
+    params.time_limit.FromMilliseconds(max(1, int(round(time_limit_s * 1000))))
+    if solution_limit is not None:
+        if (
+            isinstance(solution_limit, bool)
+            or int(solution_limit) != solution_limit
+            or (solution_limit < 1)
+        ):
+            raise ValueError(f"solution_limit must be a positive integer; got {solution_limit!r}")
+        params.solution_limit = int(solution_limit)
+    routing.CloseModelWithParameters(params)
+    assignment = routing.ReadAssignmentFromRoutes([[manager.NodeToIndex(i) for i in initial]], True)
+    began = time.perf_counter()
+    if assignment is not None:
+        solution = routing.SolveFromAssignmentWithParameters(assignment, params)
+    else:
+        solution = routing.SolveWithParameters(params)
+    elapsed = time.perf_counter() - began
+    status_codes = routing_enums_pb2.RoutingSearchStatus
+    code = routing.status()
+    if solution is None:
+        raise RuntimeError(f"OR-Tools found no route (status {status_codes.Value.Name(code)})")
+    if code == status_codes.ROUTING_OPTIMAL:
+        status = "optimal"
+    elif elapsed >= 0.9 * time_limit_s:
+        status = "time_limit"
+    elif solution_limit is not None:
+        status = "heuristic"  # stopped by its solution budget
+    elif code != status_codes.ROUTING_SUCCESS:
+        status = "time_limit"
+    else:
+        status = "local_optimum"
+    route = []
+    index = solution.Value(routing.NextVar(routing.Start(0)))
+    while not routing.IsEnd(index):
+        route.append(manager.IndexToNode(index))
+        index = solution.Value(routing.NextVar(index))
+    return route, status
+
+
+def _order_ortools(
+    c: np.ndarray,
+    start: int,
+    return_to_start: bool,
+    time_limit_s: float | None,
+    initial: np.ndarray,
+    solution_limit: int | None = None,
+) -> TourResult:
+    n = c.shape[0]
+    if time_limit_s is None:
+        time_limit_s = default_ortools_time_limit_s(n)
+    if return_to_start:
+        arc = _scaled_int_costs(c)
+        end = start
+    else:
+        arc = np.zeros((n + 1, n + 1), np.int64)
+        arc[:n, :n] = _scaled_int_costs(c)
+        end = n
+    warm = [int(i) for i in initial[1:]]
+    route, status = _solve_routing(arc, start, end, [], warm, time_limit_s, solution_limit)
+    order = np.asarray([start, *route], np.int64)
+    cost = tour_cost(c, order, return_to_start)
+    initial_cost = tour_cost(c, initial, return_to_start)
+    # integer rounding can hide a float-worse tour among int-equal ones: never return worse
+    if cost > initial_cost:
+        order, cost = np.asarray(initial, np.int64), initial_cost
+    return TourResult(order, cost, status)
+
+
+def _import_elkai():
+    try:
+        import elkai
+    except ImportError as err:
+        raise ImportError(
+            "method='lkh' needs the optional package elkai (LKH-3; academic/non-commercial "
+            "licence, not a dependency of replan): pip install elkai"
+        ) from err
+    return elkai
+
+
+def _order_lkh(c: np.ndarray, start: int, return_to_start: bool, initial: np.ndarray) -> TourResult:
+    elkai = _import_elkai()
+    closed, _ = _as_closed(c, initial, return_to_start)
+    tour = elkai.DistanceMatrix(_scaled_int_costs(closed).tolist()).solve_tsp()
+    tour = np.asarray(tour[:-1] if len(tour) > 1 and tour[0] == tour[-1] else tour, np.int64)
+    order = _from_closed(tour, start, c.shape[0], return_to_start)
+    cost = tour_cost(c, order, return_to_start)
+    initial_cost = tour_cost(c, initial, return_to_start)
+    if cost > initial_cost:
+        order, cost = np.asarray(initial, np.int64), initial_cost
+    return TourResult(order, cost, "heuristic")
+
+
+@dataclass(frozen=True)
+class HeadingTourResult:
+    """A tour over nodes some of whose headings were free, with the headings chosen.
+
+    Attributes
+    ----------
+    order : (n,) int64
+        Every node once, in visiting order after the start pose (which is not a node).
+    yaw : (n,) float64
+        The heading flown at each node (indexed by node, not by visit), radians in (-pi, pi];
+        fixed headings are returned unchanged.
+    cost : float
+        Sum over legs of distance + W * |wrap(yaw_to - yaw_from)|, from the start pose (and
+        back to it for a closed tour).
+    status : str
+        One of :data:`TOUR_STATUSES`.
+    """
+
+    order: np.ndarray
+    yaw: np.ndarray
+    cost: float
+    status: str
+
+    def __post_init__(self) -> None:
+        if self.status not in TOUR_STATUSES:
+            raise ValueError(f"unknown tour status {self.status!r}; known: {TOUR_STATUSES}")
+        order = np.asarray(self.order, np.int64)
+        yaw = np.asarray(self.yaw, np.float64)
+        if order.ndim != 1 or yaw.shape != order.shape:
+            raise ValueError(f"order and yaw must be (n,); got {order.shape} and {yaw.shape}")
+        if sorted(order.tolist()) != list(range(order.size)):
+            raise ValueError(f"order must list every node 0..{order.size - 1} once")
+        object.__setattr__(self, "order", order)
+        object.__setattr__(self, "yaw", yaw)
+
+
+def order_views_with_headings(
+    positions: np.ndarray,
+    fixed_yaw: np.ndarray,
+    W: float,  # noqa: N803
+    start_pose: np.ndarray,
+    K: int = 8,  # noqa: N803
+    method: str = "ortools",
+    return_to_start: bool = False,
+    time_limit_s: float | None = None,
+    distances_m: np.ndarray | None = None,
+    solution_limit: int | None = None,
+) -> HeadingTourResult:
+    """Order view points whose heading is fixed (forward camera) or free (downward camera).
+
+    The leg i -> j costs a_ij + W * |wrap(yaw_j - yaw_i)|, as in :func:`replan.cost.pairwise_cost`:
+    length plus W times the turn made at j; the first leg turns from the start yaw, and a
+    closed tour's last leg turns back to it. A free-heading node may take one of the K
+    headings 2 pi k / K, k = 0..K-1 (K = 8 by default: every 45 degrees), so the turning cost
+    is exact per pair of headings.
+
+    Parameters
+    ----------
+    positions : (n, 3) float64
+        View point positions, metres.
+    fixed_yaw : (n,) float64
+        Heading of each node, radians; NaN where the heading is free.
+    W : float
+        Turning weight, metres per radian (>= 0).
+    start_pose : (4,) float64
+        x, y, z, yaw of the vehicle where the tour starts.
+    K : int
+        Number of discrete headings for a free node (>= 1).
+    method : {"ortools", "3opt"}
+        ``ortools``: every free node becomes K heading copies in a mandatory OR-Tools
+        disjunction (exactly one copy visited), fixed nodes single nodes, the start a node
+        with the start yaw, and the open path ends at a dummy node reached for free; guided
+        local search from the ``3opt`` method's tour, so never worse than it; integer scaling
+        as in :func:`order_views`. ``3opt`` (a heuristic): nearest neighbour, then
+        alternately 3-opt on the costs with the current headings and
+        re-choosing each free node's heading as the copy nearest its predecessor's heading
+        (the least turn given the predecessor), while the true cost falls.
+    return_to_start : bool
+        Closed tour back to the start pose if true; open path ending anywhere if false.
+    time_limit_s : float, optional
+        ``ortools``: guided local search's limit (default ``min(30, 1 + N / 50)`` s for N
+        routing nodes; status ``time_limit``). ``3opt``: a limit per 3-opt run.
+    distances_m : (n + 1, n + 1) float64, optional
+        Transit lengths a_ij, row and column 0 being the start pose and 1..n the nodes;
+        default straight lines.
+    solution_limit : int, optional
+        ``ortools``: as for :func:`order_views` (deterministic search budget).
+
+    Returns
+    -------
+    HeadingTourResult
+        ``status``: ``time_limit``/``local_optimum`` (ortools), ``heuristic`` (3opt).
+
+    Raises
+    ------
+    ValueError
+        On shapes that disagree, non-finite positions, an infinite yaw, W < 0, K < 1, an
+        unknown method, or a bad distance matrix (non-square, negative, NaN).
+    """
+    pos = np.asarray(positions, np.float64)
+    if pos.ndim != 2 or pos.shape[1] != 3:
+        raise ValueError(f"positions must have shape (n, 3); got {pos.shape}")
+    n = pos.shape[0]
+    if not np.isfinite(pos).all():
+        raise ValueError("positions must be finite")
+    yaw_in = np.asarray(fixed_yaw, np.float64)
+    if yaw_in.shape != (n,):
+        raise ValueError(f"fixed_yaw must have shape (n,) = ({n},); got {yaw_in.shape}")
+    if np.isinf(yaw_in).any():
+        i = int(np.flatnonzero(np.isinf(yaw_in))[0])
+        raise ValueError(f"fixed_yaw must be finite or NaN (free); fixed_yaw[{i}] = {yaw_in[i]}")
+    if not (np.isfinite(W) and W >= 0):
+        raise ValueError(f"W must be finite and >= 0; got {W}")
+    pose0 = np.asarray(start_pose, np.float64)
+    if pose0.shape != (4,) or not np.isfinite(pose0).all():
+        raise ValueError(f"start_pose must be 4 finite numbers (x, y, z, yaw); got {pose0}")
+    if isinstance(K, bool) or int(K) != K or K < 1:
+        raise ValueError(f"K (headings per free node) must be an integer >= 1; got {K!r}")
+    K = int(K)  # noqa: N806
+    if method not in HEADING_METHODS:
+        raise ValueError(f"unknown heading ordering method {method!r}; known: {HEADING_METHODS}")
+    if time_limit_s is not None and not (np.isfinite(time_limit_s) and time_limit_s > 0):
+        raise ValueError(f"time_limit_s must be positive; got {time_limit_s}")
+    all_pos = np.vstack([pose0[None, :3], pos])
+    if distances_m is None:
+        dist = np.linalg.norm(all_pos[:, None] - all_pos[None], axis=2)
+    else:
+        dist = as_cost_matrix(distances_m)
+        if dist.shape != (n + 1, n + 1):
+            raise ValueError(
+                f"distances_m must have shape (n + 1, n + 1) = ({n + 1}, {n + 1}), the start "
+                f"first; got {dist.shape}"
+            )
+    if n == 0:
+        return HeadingTourResult(np.empty(0, np.int64), np.empty(0), 0.0, "optimal")
+    problem = _HeadingProblem(dist, wrap_angle(yaw_in), float(W), float(wrap_angle(pose0[3])), K)
+    order, yaw = problem.nearest_neighbour()
+    order, yaw, status = problem.improve_by_three_opt(order, yaw, return_to_start, time_limit_s)
+    if method == "ortools":
+        # from the 3-opt tour, so never worse than it, whatever budget the search gets
+        order, yaw, status = problem.solve_ortools(
+            order, yaw, return_to_start, time_limit_s, solution_limit
+        )
+    return HeadingTourResult(order, yaw, problem.cost(order, yaw, return_to_start), status)
+
+
+class _HeadingProblem:
+    """The nodes, their heading choices and the exact leg cost of a tour with free headings."""
+
+    def __init__(self, dist: np.ndarray, yaw: np.ndarray, W: float, start_yaw: float, K: int):  # noqa: N803
+        self.dist, self.fixed, self.W, self.start_yaw, self.K = dist, yaw, W, start_yaw, K
+        self.free = np.isnan(yaw)
+        self.headings = wrap_angle(2 * np.pi * np.arange(K) / K)
+        self.n = yaw.size
+
+    def cost(self, order: np.ndarray, yaw: np.ndarray, closed: bool) -> float:
+        stops = np.concatenate([[0], order + 1])
+        yaws = np.concatenate([[self.start_yaw], yaw[order]])
+        if closed:
+            stops, yaws = np.append(stops, 0), np.append(yaws, self.start_yaw)
+        length = self.dist[stops[:-1], stops[1:]].sum()
+        turn = np.abs(wrap_angle(np.diff(yaws))).sum()
+        return float(length + self.W * turn)
+
+    def nearest_heading(self, after_yaw: float) -> float:
+        """The copy turning least from ``after_yaw`` (lowest k on ties)."""
+        return float(self.headings[np.argmin(np.abs(wrap_angle(self.headings - after_yaw)))])
+
+    def headings_along(self, order: np.ndarray) -> np.ndarray:
+        """(n,) yaw: fixed ones kept, each free one the copy nearest its predecessor's yaw."""
+        yaw = self.fixed.copy()
+        previous = self.start_yaw
+        for i in order:
+            if self.free[i]:
+                yaw[i] = self.nearest_heading(previous)
+            previous = yaw[i]
+        return yaw
+
+    def nearest_neighbour(self) -> tuple[np.ndarray, np.ndarray]:
+        """From the start, the cheapest next node with its least-turn heading (lowest index on
+        ties)."""
+        visited = np.zeros(self.n, bool)
+        yaw = self.fixed.copy()
+        order = []
+        here, here_yaw = 0, self.start_yaw
+        for _ in range(self.n):
+            to_free = np.abs(wrap_angle(self.headings[None, :] - here_yaw)).min()
+            turn = np.where(self.free, to_free, np.abs(wrap_angle(self.fixed - here_yaw)))
+            leg = np.where(visited, np.inf, self.dist[here, 1:] + self.W * turn)
+            j = int(np.argmin(leg))
+            if self.free[j]:
+                yaw[j] = self.nearest_heading(here_yaw)
+            order.append(j)
+            visited[j] = True
+            here, here_yaw = j + 1, yaw[j]
+        return np.asarray(order, np.int64), yaw
+
+    def pairwise(self, yaw: np.ndarray) -> np.ndarray:
+        """(n + 1, n + 1) leg costs with the headings fixed to ``yaw`` (node 0: the start)."""
+        yaws = np.concatenate([[self.start_yaw], yaw])
+        return self.dist + self.W * np.abs(wrap_angle(yaws[None, :] - yaws[:, None]))
+
+    def improve_by_three_opt(
+        self, order: np.ndarray, yaw: np.ndarray, closed: bool, time_limit_s: float | None
+    ) -> tuple[np.ndarray, np.ndarray, str]:
+        best = self.cost(order, yaw, closed)
+        status = "heuristic"
+        # each round: the best order for the current headings, then the headings for it
+        for _ in range(20):
+            c = self.pairwise(yaw)
+            np.fill_diagonal(c, 0.0)
+            tour = order_views(c, 0, "3opt", closed, time_limit_s, np.concatenate([[0], order + 1]))
+            new_order = tour.order[1:] - 1
+            new_yaw = self.headings_along(new_order)
+            new_cost = self.cost(new_order, new_yaw, closed)
+            if tour.status == "time_limit":
+                status = "time_limit"
+            if new_cost >= best - 1e-12 * max(1.0, best):
+                break
+            order, yaw, best = new_order, new_yaw, new_cost
+        return order, yaw, status
+
+    def solve_ortools(
+        self,
+        order: np.ndarray,
+        yaw: np.ndarray,
+        closed: bool,
+        time_limit_s: float | None,
+        solution_limit: int | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, str]:
+        # routing node 0 is the start; then each node's copies (one for a fixed heading)
+        owner, node_yaw, groups = [-1], [self.start_yaw], []
+        for i in range(self.n):
+            copies = self.headings if self.free[i] else [self.fixed[i]]
+            first = len(owner)
+            owner += [i] * len(copies)
+            node_yaw += list(copies)
+            if self.free[i]:
+                groups.append(list(range(first, len(owner))))
+        owner_a = np.asarray(owner)
+        yaw_a = np.asarray(node_yaw)
+        stop = owner_a + 1  # row of self.dist: 0 for the start
+        arc = self.dist[stop[:, None], stop[None, :]] + self.W * np.abs(
+            wrap_angle(yaw_a[None, :] - yaw_a[:, None])
+        )
+        n_nodes = owner_a.size
+        if closed:
+            end = 0
+            int_arc = _scaled_int_costs(arc)
+        else:
+            end = n_nodes
+            int_arc = np.zeros((n_nodes + 1, n_nodes + 1), np.int64)
+            int_arc[:n_nodes, :n_nodes] = _scaled_int_costs(arc)
+        if time_limit_s is None:
+            time_limit_s = default_ortools_time_limit_s(n_nodes)
+        warm = []
+        for i in order:
+            candidates = np.flatnonzero(owner_a == i)
+            if self.free[i]:
+                candidates = candidates[np.isclose(yaw_a[candidates], yaw[i], atol=1e-12)]
+            warm.append(int(candidates[0]))
+        route, status = _solve_routing(int_arc, 0, end, groups, warm, time_limit_s, solution_limit)
+        new_order = owner_a[route].astype(np.int64)
+        new_yaw = self.fixed.copy()
+        new_yaw[new_order] = yaw_a[route]
+        if self.cost(new_order, new_yaw, closed) > self.cost(order, yaw, closed):
+            return order, yaw, status
+        return new_order, new_yaw, status

@@ -19,6 +19,8 @@ _PLANNERS: dict[str, str] = {
     "ilp+3opt": "planners.composed:IlpThreeOpt",
     "ilp+ortools": "planners.composed:IlpOrtools",
     "ilp+ortools+ompl": "planners.composed:IlpOrtoolsOmpl",
+    "ilp+ortools+ompl+refine": "planners.composed:IlpOrtoolsOmplRefine",
+    "joint": "planners.joint:JointPlanner",
 }
 
 

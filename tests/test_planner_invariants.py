@@ -21,7 +21,7 @@ from replan.terrain import load
 from replan.vehicle import TRI_TON
 
 #: Cheap parameters per planner, so the suite stays fast; absent planners run on defaults.
-_FAST = {"ordering_time_limit_s": 1.0, "selection_time_limit_s": 5.0}
+_FAST = {"ordering_solution_limit": 20, "selection_time_limit_s": 5.0}
 PLANNER_TEST_PARAMS: dict[str, dict] = {
     "paper": {"min_cover": 6},
     "greedy+ortools": _FAST,
@@ -29,7 +29,7 @@ PLANNER_TEST_PARAMS: dict[str, dict] = {
     "ilp+ortools": _FAST,
     "ilp+ortools+ompl": _FAST,
     "ilp+ortools+ompl+refine": _FAST,
-    "joint": {"time_limit_s": 5.0},
+    "joint": {"solution_limit": 20, "candidates": _FAST},
 }
 
 #: Known failures: (planner, check) -> the reason. Empty is the goal.

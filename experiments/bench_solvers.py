@@ -1,0 +1,211 @@
+"""Benchmark the selection and ordering solvers on public instances against known optima.
+
+(a) set cover on OR-Library scp41-scp45 (real and unit costs): HiGHS ILP vs greedy;
+(b) TSP on TSPLIB EUC_2D instances: nearest neighbour, 2-opt/Or-opt, 3-opt, OR-Tools.
+
+    python -m experiments.bench_solvers [--quick] [--out DIR]
+
+The data live outside the project (``../shared/benchmarks`` from its root); without them the
+script says so and exits with status 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+BENCHMARKS = Path(__file__).resolve().parents[2] / "shared" / "benchmarks"
+
+#: Optimal costs of scp41-45 with their own costs, and the best known with unit costs.
+SETCOVER_OPTIMA = {"scp41": 429, "scp42": 512, "scp43": 516, "scp44": 494, "scp45": 512}
+SETCOVER_UNIT_BEST = {"scp41": 38, "scp42": 37, "scp43": 38, "scp44": 38, "scp45": 38}
+#: Optimal tour lengths under TSPLIB's nint rounding.
+TSP_OPTIMA = {
+    "eil51": 426,
+    "berlin52": 7542,
+    "st70": 675,
+    "kroA100": 21282,
+    "ch150": 6528,
+    "a280": 2579,
+}
+TSP_METHODS = ("nn", "2opt", "3opt", "ortools")
+
+
+def read_orlib_setcover(path: Path) -> tuple[sp.csr_matrix, np.ndarray]:
+    """Read an OR-Library set covering file.
+
+    Format: m (elements) n (sets); the n set costs; then per element the number of sets
+    covering it followed by those sets (1-based).
+
+    Returns
+    -------
+    S : (n_sets, n_elements) bool CSR
+    costs : (n_sets,) float64
+    """
+    tokens = np.array(Path(path).read_text().split(), dtype=np.int64)
+    n_elements, n_sets = int(tokens[0]), int(tokens[1])
+    costs = tokens[2 : 2 + n_sets].astype(np.float64)
+    p = 2 + n_sets
+    sets, elements = [], []
+    for e in range(n_elements):
+        k = int(tokens[p])
+        sets.append(tokens[p + 1 : p + 1 + k] - 1)
+        elements.append(np.full(k, e))
+        p += 1 + k
+    rows, cols = np.concatenate(sets), np.concatenate(elements)
+    S = sp.csr_matrix(  # noqa: N806
+        (np.ones(rows.size, bool), (rows, cols)), shape=(n_sets, n_elements)
+    )
+    return S, costs
+
+
+def read_tsplib(path: Path) -> np.ndarray:
+    """(n, 2) float64: node coordinates of a TSPLIB EUC_2D file."""
+    coords, in_section = [], False
+    for line in Path(path).read_text().splitlines():
+        line = line.strip()
+        if line.startswith("NODE_COORD_SECTION"):
+            in_section = True
+            continue
+        if in_section:
+            if not line or line.startswith("EOF"):
+                break
+            _, x, y = line.split()[:3]
+            coords.append((float(x), float(y)))
+        elif line.replace(" ", "").startswith("EDGE_WEIGHT_TYPE:"):
+            kind = line.split(":", 1)[1].strip()
+            if kind != "EUC_2D":
+                raise ValueError(f"{path}: only EUC_2D is supported; got {kind}")
+    return np.asarray(coords, np.float64)
+
+
+def tsplib_distances(coords: np.ndarray) -> np.ndarray:
+    """(n, n) float64: TSPLIB's EUC_2D distance, nint(euclidean) with nint(x) = int(x + 0.5)."""
+    d = np.linalg.norm(coords[:, None] - coords[None], axis=2)
+    return np.floor(d + 0.5)
+
+
+def bench_setcover(folder: Path, names: list[str], time_limit_s: float):
+    """One row per instance x cost kind x method."""
+    import pandas as pd
+
+    from planners.selection import set_cover
+
+    rows = []
+    for name in names:
+        S, costs = read_orlib_setcover(folder / f"{name}.txt")  # noqa: N806
+        for kind, c, known in (
+            ("real", costs, SETCOVER_OPTIMA[name]),
+            ("unit", None, SETCOVER_UNIT_BEST[name]),
+        ):
+            for method in ("greedy", "ilp"):
+                began = time.perf_counter()
+                r = set_cover(S, c, method=method, time_limit_s=time_limit_s)
+                rows.append(
+                    {
+                        "instance": name,
+                        "costs": kind,
+                        "method": method,
+                        "sets": r.selected.size,
+                        "cost": r.cost,
+                        "known": known,
+                        "gap_to_known_%": round(100 * (r.cost - known) / known, 2),
+                        "status": r.status,
+                        "bound": round(r.bound, 2),
+                        "gap_%": round(100 * r.gap, 2),
+                        "time_s": round(time.perf_counter() - began, 3),
+                    }
+                )
+    return pd.DataFrame(rows)
+
+
+def bench_tsp(folder: Path, names: list[str], ortools_time_limit_s: float | None):
+    """One row per instance x method; closed tours from node 0."""
+    import pandas as pd
+
+    from planners.ordering import order_views
+
+    rows = []
+    for name in names:
+        c = tsplib_distances(read_tsplib(folder / f"{name}.tsp"))
+        for method in TSP_METHODS:
+            limit = ortools_time_limit_s if method == "ortools" else None
+            began = time.perf_counter()
+            r = order_views(c, 0, method, return_to_start=True, time_limit_s=limit)
+            rows.append(
+                {
+                    "instance": name,
+                    "n": c.shape[0],
+                    "method": method,
+                    "cost": r.cost,
+                    "optimal": TSP_OPTIMA[name],
+                    "gap_%": round(100 * (r.cost - TSP_OPTIMA[name]) / TSP_OPTIMA[name], 2),
+                    "status": r.status,
+                    "time_s": round(time.perf_counter() - began, 3),
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer instances, short limits")
+    parser.add_argument("--benchmarks", type=Path, default=BENCHMARKS, help="data folder")
+    parser.add_argument("--out", type=Path, default=None, help="also write CSVs here")
+    parser.add_argument(
+        "--setcover-time-limit-s", type=float, default=None, help="HiGHS limit (10 s; quick 1 s)"
+    )
+    parser.add_argument(
+        "--ortools-time-limit-s",
+        type=float,
+        default=None,
+        help="guided local search limit (default min(30, 1 + n/50) s; quick 1 s)",
+    )
+    args = parser.parse_args(argv)
+    folder = args.benchmarks
+    if not folder.is_dir():
+        print(f"benchmark data not found at {folder}: nothing to run")
+        return 0
+    sc_limit = args.setcover_time_limit_s or (1.0 if args.quick else 10.0)
+    or_limit = args.ortools_time_limit_s or (1.0 if args.quick else None)
+    sc_names = ["scp41", "scp42"] if args.quick else list(SETCOVER_OPTIMA)
+    tsp_names = ["eil51", "berlin52", "st70"] if args.quick else list(TSP_OPTIMA)
+    sc_names = [n for n in sc_names if (folder / "setcover" / f"{n}.txt").is_file()]
+    tsp_names = [n for n in tsp_names if (folder / "tsplib" / f"{n}.tsp").is_file()]
+
+    from importlib.metadata import version
+
+    print(
+        f"host {platform.node()} ({platform.processor() or platform.machine()}), "
+        f"python {platform.python_version()}, ortools {version('ortools')}, "
+        f"highspy {version('highspy')}; set cover time limit {sc_limit} s, "
+        f"OR-Tools time limit {or_limit if or_limit else 'default min(30, 1 + n/50)'} s"
+    )
+    tables = {}
+    if sc_names:
+        tables["setcover"] = bench_setcover(folder / "setcover", sc_names, sc_limit)
+        print("\n## Set cover (OR-Library scp4x): cost vs known optimum / best known\n")
+        print(tables["setcover"].to_string(index=False))
+    else:
+        print("no set cover instances found")
+    if tsp_names:
+        tables["tsp"] = bench_tsp(folder / "tsplib", tsp_names, or_limit)
+        print("\n## TSP (TSPLIB EUC_2D, closed tours): cost vs optimum\n")
+        print(tables["tsp"].to_string(index=False))
+    else:
+        print("no TSPLIB instances found")
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        for name, table in tables.items():
+            table.to_csv(args.out / f"{name}.csv", index=False)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
