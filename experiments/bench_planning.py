@@ -2,7 +2,7 @@
 
 1. The calculation phase on `tank` (reconstruct, evaluate, plan with `paper`), per stage; the
    paper's took 50 s on a 1.6 GHz Intel Atom.
-2. `screen_views` (lazy heap over a sparse matrix) against the literal transcription of
+2. `screen_views` (exact counts over a sparse matrix) against the literal transcription of
    Algorithm 1, side by side on sizes the literal one can finish (identical selections
    asserted), then alone on 20,000 candidates x 20,000 faces.
 
@@ -67,7 +67,7 @@ def screening(sizes: list[int], big: int, per_row: int = 40, min_cover: int = 6)
         fast = screen_views(S, min_cover)
         fast_s = time.perf_counter() - clock
         row = {"candidates x faces": f"{n} x {n}", "nnz": S.nnz, "selected": fast.size,
-               "heap_s": round(fast_s, 4)}
+               "screen_views_s": round(fast_s, 4)}
         if n != big:
             clock = time.perf_counter()
             literal = screen_views_literal(S, min_cover)
@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     print("\nCalculation phase on tank, seconds (best run):")
     print(calc.round(3).to_string(index=False))
     sizes = [500, 1000] if args.quick else [500, 1000, 2000, 4000]
-    print("\nAlgorithm 1: lazy heap vs literal transcription (identical selections):")
+    print("\nAlgorithm 1: screen_views vs literal transcription (identical selections):")
     print(screening(sizes, big=5000 if args.quick else 20000).to_string(index=False))
     return 0
 
