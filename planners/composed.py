@@ -78,7 +78,7 @@ class ComposedParams:
     view_budget: int | None = None
     selection_time_limit_s: float | None = None
     ordering_time_limit_s: float | None = None
-    ordering_solution_limit: int | None = 100
+    ordering_solution_limit: int | None = 50
     group_link_m: float = 0.3
     min_group_area_m2: float = 0.02
     leg_check_step_m: float = 0.05

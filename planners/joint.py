@@ -48,8 +48,8 @@ class JointParams:
     """
 
     pool_size: int = 150
-    time_limit_s: float = 30.0
-    solution_limit: int | None = 100
+    time_limit_s: float = 300.0
+    solution_limit: int | None = 30
     candidates: ComposedParams = field(default_factory=ComposedParams)
 
     def __post_init__(self) -> None:

@@ -345,8 +345,16 @@ def _two_opt_or_opt(c: np.ndarray, tour: np.ndarray, deadline: float | None):
     return tour, True
 
 
-def default_ortools_time_limit_s(n_nodes: int) -> float:
-    """Guided local search's default time limit: 1 s plus 1 s per 50 nodes, at most 30 s."""
+#: The time cap of a search bounded by its solution budget: generous, so that the budget, which
+#: is deterministic, is what stops it on any machine of reasonable speed.
+SOLUTION_BUDGET_TIME_CAP_S = 300.0
+
+
+def default_ortools_time_limit_s(n_nodes: int, solution_limit: int | None = None) -> float:
+    """Guided local search's default time limit: 1 s plus 1 s per 50 nodes, at most 30 s; with
+    a solution budget, :data:`SOLUTION_BUDGET_TIME_CAP_S`."""
+    if solution_limit is not None:
+        return SOLUTION_BUDGET_TIME_CAP_S
     return min(30.0, 1.0 + n_nodes / 50.0)
 
 
@@ -453,7 +461,7 @@ def _order_ortools(
 ) -> TourResult:
     n = c.shape[0]
     if time_limit_s is None:
-        time_limit_s = default_ortools_time_limit_s(n)
+        time_limit_s = default_ortools_time_limit_s(n, solution_limit)
     if return_to_start:
         arc = _scaled_int_costs(c)
         end = start
@@ -750,7 +758,7 @@ class _HeadingProblem:
             int_arc = np.zeros((n_nodes + 1, n_nodes + 1), np.int64)
             int_arc[:n_nodes, :n_nodes] = _scaled_int_costs(arc)
         if time_limit_s is None:
-            time_limit_s = default_ortools_time_limit_s(n_nodes)
+            time_limit_s = default_ortools_time_limit_s(n_nodes, solution_limit)
         warm = []
         for i in order:
             candidates = np.flatnonzero(owner_a == i)

@@ -45,10 +45,11 @@ __all__ = [
     "run_mission",
 ]
 
-#: How the re-observation treats way points outside the vehicle's limits. ``check``: fly as
-#: planned, and a way point outside the limits is an error; ``clip``: move them inside first,
-#: as the paper's "actual" way points were; ``ignore_limits``: fly them as computed, as the
-#: paper's simulation did (simulation only: a real vehicle would not).
+#: How the re-observation treats the vehicle's limits (see :func:`reobserve`). ``check``: the
+#: plan must keep them over the believed mesh, and the altitude control keeps them over the
+#: truth; ``clip``: way points are moved inside first, as the paper's "actual" way points were;
+#: ``ignore_limits``: flown as computed, as the paper's simulation did (a real vehicle would
+#: not).
 WAYPOINT_HANDLING = ("check", "clip", "ignore_limits")
 
 
@@ -116,6 +117,7 @@ class Round:
     report: CoverageReport
     truth: CoverageReport
     min_clearance_truth_m: float
+    waypoints_adjusted: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -202,6 +204,7 @@ class MissionResult:
             "status": r.plan.status if r else "ok",
             "min_clearance_m": r.plan.min_clearance_m if r else np.inf,
             "min_clearance_truth_m": r.min_clearance_truth_m if r else np.inf,
+            "waypoints_adjusted": r.waypoints_adjusted if r else 0,
         }
         return row
 
@@ -288,6 +291,7 @@ class Reobservation:
     end_pose: np.ndarray
     end_time_s: float
     min_clearance_truth_m: float
+    adjusted: int = 0
 
 
 def observe_initial(
@@ -326,26 +330,34 @@ def reobserve(
     seed: int,
     t0_s: float,
     truth_field: ClearanceField | None = None,
+    believed: Mesh | None = None,
 ) -> Reobservation:
-    """Fly a plan on the true terrain, per ``config.waypoint_handling``, imaging at the image
-    cycle and at every way point."""
-    flown_plan, flown_vehicle = plan, vehicle
-    if config.waypoint_handling == "clip" and not plan.is_empty:
-        clipped = clip_waypoints(terrain, vehicle.limits, plan.poses)
-        # clipped way points are flown on straight legs between them
-        flown_plan = dataclasses.replace(
-            plan,
-            waypoints=tuple(
-                dataclasses.replace(w, x=p[0], y=p[1], z=p[2])
-                for p, w in zip(clipped, plan.waypoints, strict=True)
-            ),
-            legs=(),
-        )
-    elif config.waypoint_handling == "ignore_limits":
-        flown_vehicle = _unbounded(vehicle)
+    """Fly a plan on the true terrain, imaging at the image cycle and at every way point.
+
+    ``check``: the plan must keep the limits over the ``believed`` mesh (the planner's
+    contract; a ``ValueError`` names the way points that do not), and is flown with the
+    altitude control keeping the window over the true terrain, which the believed mesh only
+    approximates (the ``adjusted`` count says how many way points that moved). ``clip``: no
+    check; x, y and the altitude are clipped into the limits, as the paper's actual way points
+    were. ``ignore_limits``: flown as computed.
+    """
+    handling = config.waypoint_handling
     if plan.is_empty:
-        return Reobservation(flown_plan, [], plan.start, t0_s, float("inf"))
-    seq, mask = _flight_sequence(flown_plan)
+        return Reobservation(plan, [], plan.start, t0_s, float("inf"))
+    if handling == "check" and believed is not None:
+        down = np.tile([0.0, 0.0, -1.0], (plan.n_waypoints, 1))
+        bad = vehicle.limits.violations(plan.poses, believed.first_hit(plan.poses[:, :3], down)[1])
+        if bad:
+            raise ValueError(
+                f"plan of {plan.planner!r} breaks the limits over the believed mesh: "
+                + "; ".join(bad[:5])
+            )
+    seq, mask = _flight_sequence(plan)
+    flown_vehicle = _unbounded(vehicle) if handling == "ignore_limits" else vehicle
+    if handling != "ignore_limits":
+        seq[1:] = clip_waypoints(terrain, vehicle.limits, seq[1:])
+    flown_plan = _plan_from_sequence(plan, seq, mask)
+    moved = np.linalg.norm(flown_plan.poses[:, :3] - plan.poses[:, :3], axis=1) > 1e-9
     flight = fly_waypoints(
         terrain,
         flown_vehicle,
@@ -364,7 +376,20 @@ def reobserve(
         end_pose=flight.flown_waypoints[-1],
         end_time_s=flight.end_time_s,
         min_clearance_truth_m=float(field.distance(flight.trajectory[:, 1:4]).min()),
+        adjusted=int(moved.sum()),
     )
+
+
+def _plan_from_sequence(plan: Plan, seq: np.ndarray, mask: np.ndarray) -> Plan:
+    """The plan as flown: its way points and legs read back from the commanded sequence."""
+    ends = np.flatnonzero(mask)
+    starts = np.concatenate([[0], ends[:-1]])
+    waypoints = tuple(
+        dataclasses.replace(w, x=p[0], y=p[1], z=p[2])
+        for p, w in zip(seq[ends], plan.waypoints, strict=True)
+    )
+    legs = tuple(seq[a : b + 1, :3] for a, b in zip(starts, ends, strict=True))
+    return dataclasses.replace(plan, waypoints=waypoints, legs=legs)
 
 
 def _seeds(seed: int, n: int) -> list[int]:
@@ -418,7 +443,9 @@ def run_mission(
         stage_times = {"plan": time.perf_counter() - clock}
         if k == 0:
             stage_times = onsite.stage_times_s | stage_times
-        flown = reobserve(terrain, vehicle, plan, config, flight_seeds[k], t_now + 1.0, truth_field)
+        flown = reobserve(
+            terrain, vehicle, plan, config, flight_seeds[k], t_now + 1.0, truth_field, onsite.mesh
+        )
         images += flown.images
         start, t_now = flown.end_pose, flown.end_time_s
         report = evaluate(onsite.mesh, images, vehicle, config.criteria, previous=report)
@@ -432,6 +459,7 @@ def run_mission(
                 report=report,
                 truth=ground_truth_coverage(terrain, images, vehicle, config.criteria),
                 min_clearance_truth_m=flown.min_clearance_truth_m,
+                waypoints_adjusted=flown.adjusted,
             )
         )
     best = best_images(onsite.mesh, images, vehicle, config.criteria, visibility=report.visibility)
