@@ -145,9 +145,7 @@ class ComposedPlanner:
         faces = np.concatenate(groups) if groups else np.zeros(0, np.int64)
         times["group"] = time.perf_counter() - clock
         if faces.size == 0:
-            return Plan(
-                self.name, self._record(), problem.start, status="empty", stage_times_s=times
-            )
+            return self._empty(problem, times, notes)
 
         clock = time.perf_counter()
         cands = rich_viewpoints(
@@ -162,14 +160,7 @@ class ComposedPlanner:
         if cands.unobservable.size:
             notes.append(f"{cands.unobservable.size} faces have no usable view point")
         if cands.n == 0:
-            return Plan(
-                self.name,
-                self._record(),
-                problem.start,
-                status="empty",
-                stage_times_s=times,
-                notes=tuple(notes),
-            )
+            return self._empty(problem, times, notes)
 
         clock = time.perf_counter()
         S = cands.visibility[:, faces]
@@ -190,14 +181,7 @@ class ComposedPlanner:
             status = "time_limit"
         selected = chosen.selected
         if selected.size == 0:
-            return Plan(
-                self.name,
-                self._record(),
-                problem.start,
-                status="empty",
-                stage_times_s=times,
-                notes=tuple(notes),
-            )
+            return self._empty(problem, times, notes)
 
         clock = time.perf_counter()
         space = self._free_space(problem) if self.transit == "ompl" else None
@@ -267,6 +251,17 @@ class ComposedPlanner:
             times = dict(plan.stage_times_s)
             times.setdefault("refine", time.perf_counter() - clock)
         return self._with_transit(problem, plan, seed, times, space)
+
+    def _empty(self, problem: PlanningProblem, times: dict, notes: list[str]) -> Plan:
+        """Nothing to fly: the plan every stage returns when its input is empty."""
+        return Plan(
+            self.name,
+            self._record(),
+            problem.start,
+            status="empty",
+            stage_times_s=times,
+            notes=tuple(notes),
+        )
 
     def _transit_params(self, problem: PlanningProblem):
         from planners.ompl_transit import TransitParams
