@@ -1,4 +1,5 @@
-"""The `replan` command: list and draw terrains, simulate a survey, run a mission, the demo."""
+"""The `replan` command: list and draw terrains, simulate a survey, run a mission, run an
+experiment, the demo."""
 
 from __future__ import annotations
 
@@ -10,6 +11,16 @@ from pathlib import Path
 import pandas as pd
 
 RESULTS = Path("results")
+
+#: ``replan experiment NAME``: name -> ``"module:function"``, imported only when run. Each
+#: function takes the remaining command-line arguments (``main(argv) -> int``).
+EXPERIMENTS: dict[str, str] = {
+    "paper_tank": "experiments.paper_tank:main",
+    "compare": "experiments.compare:main",
+    "sweep_threshold": "experiments.sweep_threshold:main",
+    "sweep_turn_weight": "experiments.sweep_turn_weight:main",
+    "scaling": "experiments.scaling:main",
+}
 
 
 def _terrain_table() -> pd.DataFrame:
@@ -136,6 +147,31 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def experiment_main(name: str):
+    """The ``main(argv)`` of the experiment registered as ``name``.
+
+    Raises
+    ------
+    KeyError
+        If ``name`` is not registered (lists the registered ones).
+    """
+    import importlib
+
+    if name not in EXPERIMENTS:
+        raise KeyError(f"unknown experiment {name!r}; known experiments: {', '.join(EXPERIMENTS)}")
+    module, function = EXPERIMENTS[name].split(":")
+    try:
+        return getattr(importlib.import_module(module), function)
+    except ModuleNotFoundError as exc:
+        if exc.name != module:  # a missing dependency of the module, not the module itself
+            raise
+        raise KeyError(f"experiment {name!r} is registered but {module} does not exist") from exc
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    return int(experiment_main(args.name)(args.args) or 0)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="replan", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -163,6 +199,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--waypoints", default="check", help="check | clip | ignore_limits")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help="planner parameter")
     p.set_defaults(func=cmd_mission)
+
+    p = sub.add_parser(
+        "experiment",
+        help="run a registered experiment",
+        description="Run a registered experiment; arguments after NAME go to it "
+        "(`replan experiment NAME --help`).",
+    )
+    p.add_argument("name", metavar="NAME", help=", ".join(EXPERIMENTS))
+    p.add_argument("args", nargs=argparse.REMAINDER, help="the experiment's own arguments")
+    p.set_defaults(func=cmd_experiment)
 
     p = sub.add_parser("demo", help="the main job: reproduce the paper's tank experiment")
     p.add_argument("--seed", type=int, default=0)

@@ -1,0 +1,242 @@
+"""The `compare` experiment: every registered planner on every terrain, several seeds; coverage
+against path cost, with the Pareto front per terrain.
+
+Writes ``results/compare/``: ``runs.csv`` (every run's rows, see :mod:`experiments.runner`),
+``table.md`` (mean ± sd over seeds of the re-observation: coverage on the believed mesh and on
+the ground truth, path cost, duration, calculation time) and ``pareto.png`` (truth coverage
+against path cost, one panel per terrain, the front of the planners' means drawn). ``--quick``
+runs 2 terrains × 2 seeds into the same ``runs.csv`` (its runs are a subset of the full ones)
+and writes ``table_quick.md`` and ``pareto_quick.png``.
+
+Run: ``replan experiment compare [--quick] [--force] [--dask-local N | --scheduler URL]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from experiments import runner
+from experiments.runner import ExperimentConfig, PlannerSpec
+
+NAME = "compare"
+SEEDS = (0, 1, 2)
+QUICK_TERRAINS = ("tank", "vents")
+QUICK_SEEDS = (0, 1)
+
+#: Columns of the table, and the decimals each is shown with.
+METRICS = {
+    "coverage": 3,
+    "coverage_truth": 3,
+    "cost": 1,
+    "length_m": 1,
+    "duration_s": 0,
+    "calc_time_s": 1,
+}
+_HEADERS = {
+    "coverage": "coverage (believed)",
+    "coverage_truth": "coverage (truth)",
+    "cost": "path cost (m)",
+    "length_m": "length (m)",
+    "duration_s": "duration (s)",
+    "calc_time_s": "calc time (s)",
+}
+
+
+def config(quick: bool = False) -> ExperimentConfig:
+    """Every planner × every terrain × :data:`SEEDS` (quick: 2 terrains × 2 seeds)."""
+    import planners
+    from replan import terrain as terrains
+
+    return ExperimentConfig(
+        name=NAME,
+        terrains=QUICK_TERRAINS if quick else tuple(terrains.available()),
+        planners=tuple(PlannerSpec(name) for name in planners.available()),
+        seeds=QUICK_SEEDS if quick else SEEDS,
+    )
+
+
+def summary(rows: pd.DataFrame) -> pd.DataFrame:
+    """Mean and sd per (terrain, planner) of the final phase, with ``pareto``: whether the
+    planner's mean (path cost, truth coverage) is on its terrain's front."""
+    table = runner.experiment_table(rows, metrics=list(METRICS))
+    # terrains and planners in registry order, whatever order the runs finished in
+    import planners
+    from replan import terrain as terrains
+
+    rank_t = {name: k for k, name in enumerate(terrains.available())}
+    rank_p = {name: k for k, name in enumerate(planners.available())}
+    table = table.sort_values(
+        ["terrain", "planner"],
+        key=lambda c: c.map(rank_t if c.name == "terrain" else rank_p),
+        kind="stable",
+    ).reset_index(drop=True)
+    table["pareto"] = False
+    for _, group in table.groupby("terrain", sort=False):
+        on = runner.pareto_front(group, x="cost_mean", y="coverage_truth_mean")
+        table.loc[group.index[on], "pareto"] = True
+    return table
+
+
+def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None) -> str:
+    """``table.md``: how it was run, then one row per terrain and planner."""
+    text = runner.format_table(table, list(METRICS), METRICS)
+    text["pareto"] = np.where(table["pareto"], "●", "")
+    text = text.rename(columns=_HEADERS)
+    seeds = sorted(rows["seed"].unique())
+    first = rows.iloc[0]
+    lines = [
+        "# compare: every planner on every terrain",
+        "",
+        f"Mean ± sd over seeds {', '.join(map(str, seeds))} of the re-observation (one round, "
+        "way points checked against the limits). Coverage is the share of faces imaged, on the "
+        "believed (reconstructed) mesh and on the ground truth; path cost is length + W·turn "
+        "(`replan.cost.plan_cost`); duration is the re-observation's flying time; calc time is "
+        "the on-site calculation (reconstruction, evaluation, planning). ● marks the planners "
+        "whose mean (path cost, truth coverage) no other planner's mean dominates on that "
+        "terrain. `failed` counts runs that raised (left out of the means).",
+        "",
+        f"Host `{first['host']}`, Python {first['python']}, git `{first['git_revision']}`, "
+        f"{len(rows['run_id'].unique())} runs, {rows.groupby('run_id')['wall_s'].first().sum():.0f}"
+        " s of run time"
+        + (f", {wall_s:.0f} s wall clock for this invocation." if wall_s is not None else "."),
+        "",
+        runner.markdown(text),
+    ]
+    return "\n".join(lines)
+
+
+def save_pareto_figure(rows: pd.DataFrame, table: pd.DataFrame, path: Path) -> None:
+    """Truth coverage against path cost, one panel per terrain: each run (small), each
+    planner's mean ± sd (large), the front of the means (dashed) and the survey's coverage."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+    last = runner.final_phase(rows)
+    last = last[last["status"] != "failed"]
+    initial = rows[rows["phase"] == "initial"]
+    terrains = list(dict.fromkeys(table["terrain"]))
+    planner_names = list(dict.fromkeys(table["planner"]))
+    colours = {p: f"C{k % 10}" for k, p in enumerate(planner_names)}
+    markers = dict(zip(planner_names, "osD^vP*Xh<>", strict=False))
+    n = len(terrains)
+    cols = min(n, 3)
+    nrows = int(np.ceil(n / cols))
+    fig = Figure(figsize=(4.6 * cols, 3.9 * nrows + 0.8), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, cols, squeeze=False).ravel()
+    for ax, terrain in zip(axes, terrains, strict=False):
+        runs = last[last["terrain"] == terrain]
+        means = table[table["terrain"] == terrain]
+        for planner in planner_names:
+            mine = runs[runs["planner"] == planner]
+            ax.scatter(
+                mine["cost"],
+                mine["coverage_truth"],
+                s=10,
+                alpha=0.35,
+                color=colours[planner],
+                marker=markers[planner],
+                linewidths=0,
+            )
+            m = means[means["planner"] == planner]
+            if len(m):
+                ax.errorbar(
+                    m["cost_mean"],
+                    m["coverage_truth_mean"],
+                    xerr=m["cost_sd"].fillna(0),
+                    yerr=m["coverage_truth_sd"].fillna(0),
+                    color=colours[planner],
+                    marker=markers[planner],
+                    markersize=7,
+                    markeredgecolor="black" if bool(m["pareto"].iloc[0]) else "none",
+                    linestyle="none",
+                    capsize=2,
+                    label=planner,
+                )
+        front = means[means["pareto"]].sort_values("cost_mean")
+        if len(front):
+            # the staircase of what is attainable: no cost lower at that coverage
+            xs = np.repeat(front["cost_mean"].to_numpy(), 2)[1:]
+            ys = np.repeat(front["coverage_truth_mean"].to_numpy(), 2)[:-1]
+            ax.plot(xs, ys, color="black", linestyle="--", linewidth=1, zorder=0)
+        survey = initial.loc[initial["terrain"] == terrain, "coverage_truth"]
+        # the survey's coverage goes in the title: as a line it would squash the planners
+        ax.set_title(
+            f"{terrain} (after the survey: {survey.mean():.3f})" if len(survey) else terrain
+        )
+        ax.set_xlabel("path cost (m)")
+        ax.set_ylabel("coverage (ground truth)")
+        ax.grid(alpha=0.3)
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    # plain markers: the axes' handles carry error bars and the front's edge of one terrain
+    handles = [
+        Line2D([], [], color=colours[p], marker=markers[p], linestyle="none", markersize=7)
+        for p in planner_names
+    ]
+    labels = planner_names
+    fig.legend(
+        handles,
+        labels,
+        loc="outside lower center",
+        ncols=min(len(labels), 7),
+        fontsize=8,
+        frameon=False,
+    )
+    fig.suptitle("coverage against path cost; black-edged: on the Pareto front of the means")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+
+
+def write(
+    rows: pd.DataFrame, folder: Path, quick: bool, wall_s: float | None = None
+) -> pd.DataFrame:
+    """Write the table and the figure; return the summary table."""
+    table = summary(rows)
+    suffix = "_quick" if quick else ""
+    (folder / f"table{suffix}.md").write_text(table_markdown(rows, table, wall_s))
+    save_pareto_figure(rows, table, folder / f"pareto{suffix}.png")
+    return table
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="replan experiment compare", description=__doc__.splitlines()[0]
+    )
+    parser.add_argument("--quick", action="store_true", help="2 terrains × 2 seeds")
+    runner.add_executor_arguments(parser)
+    args = parser.parse_args(argv)
+    cfg = config(args.quick)
+    clock = time.perf_counter()
+    with runner.executor_from_args(args) as executor:
+        rows = runner.run(
+            cfg,
+            executor=executor,
+            force=args.force,
+            out_dir=args.out,
+            progress=not args.no_progress,
+            retry_failed=args.retry_failed,
+        )
+    wall_s = time.perf_counter() - clock
+    folder = args.out / NAME
+    table = write(rows, folder, args.quick, wall_s)
+    text = runner.format_table(table, list(METRICS), METRICS).rename(columns=_HEADERS)
+    with pd.option_context("display.width", 220, "display.max_columns", 20):
+        print(text.to_string(index=False))
+    suffix = "_quick" if args.quick else ""
+    print(
+        f"\n{len(cfg.runs())} runs in {wall_s:.0f} s; wrote {folder}/runs.csv, "
+        f"table{suffix}.md, pareto{suffix}.png"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
