@@ -136,7 +136,8 @@ def _params(pairs: list[str]) -> dict:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from experiments import paper_tank
+    import planners
+    from experiments import compare, paper_tank, runner
 
     print("Reproducing the paper's tank experiment (Table VI) ...")
     table, missions = paper_tank.run(seed=args.seed)
@@ -144,6 +145,21 @@ def cmd_demo(args: argparse.Namespace) -> int:
     with pd.option_context("display.width", 200, "display.max_columns", 40):
         print(table.to_string(index=False))
     print(f"\nwrote {paper_tank.OUT}/ (table.csv, table.md, figures)")
+
+    print("\nEvery planner on tank, one seed (the full comparison: replan experiment compare) ...")
+    config = runner.ExperimentConfig(
+        name="demo_compare",
+        terrains=("tank",),
+        planners=tuple(runner.PlannerSpec(name) for name in planners.available()),
+        seeds=(args.seed,),
+    )
+    rows = runner.run(config, progress=True)
+    short = runner.format_table(
+        runner.experiment_table(rows, list(compare.METRICS)), list(compare.METRICS), compare.METRICS
+    )
+    with pd.option_context("display.width", 200, "display.max_columns", 40):
+        print(short.rename(columns=compare.HEADERS).to_string(index=False))
+    print(f"\nwrote {RESULTS}/demo_compare/runs.csv")
     return 0
 
 

@@ -38,7 +38,7 @@ METRICS = {
     "duration_s": 0,
     "calc_time_s": 1,
 }
-_HEADERS = {
+HEADERS = {
     "coverage": "coverage (believed)",
     "coverage_truth": "coverage (truth)",
     "cost": "path cost (m)",
@@ -87,7 +87,7 @@ def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None
     """``table.md``: how it was run, then one row per terrain and planner."""
     text = runner.format_table(table, list(METRICS), METRICS)
     text["pareto"] = np.where(table["pareto"], "●", "")
-    text = text.rename(columns=_HEADERS)
+    text = text.rename(columns=HEADERS)
     seeds = sorted(rows["seed"].unique())
     first = rows.iloc[0]
     lines = [
@@ -227,7 +227,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     wall_s = time.perf_counter() - clock
     folder = args.out / NAME
     table = write(rows, folder, args.quick, wall_s)
-    text = runner.format_table(table, list(METRICS), METRICS).rename(columns=_HEADERS)
+    text = runner.format_table(table, list(METRICS), METRICS).rename(columns=HEADERS)
     with pd.option_context("display.width", 220, "display.max_columns", 20):
         print(text.to_string(index=False))
     suffix = "_quick" if args.quick else ""
