@@ -14,7 +14,6 @@ Run: ``replan experiment compare [--quick] [--force] [--dask-local N | --schedul
 from __future__ import annotations
 
 import argparse
-import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -214,17 +213,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     runner.add_executor_arguments(parser)
     args = parser.parse_args(argv)
     cfg = config(args.quick)
-    clock = time.perf_counter()
-    with runner.executor_from_args(args) as executor:
-        rows = runner.run(
-            cfg,
-            executor=executor,
-            force=args.force,
-            out_dir=args.out,
-            progress=not args.no_progress,
-            retry_failed=args.retry_failed,
-        )
-    wall_s = time.perf_counter() - clock
+    rows, wall_s = runner.run_from_args(cfg, args)
     folder = args.out / NAME
     table = write(rows, folder, args.quick, wall_s)
     text = runner.format_table(table, list(METRICS), METRICS).rename(columns=HEADERS)

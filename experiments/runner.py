@@ -911,5 +911,21 @@ def executor_from_args(args: argparse.Namespace) -> Iterator[Any]:
         yield getattr(args, "workers", None)
 
 
+def run_from_args(config: ExperimentConfig, args: argparse.Namespace) -> tuple[pd.DataFrame, float]:
+    """:func:`run` with the executor and options of :func:`add_executor_arguments`; returns the
+    rows and the wall-clock seconds it took."""
+    clock = time.perf_counter()
+    with executor_from_args(args) as executor:
+        rows = run(
+            config,
+            executor=executor,
+            force=args.force,
+            out_dir=args.out,
+            progress=not args.no_progress,
+            retry_failed=args.retry_failed,
+        )
+    return rows, time.perf_counter() - clock
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit("experiments.runner is a library; run `replan experiment NAME`")
