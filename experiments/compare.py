@@ -24,7 +24,7 @@ from experiments import runner
 from experiments.runner import ExperimentConfig, PlannerSpec
 
 NAME = "compare"
-SEEDS = (0, 1, 2)
+SEEDS = (0, 1, 2, 3, 4)
 QUICK_TERRAINS = ("tank", "vents")
 QUICK_SEEDS = (0, 1)
 
