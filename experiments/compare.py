@@ -88,7 +88,6 @@ def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None
     text["pareto"] = np.where(table["pareto"], "●", "")
     text = text.rename(columns=HEADERS)
     seeds = sorted(rows["seed"].unique())
-    first = rows.iloc[0]
     lines = [
         "# compare: every planner on every terrain",
         "",
@@ -100,10 +99,7 @@ def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None
         "whose mean (path cost, truth coverage) no other planner's mean dominates on that "
         "terrain. `failed` counts runs that raised (left out of the means).",
         "",
-        f"Host `{first['host']}`, Python {first['python']}, git `{first['git_revision']}`, "
-        f"{len(rows['run_id'].unique())} runs, {rows.groupby('run_id')['wall_s'].first().sum():.0f}"
-        " s of run time"
-        + (f", {wall_s:.0f} s wall clock for this invocation." if wall_s is not None else "."),
+        runner.provenance(rows, wall_s),
         "",
         runner.markdown(text),
     ]

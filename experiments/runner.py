@@ -369,16 +369,7 @@ def execute_run(spec: RunSpec, context: Mapping[str, Any]) -> list[dict[str, Any
     from replan.mission import observe_initial, run_mission
     from replan.vehicle import TRI_TON
 
-    base = {
-        "run_id": spec.run_id,
-        "experiment": context["experiment"],
-        "terrain": spec.terrain,
-        "planner": spec.label,
-        "planner_name": spec.planner,
-        "params": _json(dict(spec.params)),
-        "mission_params": _json(dict(spec.mission_params)),
-        "seed": spec.seed,
-    }
+    base = _identity(spec, context)
     meta = {
         "format_version": FORMAT_VERSION,
         "git_revision": context.get("git_revision", ""),
@@ -569,17 +560,35 @@ def _submit_all(executor: Any, specs: list[RunSpec], context: dict) -> Iterator[
             future.cancel()
 
 
+def _identity(spec: RunSpec, context: Mapping[str, Any]) -> dict[str, Any]:
+    """The columns that say which run a row belongs to."""
+    return {
+        "run_id": spec.run_id,
+        "experiment": context["experiment"],
+        "terrain": spec.terrain,
+        "planner": spec.label,
+        "planner_name": spec.planner,
+        "params": _json(dict(spec.params)),
+        "mission_params": _json(dict(spec.mission_params)),
+        "seed": spec.seed,
+    }
+
+
+def provenance(rows: pd.DataFrame, wall_s: float | None) -> str:
+    """One line for a results table: host, Python, git revision, runs, run time, wall clock."""
+    first = rows.iloc[0]
+    run_s = rows.groupby("run_id")["wall_s"].first().sum()
+    wall = f", {wall_s:.0f} s wall clock for this invocation." if wall_s is not None else "."
+    return (
+        f"Host `{first['host']}`, Python {first['python']}, git `{first['git_revision']}`, "
+        f"{rows['run_id'].nunique()} runs, {run_s:.0f} s of run time{wall}"
+    )
+
+
 def _failed_rows(spec: RunSpec, exc: BaseException, context: dict) -> list[dict]:
     return [
-        {
-            "run_id": spec.run_id,
-            "experiment": context["experiment"],
-            "terrain": spec.terrain,
-            "planner": spec.label,
-            "planner_name": spec.planner,
-            "params": _json(dict(spec.params)),
-            "mission_params": _json(dict(spec.mission_params)),
-            "seed": spec.seed,
+        _identity(spec, context)
+        | {
             "phase": "",
             "status": "failed",
             "error": f"worker lost: {type(exc).__name__}: {exc}",

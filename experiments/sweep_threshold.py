@@ -240,7 +240,6 @@ def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None
     text = runner.format_table(table, list(METRICS), METRICS)
     text = text.drop(columns=["planner_name", "params", "value", "survey_coverage_truth"])
     text["pareto"] = np.where(table["pareto"], "●", "")
-    first = rows.iloc[0]
     seeds = sorted(rows["seed"].unique())
     lines = [
         "# sweep_threshold: coverage against path cost as M and the view budget vary",
@@ -251,9 +250,7 @@ def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None
         "b views, the most area (maximum coverage); B=all: set cover. ● marks the settings no "
         "other setting on that terrain dominates in (path cost, truth coverage).",
         "",
-        f"Host `{first['host']}`, git `{first['git_revision']}`, {rows['run_id'].nunique()} runs, "
-        f"{rows.groupby('run_id')['wall_s'].first().sum():.0f} s of run time"
-        + (f", {wall_s:.0f} s wall clock." if wall_s is not None else "."),
+        runner.provenance(rows, wall_s),
         "",
         *findings(table),
         "",

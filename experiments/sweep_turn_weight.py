@@ -213,7 +213,6 @@ def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None
     text = runner.format_table(table, list(METRICS), METRICS)
     text = text.drop(columns=["mission_params"])
     text["W"] = [_w_label(w) for w in table["W"]]
-    first = rows.iloc[0]
     seeds = sorted(rows["seed"].unique())
     lines = [
         "# sweep_turn_weight: path length against turning as W varies",
@@ -223,9 +222,7 @@ def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None
         f"turning, metres per radian; W = {W_DEFAULT:.3f} (speed / yaw rate) is the default, at "
         "which the cost is the duration in metres of surge. Turning in radians.",
         "",
-        f"Host `{first['host']}`, git `{first['git_revision']}`, {rows['run_id'].nunique()} runs, "
-        f"{rows.groupby('run_id')['wall_s'].first().sum():.0f} s of run time"
-        + (f", {wall_s:.0f} s wall clock." if wall_s is not None else "."),
+        runner.provenance(rows, wall_s),
         "",
         *findings(table),
         "",
