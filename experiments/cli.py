@@ -110,9 +110,15 @@ def cmd_mission(args: argparse.Namespace) -> int:
     from replan.mission import MissionConfig, run_mission
 
     planner = planners.make(args.planner, **_params(args.param))
-    config = MissionConfig(rounds=args.rounds, waypoint_handling=args.waypoints)
+    config = MissionConfig(
+        rounds=args.rounds,
+        waypoint_handling=args.waypoints,
+        profile=args.profile,
+        survey_pattern=args.survey,
+    )
     t = terrains.load(args.terrain, seed=args.seed)
     result = run_mission(t, planner, config=config, seed=args.seed)
+    print(f"profile {config.profile.name}: {config.profile.description}")
     print(result.plan.summary())
     with pd.option_context("display.width", 200, "display.max_columns", 40):
         print(result.table().round(3).to_string(index=False))
@@ -138,6 +144,7 @@ def _params(pairs: list[str]) -> dict:
 def cmd_demo(args: argparse.Namespace) -> int:
     import planners
     from experiments import compare, paper_tank, runner
+    from replan.mission import MissionConfig
 
     print("Reproducing the paper's tank experiment (Table VI) ...")
     table, missions = paper_tank.run(seed=args.seed)
@@ -146,12 +153,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(table.to_string(index=False))
     print(f"\nwrote {paper_tank.OUT}/ (table.csv, table.md, figures)")
 
-    print("\nEvery planner on tank, one seed (the full comparison: replan experiment compare) ...")
+    print(
+        f"\nEvery planner on tank, one seed, profile {args.profile} (the full comparison: "
+        "replan experiment compare) ..."
+    )
     config = runner.ExperimentConfig(
         name="demo_compare",
         terrains=("tank",),
         planners=tuple(runner.PlannerSpec(name) for name in planners.available()),
         seeds=(args.seed,),
+        mission=MissionConfig(profile=args.profile, **compare.SURVEY),
     )
     rows = runner.run(config, progress=True)
     short = runner.format_table(
@@ -214,6 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rounds", type=int, default=1)
     p.add_argument("--waypoints", default="check", help="check | clip | ignore_limits")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help="planner parameter")
+    p.add_argument("--profile", default="sea", help="error profile: ideal | tank | sea")
+    p.add_argument("--survey", default="credited", help="survey pattern: paper | credited")
     p.set_defaults(func=cmd_mission)
 
     p = sub.add_parser(
@@ -228,6 +241,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="the main job: reproduce the paper's tank experiment")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--profile", default="sea", help="error profile of the short comparison")
     p.set_defaults(func=cmd_demo)
     return parser
 

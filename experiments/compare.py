@@ -35,6 +35,7 @@ METRICS = {
     "cost": 1,
     "length_m": 1,
     "duration_s": 0,
+    "duration_flown_s": 0,
     "calc_time_s": 1,
 }
 HEADERS = {
@@ -43,20 +44,30 @@ HEADERS = {
     "cost": "path cost (m)",
     "length_m": "length (m)",
     "duration_s": "duration (s)",
+    "duration_flown_s": "flown (s)",
     "calc_time_s": "calc time (s)",
 }
 
 
-def config(quick: bool = False) -> ExperimentConfig:
-    """Every planner × every terrain × :data:`SEEDS` (quick: 2 terrains × 2 seeds)."""
+#: The survey of the benchmark comparison: tracks spaced by the footprint criterion [c]
+#: credits, 20 % overlap, so that the re-observation targets what the terrain hid rather than
+#: strips the survey skipped.
+SURVEY = {"survey_pattern": "credited", "survey_overlap": 0.2}
+
+
+def config(quick: bool = False, profile: str = "sea") -> ExperimentConfig:
+    """Every planner × every terrain × :data:`SEEDS` (quick: 2 terrains × 2 seeds), in the
+    error profile ``profile`` with the survey :data:`SURVEY`."""
     import planners
     from replan import terrain as terrains
+    from replan.mission import MissionConfig
 
     return ExperimentConfig(
         name=NAME,
         terrains=QUICK_TERRAINS if quick else tuple(terrains.available()),
         planners=tuple(PlannerSpec(name) for name in planners.available()),
         seeds=QUICK_SEEDS if quick else SEEDS,
+        mission=MissionConfig(profile=profile, **SURVEY),
     )
 
 
@@ -76,7 +87,9 @@ def summary(rows: pd.DataFrame) -> pd.DataFrame:
         kind="stable",
     ).reset_index(drop=True)
     table["pareto"] = False
-    for _, group in table.groupby("terrain", sort=False):
+    # a planner whose hull hit the seabed in any run is not a candidate for the front
+    safe = table[table["collisions"] == 0]
+    for _, group in safe.groupby("terrain", sort=False):
         on = runner.pareto_front(group, x="cost_mean", y="coverage_truth_mean")
         table.loc[group.index[on], "pareto"] = True
     return table
@@ -88,16 +101,22 @@ def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None
     text["pareto"] = np.where(table["pareto"], "●", "")
     text = text.rename(columns=HEADERS)
     seeds = sorted(rows["seed"].unique())
+    profiles = ", ".join(sorted(rows["profile"].dropna().astype(str).unique()))
     lines = [
         "# compare: every planner on every terrain",
         "",
+        f"Error profile **{profiles}** (`replan.errors`); survey tracks spaced by the footprint "
+        f"criterion [c] credits ({SURVEY}). "
         f"Mean ± sd over seeds {', '.join(map(str, seeds))} of the re-observation (one round, "
         "way points checked against the limits). Coverage is the share of faces imaged, on the "
         "believed (reconstructed) mesh and on the ground truth; path cost is length + W·turn "
-        "(`replan.cost.plan_cost`); duration is the re-observation's flying time; calc time is "
-        "the on-site calculation (reconstruction, evaluation, planning). ● marks the planners "
-        "whose mean (path cost, truth coverage) no other planner's mean dominates on that "
-        "terrain. `failed` counts runs that raised (left out of the means).",
+        "(`replan.cost.plan_cost`); duration is the plan's duration by the motion model, flown "
+        "the re-observation's flying time in the simulation (shorter after a collision); calc "
+        "time is the on-site calculation (reconstruction, evaluation, planning). `collisions` "
+        "counts runs whose hull touched the true seabed (the flight stopped there). ● marks the "
+        "planners without a collision whose mean (path cost, truth coverage) no other such "
+        "planner's mean dominates on that terrain. `failed` counts runs that raised (left out "
+        "of the means).",
         "",
         runner.provenance(rows, wall_s),
         "",
@@ -206,9 +225,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         prog="replan experiment compare", description=__doc__.splitlines()[0]
     )
     parser.add_argument("--quick", action="store_true", help="2 terrains × 2 seeds")
+    runner.add_profile_argument(parser)
     runner.add_executor_arguments(parser)
     args = parser.parse_args(argv)
-    cfg = config(args.quick)
+    cfg = config(args.quick, args.profile)
     rows, wall_s = runner.run_from_args(cfg, args)
     folder = args.out / NAME
     table = write(rows, folder, args.quick, wall_s)

@@ -8,6 +8,16 @@ points flown as computed). The paper's planner did not keep its way points insid
 ``enforce_limits=False`` reproduces that. Writes ``results/paper_tank/``: ``table.csv``,
 ``table.md``, and figures in the style of Figs. 19, 20 and 22.
 
+The world is the ``tank`` error profile (:mod:`replan.errors`: dead-reckoning drift with a
+registration error between the tracks of Table III's order, way-point acceptance, clear-water
+strobe physics for criterion [a]) and the paper's three survey routes. The mesh is built at the
+paper's resolution (:data:`PAPER_MESH`), inferred from section III-A: edges are split only
+where a face would not fit in one image ("small enough to be captured in an image"), and the
+criterion-[c] footprint of the downward camera at 2 m is 1.5 m x 1.9 m, so faces up to about
+1 m; QEM decimation to about 1.5 k faces gives faces of that size on the tank's 82 m^2
+(about 0.05 m^2 each, 40 per footprint). Finer meshes (0.3 m, ~8 k faces) make Algorithm 1's
+threshold M meaningless (hundreds of faces per image) and fill the plan with floor strips.
+
 Run: ``python -m experiments.paper_tank [--seed S] [--out DIR]``.
 """
 
@@ -23,7 +33,7 @@ import pandas as pd
 import planners
 from replan import terrain as terrains
 from replan.mission import MissionConfig, MissionResult, observe_initial, run_mission
-from replan.reconstruct import NoiseParams, ReconstructParams
+from replan.reconstruct import DecimateParams, NoiseParams, ReconstructParams
 from replan.vehicle import TRI_TON
 
 #: Table VI of the paper: (method, phase) -> (coverage, coverage of the forward camera).
@@ -40,6 +50,12 @@ PAPER_TABLE_VI = {
 #: a density filter that asks for many close neighbours drops the sparse returns on walls.
 TIGHT_NOISE = NoiseParams(k_neighbours=16, std_ratio=0.5, radius_m=0.04, min_neighbours=12)
 
+#: The paper's mesh resolution (see the module's docstring).
+PAPER_MESH = {"decimate": DecimateParams(target_faces=1500), "max_edge_m": 1.0}
+
+#: The world of the experiment.
+PROFILE = "tank"
+
 #: (method, min_cover M, noise parameters, [(phase, way point handling)])
 VARIANTS = (
     ("original", 15, TIGHT_NOISE, [("re-observation", "clip"), ("simulation", "ignore_limits")]),
@@ -55,7 +71,11 @@ def run(seed: int = 0) -> tuple[pd.DataFrame, dict[str, MissionResult]]:
     tank = terrains.load("tank", seed=seed)
     rows, missions, surveys = [], {}, {}
     for method, min_cover, noise, phases in VARIANTS:
-        base = MissionConfig(reconstruct=ReconstructParams(noise=noise))
+        base = MissionConfig(
+            reconstruct=ReconstructParams(noise=noise, **PAPER_MESH),
+            profile=PROFILE,
+            survey_pattern="paper",
+        )
         if noise not in surveys:  # the same survey and mesh serve variants that share them
             surveys[noise] = observe_initial(tank, TRI_TON, base, seed=seed)
             rows.append(_row(method, "initial", surveys[noise].report, surveys[noise].truth, None))
@@ -92,6 +112,7 @@ def _row(method, phase, report, truth, mission: MissionResult | None, wall_s: fl
         "coverage_truth": round(truth.ratio, 3),
         "coverage_truth_forward": round(truth.ratio_by_camera["forward"], 3),
         "faces": report.n_faces,
+        "profile": PROFILE,
     }
     if mission is not None:
         r = mission.rounds[0]
@@ -100,6 +121,9 @@ def _row(method, phase, report, truth, mission: MissionResult | None, wall_s: fl
             "length_m": round(r.cost.length_m, 2),
             "turn_deg": round(float(r.cost.turn_rad * 180 / 3.141592653589793), 1),
             "duration_s": round(r.cost.duration_s, 1),
+            "duration_flown_s": round(r.duration_flown_s, 1),
+            "collided": r.collided,
+            "forward_waypoints": sum(w.camera == "forward" for w in r.plan.waypoints),
             "calc_time_s": round(r.calc_time_s, 2),
         }
     return row

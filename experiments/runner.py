@@ -91,7 +91,15 @@ _TEXT_COLUMNS = (
 
 #: MissionConfig fields that :func:`replan.mission.observe_initial` reads: runs that agree on
 #: them (and on terrain and seed) share one survey and mesh.
-_SURVEY_FIELDS = ("survey_altitude_m", "survey_noise", "reconstruct", "criteria", "plan_on_truth")
+_SURVEY_FIELDS = (
+    "survey_altitude_m",
+    "survey_pattern",
+    "survey_overlap",
+    "profile",
+    "reconstruct",
+    "criteria",
+    "plan_on_truth",
+)
 
 
 # ----------------------------------------------------------------------------- configuration
@@ -767,6 +775,14 @@ def final_phase(rows: pd.DataFrame) -> pd.DataFrame:
     return rows.groupby("run_id", sort=False).tail(1)
 
 
+def collided_runs(rows: pd.DataFrame) -> set[str]:
+    """The run ids whose hull touched the true terrain in any phase."""
+    if "collided" not in rows.columns:
+        return set()
+    flag = rows["collided"].astype(str).str.lower() == "true"
+    return set(rows.loc[flag, "run_id"])
+
+
 def experiment_table(
     rows: pd.DataFrame,
     metrics: Sequence[str] = DEFAULT_METRICS,
@@ -788,8 +804,10 @@ def experiment_table(
     -------
     DataFrame
         One row per group, in the order of first appearance: the ``by`` columns, ``runs``,
-        ``failed`` (failed runs, left out of the statistics), and ``<metric>_mean``,
-        ``<metric>_sd`` (sample sd, NaN for one run).
+        ``failed`` (failed runs, left out of the statistics), ``collisions`` (runs whose hull
+        touched the true terrain in any phase; they stay in the statistics, with what they
+        imaged before stopping), and ``<metric>_mean``, ``<metric>_sd`` (sample sd, NaN for
+        one run).
     """
     missing = [m for m in (*metrics, *by) if m not in rows.columns]
     if missing:
@@ -797,6 +815,7 @@ def experiment_table(
             f"no column {', '.join(map(repr, missing))}; columns: {', '.join(rows.columns)}"
         )
     last = final_phase(rows)
+    hit = collided_runs(rows)
     out = []
     for key, group in last.groupby(list(by), sort=False):
         for column in ("params", "mission_params"):
@@ -807,7 +826,11 @@ def experiment_table(
                 )
         ok = group[group["status"] != "failed"]
         record = dict(zip(by, key if isinstance(key, tuple) else (key,), strict=True))
-        record |= {"runs": len(group), "failed": len(group) - len(ok)}
+        record |= {
+            "runs": len(group),
+            "failed": len(group) - len(ok),
+            "collisions": int(group["run_id"].isin(hit).sum()),
+        }
         for m in metrics:
             values = pd.to_numeric(ok[m], errors="coerce")
             record[f"{m}_mean"] = float(values.mean()) if len(values) else math.nan
@@ -877,6 +900,18 @@ def pareto_front(df: pd.DataFrame, x: str = "cost", y: str = "coverage_truth") -
 
 
 # ----------------------------------------------------------------------------- command line
+
+
+def add_profile_argument(parser: argparse.ArgumentParser, default: str = "sea") -> None:
+    """Add ``--profile``: the error profile the experiment's missions run in."""
+    from replan.errors import PROFILES
+
+    parser.add_argument(
+        "--profile",
+        choices=list(PROFILES),
+        default=default,
+        help=f"the world's errors (default {default})",
+    )
 
 
 def add_executor_arguments(parser: argparse.ArgumentParser) -> None:

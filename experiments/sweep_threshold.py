@@ -45,7 +45,9 @@ QUICK_MIN_COVERS = (2, 6, 15, 30)
 QUICK_VIEW_BUDGETS = (10, None)
 #: The planner parameter each planner sweeps, and the letter it is shown with.
 SWEPT = {"paper": ("min_cover", "M"), "ilp+ortools": ("view_budget", "B")}
-MISSION = MissionConfig()
+#: The missions' survey and world: as the comparison's (criterion [c]'s footprint, the sea).
+SURVEY = {"survey_pattern": "credited", "survey_overlap": 0.2}
+PROFILE = "sea"
 
 #: Columns of the table, and the decimals each is shown with.
 METRICS = {
@@ -59,7 +61,9 @@ METRICS = {
 }
 
 
-def config(quick: bool = False, seeds: Sequence[int] | None = None) -> ExperimentConfig:
+def config(
+    quick: bool = False, seeds: Sequence[int] | None = None, profile: str = PROFILE
+) -> ExperimentConfig:
     """``paper`` over M and ``ilp+ortools`` over the view budget, on every terrain and seed.
 
     Parameters
@@ -79,7 +83,7 @@ def config(quick: bool = False, seeds: Sequence[int] | None = None) -> Experimen
             ),
         ),
         seeds=tuple(seeds) if seeds else QUICK_SEEDS if quick else SEEDS,
-        mission=MISSION,
+        mission=MissionConfig(profile=profile, **SURVEY),
     )
 
 
@@ -265,9 +269,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--quick", action="store_true", help="tank, one seed, fewer values")
     parser.add_argument("--seeds", type=int, nargs="+", help=f"seeds (default {SEEDS})")
+    runner.add_profile_argument(parser, PROFILE)
     runner.add_executor_arguments(parser)
     args = parser.parse_args(argv)
-    cfg = config(args.quick, args.seeds)
+    cfg = config(args.quick, args.seeds, args.profile)
     rows, wall_s = runner.run_from_args(cfg, args)
     folder = args.out / NAME
     table = curves(rows)

@@ -43,7 +43,9 @@ QUICK_TERRAINS = ("tank",)
 QUICK_SEEDS = (0,)
 QUICK_TURN_WEIGHTS = (0.0, W_DEFAULT, 8.0)
 #: The runner's default mission, as in ``compare``.
-MISSION = MissionConfig()
+#: The missions' survey and world: as the comparison's (criterion [c]'s footprint, the sea).
+SURVEY = {"survey_pattern": "credited", "survey_overlap": 0.2}
+PROFILE = "sea"
 
 #: Columns of the table, and the decimals each is shown with.
 METRICS = {
@@ -56,7 +58,9 @@ METRICS = {
 }
 
 
-def config(quick: bool = False, seeds: Sequence[int] | None = None) -> ExperimentConfig:
+def config(
+    quick: bool = False, seeds: Sequence[int] | None = None, profile: str = PROFILE
+) -> ExperimentConfig:
     """Each planner of :data:`PLANNERS` at each W of :data:`TURN_WEIGHTS`.
 
     Parameters
@@ -71,7 +75,7 @@ def config(quick: bool = False, seeds: Sequence[int] | None = None) -> Experimen
         terrains=QUICK_TERRAINS if quick else TERRAINS,
         planners=tuple(PlannerSpec(p) for p in PLANNERS),
         seeds=tuple(seeds) if seeds else QUICK_SEEDS if quick else SEEDS,
-        mission=MISSION,
+        mission=MissionConfig(profile=profile, **SURVEY),
         mission_grid={
             "turn_weight_m_per_rad": QUICK_TURN_WEIGHTS if quick else TURN_WEIGHTS,
         },
@@ -237,9 +241,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--quick", action="store_true", help="tank, one seed, three weights")
     parser.add_argument("--seeds", type=int, nargs="+", help=f"seeds (default {SEEDS})")
+    runner.add_profile_argument(parser, PROFILE)
     runner.add_executor_arguments(parser)
     args = parser.parse_args(argv)
-    cfg = config(args.quick, args.seeds)
+    cfg = config(args.quick, args.seeds, args.profile)
     rows, wall_s = runner.run_from_args(cfg, args)
     folder = args.out / NAME
     table = tradeoff(rows)

@@ -1,20 +1,31 @@
-"""Exact distance from points and segments to a mesh, for collision checks and clearance records.
+"""Distance from points, segments and the vehicle's hull to a mesh, for collision checks and
+clearance records.
 
 A KD-tree over face centres finds the candidate faces; the point-triangle distance is then exact.
 Distances are capped: every answer is min(true distance, ``cap_m``), exactly, which is all a
 clearance check needs and keeps the candidate sets small far from the surface.
+
+The hull's clearance (:meth:`ClearanceField.hull_clearance`) is the exact distance between
+its box and the mesh, from the Flexible Collision Library (python-fcl: a bounding-volume
+hierarchy over the mesh's triangles and GJK between the box and each candidate), and the swept
+hull's clearance along a path (:meth:`ClearanceField.sweep_clearance`) a branch and bound over
+placements of that box.
 """
 
 from __future__ import annotations
 
 from functools import cached_property
 
+import fcl
 import numpy as np
 from scipy.spatial import cKDTree
 
+from replan.geometry import as_poses
 from replan.mesh import Mesh
+from replan.motion import hover_motion
+from replan.vehicle import Hull
 
-__all__ = ["ClearanceField", "point_triangle_distance"]
+__all__ = ["ClearanceField", "point_triangle_distance", "leg_sequence"]
 
 
 def point_triangle_distance(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -186,3 +197,162 @@ class ClearanceField:
         if pl.shape[0] < 2:
             return float(self.distance(pl).min()) if pl.shape[0] else float("inf")
         return float(self.segment_clearance(pl[:-1], pl[1:], step_m).min())
+
+    @cached_property
+    def _fcl_mesh(self) -> fcl.CollisionObject:
+        model = fcl.BVHModel()
+        faces = np.asarray(self.mesh.faces, np.int32)
+        model.beginModel(len(self.mesh.vertices), len(faces))
+        model.addSubModel(np.asarray(self.mesh.vertices, np.float64), faces)
+        model.endModel()
+        return fcl.CollisionObject(model, fcl.Transform())
+
+    def hull_clearance(
+        self, hull: Hull, poses: np.ndarray, cap_m: float | None = None
+    ) -> np.ndarray:
+        """Exact distance from the hull at each pose to the mesh, capped; <= 0 where the hull
+        touches or enters the surface (a contact).
+
+        Parameters
+        ----------
+        hull : Hull
+        poses : (n, 4) float64
+            Reference point x, y, z and yaw; the hull is level.
+        cap_m : float, optional
+            Answers above this are reported as ``cap_m`` (default: the field's cap).
+
+        Returns
+        -------
+        (n,) float64
+        """
+        p = as_poses(poses, name="hull poses")
+        cap = self.cap_m if cap_m is None else float(cap_m)
+        if not (np.isfinite(cap) and cap > 0):
+            raise ValueError(f"cap_m={cap_m} must be positive and finite")
+        out = np.full(p.shape[0], cap)
+        if p.shape[0] == 0:
+            return out
+        size = np.array([hull.length_m, hull.width_m, hull.height_m])
+        body = fcl.CollisionObject(fcl.Box(*size))
+        # the box grown by the cap holds every point within the cap of the hull: if it meets
+        # nothing (a cheap overlap test in the hierarchy), the answer is the cap
+        grown = fcl.CollisionObject(fcl.Box(*(size + 2.0 * cap)))
+        mesh = self._fcl_mesh
+        request, overlap = fcl.DistanceRequest(), fcl.CollisionRequest()
+        offset = np.asarray(hull.centre_offset_m)
+        for i in range(p.shape[0]):
+            c, s = np.cos(p[i, 3]), np.sin(p[i, 3])
+            rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            where = fcl.Transform(rot, p[i, :3] + rot @ offset)
+            grown.setTransform(where)
+            if not fcl.collide(grown, mesh, overlap, fcl.CollisionResult()):
+                continue
+            body.setTransform(where)
+            # fcl reports -1 for intersecting bodies
+            out[i] = min(max(fcl.distance(body, mesh, request, fcl.DistanceResult()), 0.0), cap)
+        return out
+
+    def sweep_clearance(
+        self,
+        hull: Hull,
+        poses: np.ndarray,
+        step_m: float = 0.4,
+        precision_m: float = 0.02,
+        cap_m: float | None = None,
+    ) -> np.ndarray:
+        """The hull's clearance while it flies through ``poses`` by the hovering motion of
+        :mod:`replan.motion` (translate holding the heading, then pivot): a lower bound on
+        the distance of the swept hull, per move, at most ``precision_m`` below it.
+
+        A branch and bound along the path: the hull is placed every ``step_m`` of motion of
+        its farthest point; between two placements no point of it moves more than their
+        spacing s, so the swept body is within s / 2 of one of them. Intervals whose bound
+        could be below the move's best by more than the precision are halved.
+
+        Parameters
+        ----------
+        hull : Hull
+        poses : (n, 4) float64
+            The first is the start.
+        step_m : float
+            First spacing of the placements.
+        precision_m : float
+            How far below the truth the answer may be (> 0).
+        cap_m : float, optional
+            Answers above this are reported as ``cap_m`` (default: the field's cap).
+
+        Returns
+        -------
+        (n - 1,) float64: move i (to pose i + 1, then the turn at it), capped at ``cap_m``.
+        """
+        p = as_poses(poses, name="swept poses")
+        cap = self.cap_m if cap_m is None else float(cap_m)
+        for label, value in (("step_m", step_m), ("precision_m", precision_m)):
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{label}={value} must be positive")
+        if p.shape[0] < 2:
+            return np.zeros(0)
+        # unit speed, and a turn rate at which the hull's farthest point moves at unit speed:
+        # time along this motion bounds the distance any point of the hull travels
+        motion = hover_motion(p, 1.0, 1.0 / max(hull.reach_m, 1e-9))
+        n = np.maximum(np.ceil((motion.t1_s - motion.t0_s) / step_m).astype(np.int64), 1)
+        seg = np.repeat(np.arange(n.size), n)
+        k = np.arange(seg.size) - np.repeat(np.cumsum(n) - n, n)
+        span = (motion.t1_s - motion.t0_s)[seg] / n[seg]
+        t0 = motion.t0_s[seg] + k * span
+        t1 = t0 + span
+        move = motion.step[seg] - 1
+        ends = np.unique(np.r_[t0, t1])
+        value = dict(zip(ends, self.hull_clearance(hull, motion.poses_at(ends), cap), strict=True))
+        out = np.full(p.shape[0] - 1, cap)
+        upper = np.full(p.shape[0] - 1, np.inf)
+        while t0.size:
+            c0 = np.array([value[t] for t in t0])
+            c1 = np.array([value[t] for t in t1])
+            np.minimum.at(upper, move, np.minimum(c0, c1))
+            lower = np.minimum(c0, c1) - (t1 - t0) / 2.0
+            split = (lower < np.minimum(upper[move], cap) - precision_m) & (t1 - t0 > precision_m)
+            done = ~split
+            np.minimum.at(out, move[done], np.minimum(lower[done], cap))
+            t0, t1, move = t0[split], t1[split], move[split]
+            mid = (t0 + t1) / 2.0
+            fresh = np.unique(mid)
+            value |= dict(
+                zip(fresh, self.hull_clearance(hull, motion.poses_at(fresh), cap), strict=True)
+            )
+            t0, t1, move = np.r_[t0, mid], np.r_[mid, t1], np.r_[move, move]
+        return np.minimum(out, cap)
+
+
+def leg_sequence(
+    start: np.ndarray, legs: tuple[np.ndarray, ...], yaws: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The commanded poses of a plan's flight: the start, each leg's inner vertices at the
+    heading held along it, and each way point at its yaw.
+
+    Parameters
+    ----------
+    start : (4,) float64
+    legs : n arrays (k_i, 3)
+        Leg i ends at way point i.
+    yaws : (n,) float64
+        The way points' yaws.
+
+    Returns
+    -------
+    poses : (m, 4) float64
+    leg : (m - 1,) int64
+        The leg each move between consecutive poses belongs to.
+    """
+    start = as_poses(start, name="start pose")[0]
+    seq, owner = [start[None, :]], []
+    yaw = start[3]
+    for i, (leg, target) in enumerate(zip(legs, np.asarray(yaws, np.float64), strict=True)):
+        inner = np.asarray(leg, np.float64)[1:]
+        block = np.column_stack([inner, np.full(len(inner), yaw)])
+        block[-1, 3] = target
+        seq.append(block)
+        owner.append(np.full(len(inner), i))
+        yaw = target
+    leg_of_move = np.concatenate(owner).astype(np.int64) if owner else np.zeros(0, np.int64)
+    return np.vstack(seq), leg_of_move

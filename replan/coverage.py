@@ -5,6 +5,9 @@ Every planner is scored by this module. The fast path culls (pose, face) pairs w
 face cells found by a KD-tree ([b] and [c] tested on each cell's bounding sphere, [d] on the cone
 of its normals), applies [b]-[d] exactly to the faces of the surviving cells in float64, and casts
 only the surviving segments for [e] in embree (split over the cores; embree releases the GIL).
+Criterion [a] is the flat ``Image.ok`` of each image and, when ``Criteria.imaging`` is set, the
+physical test of :mod:`replan.imaging` per (image, face) pair (strobe light through the water,
+motion blur), applied in the same exact stage as [b]-[d].
 ``tests/reference_coverage.py`` holds the paper's literal O(N F^2) test, which this one equals.
 """
 
@@ -22,7 +25,8 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from replan.geometry import as_poses, camera_axes
-from replan.images import Image, stack_poses
+from replan.images import Image, as_true_images, stack_poses
+from replan.imaging import Imaging
 from replan.mesh import Mesh
 from replan.vehicle import Camera, Vehicle
 
@@ -73,6 +77,10 @@ class Criteria:
         an absolute value and so accepts a face seen from behind; this addition rejects it.
     occlusion_tolerance_m : float
         [e] a face hit less than this short of the target face's centre does not occlude it.
+    imaging : Imaging, optional
+        [a] per (image, face) pair from physics (:mod:`replan.imaging`): a face too dark in the
+        strobe's light, outside its beam, or blurred by the vehicle's motion is not covered by
+        that image. None (the default): no physics, only each image's flat ``ok``.
     """
 
     d_max_m: float = 4.0
@@ -81,6 +89,7 @@ class Criteria:
     s_min: float = 0.71
     front_facing_only: bool = True
     occlusion_tolerance_m: float = 1e-3
+    imaging: Imaging | None = None
 
     def __post_init__(self) -> None:
         number = int | float | np.integer | np.floating
@@ -99,6 +108,8 @@ class Criteria:
             raise ValueError(
                 f"criteria: front_facing_only={self.front_facing_only!r} must be a bool"
             )
+        if self.imaging is not None and not isinstance(self.imaging, Imaging):
+            raise ValueError(f"criteria: imaging={self.imaging!r} must be an Imaging or None")
 
 
 @dataclass(frozen=True, eq=False)
@@ -228,8 +239,11 @@ def visibility(
     camera: Camera,
     criteria: Criteria = Criteria(),
     faces: np.ndarray | None = None,
+    *,
+    motion: np.ndarray | None = None,
 ) -> sp.csr_matrix:
-    """Which faces an image from each pose would cover: criteria [b]-[e] of section III-B.
+    """Which faces an image from each pose would cover: criteria [b]-[e] of section III-B, and
+    [a] per face when ``criteria.imaging`` is set.
 
     With m the face centre, n its normal, p the camera position, c the optical axis and
     (c_x, c_y, c_z) the face centre in the camera frame, face f is visible from pose i when
@@ -242,7 +256,11 @@ def visibility(
     - [e] the segment p -> m meets no face before ``occlusion_tolerance_m`` short of m.
       Where p -> m grazes the face itself (its sine to the face's plane under about 1e-2 for a
       10 m scene), float32 ray casting could hit the face before m, so the tolerance grows to
-      that error bound: occluders that near m along so grazing a ray are not seen.
+      that error bound: occluders that near m along so grazing a ray are not seen;
+    - [a], if ``criteria.imaging`` is set: the face is lit by the strobe, inside its beam and
+      not blurred (:meth:`replan.imaging.Imaging.shot_normally`, with r = |m - p|, the
+      incidence cosine |n . (p - m)| / (|n| |p - m|), and each pose's ``motion``). The flat
+      ``Image.ok`` of [a] is the caller's (:func:`evaluate` skips images not ``ok``).
 
     Parameters
     ----------
@@ -255,6 +273,9 @@ def visibility(
     faces : (k,) int, optional
         Judge only these faces (the others' columns stay empty); every face still occludes.
         A planner asks this for the uncovered faces, which is far cheaper than all of them.
+    motion : (n, 2) float64, optional
+        Speed (m/s) and yaw rate (rad/s) of the vehicle during each pose's exposure, each
+        finite and >= 0, for the blur of [a]; None: at rest. Unused without ``criteria.imaging``.
 
     Returns
     -------
@@ -263,18 +284,39 @@ def visibility(
     Raises
     ------
     ValueError
-        If a pose is not finite (NaN or inf), the camera's field of view is not in (0, 180), or
-        a face index is out of range.
+        If a pose is not finite (NaN or inf), the camera's field of view is not in (0, 180), a
+        face index is out of range, or ``motion`` has the wrong shape or a bad value.
     """
     p = as_poses(poses)
     _check_camera(camera)
+    motion = _check_motion(motion, p.shape[0])
     if faces is not None:
         faces = np.unique(np.asarray(faces, np.int64))
         if faces.size and (faces[0] < 0 or faces[-1] >= mesh.n_faces):
             bad = faces[0] if faces[0] < 0 else faces[-1]
             raise ValueError(f"face index {bad} is out of range for {mesh.n_faces} faces")
-    rows, cols = _visible_pairs(mesh, p, camera.depression_deg, criteria, faces)
+    ifov_rad = camera.ifov_rad if criteria.imaging is not None else None
+    rows, cols = _visible_pairs(
+        mesh, p, camera.depression_deg, criteria, faces, motion=motion, ifov_rad=ifov_rad
+    )
     return _csr_from_pairs(rows, cols, (p.shape[0], mesh.n_faces))
+
+
+def _check_motion(motion: np.ndarray | None, n_poses: int) -> np.ndarray | None:
+    """(n, 2) float64 speed and yaw rate per pose, checked; None stays None (at rest)."""
+    if motion is None:
+        return None
+    m = np.asarray(motion, np.float64)
+    if m.shape != (n_poses, 2):
+        raise ValueError(
+            f"motion has shape {m.shape}, not ({n_poses}, 2): speed_mps, yaw_rate_rps per pose"
+        )
+    bad = ~(np.isfinite(m) & (m >= 0))
+    if bad.any():
+        i, k = np.argwhere(bad)[0]
+        label = ("speed_mps", "yaw_rate_rps")[k]
+        raise ValueError(f"motion of pose {i}: {label}={m[i, k]} must be finite and >= 0")
+    return m
 
 
 def _visible_pairs(
@@ -283,12 +325,19 @@ def _visible_pairs(
     depression_deg: float,
     criteria: Criteria,
     subset: np.ndarray | None = None,
+    *,
+    motion: np.ndarray | None = None,
+    ifov_rad: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(pose, face) index pairs meeting [b]-[e], grouped by pose (only ``subset``'s faces)."""
+    """(pose, face) index pairs meeting [b]-[e] (and [a] with ``criteria.imaging``; then
+    ``ifov_rad`` is the camera's, and ``motion`` (n, 2) or None at rest), grouped by pose
+    (only ``subset``'s faces)."""
     if poses.shape[0] == 0 or (subset is not None and subset.size == 0):
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     axes = camera_axes(poses[:, 3], depression_deg)
-    rows, faces = _pairs_passing_angles(mesh, poses, axes, criteria, subset)
+    rows, faces = _pairs_passing_angles(
+        mesh, poses, axes, criteria, subset, motion=motion, ifov_rad=ifov_rad
+    )
     starts = poses[rows, :3]
     ends = _pull_in_grazing_ends(mesh, starts, faces, criteria.occlusion_tolerance_m)
     blocked = _segments_blocked(mesh, starts, ends, criteria.occlusion_tolerance_m)
@@ -327,13 +376,26 @@ def _pairs_passing_angles(
     axes: np.ndarray,
     criteria: Criteria,
     subset: np.ndarray | None = None,
+    *,
+    motion: np.ndarray | None = None,
+    ifov_rad: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(pose, face) pairs meeting [b], [c], [d] and front-facing, exactly, in float64."""
+    """(pose, face) pairs meeting [b], [c], [d] and front-facing, exactly, in float64; and [a]
+    from physics when ``criteria.imaging`` is set."""
     if subset is None:
         grid = _face_grid(mesh, criteria.d_max_m)
     else:
         grid = _build_face_grid(mesh, criteria.d_max_m, subset)
-    pose_of_cell, cell = _candidate_cells(grid, poses, axes, criteria)
+    reach_m = None
+    if criteria.imaging is not None:
+        if ifov_rad is None:
+            raise ValueError("criteria.imaging needs the camera's ifov_rad")
+        if motion is None:
+            motion = np.zeros((poses.shape[0], 2))
+        # no face beyond the range lit at normal incidence can be lit (cos <= 1), so the cull
+        # may stop there; the margin covers rounding of the incidence cosine above 1
+        reach_m = criteria.imaging.max_lit_range_m() * (1.0 + 1e-9) + 1e-9
+    pose_of_cell, cell = _candidate_cells(grid, poses, axes, criteria, reach_m)
     counts = grid.counts[cell]
     out_rows, out_faces = [], []
     bounds = np.cumsum(counts)
@@ -344,7 +406,7 @@ def _pairs_passing_angles(
         stop = int(np.searchsorted(bounds, done + _PAIRS_PER_CHUNK, side="right"))
         stop = max(stop, start + 1)
         rows, faces = _expand_cells(grid, pose_of_cell[start:stop], cell[start:stop])
-        keep = _exact_angles(mesh, poses, axes, rows, faces, criteria)
+        keep = _exact_angles(mesh, poses, axes, rows, faces, criteria, motion, ifov_rad)
         out_rows.append(rows[keep])
         out_faces.append(faces[keep])
         start = stop
@@ -360,14 +422,18 @@ def _exact_angles(
     rows: np.ndarray,
     faces: np.ndarray,
     criteria: Criteria,
+    motion: np.ndarray | None = None,
+    ifov_rad: float | None = None,
 ) -> np.ndarray:
-    """(n,) bool: criteria [b], [c], [d] and front-facing for (pose, face) pairs grouped by pose."""
+    """(n,) bool: criteria [b], [c], [d] and front-facing for (pose, face) pairs grouped by pose,
+    and [a] from physics with ``criteria.imaging`` (``motion`` (n_poses, 2), ``ifov_rad``)."""
     keep = np.zeros(rows.shape[0], bool)
     if rows.shape[0] == 0:
         return keep
     cut = np.flatnonzero(np.diff(rows)) + 1
     centres, normals = mesh.centres, mesh.normals
     normal_norms = _normal_norms(mesh)
+    imaging = criteria.imaging
     # one pose at a time: a few thousand faces each, and no per-pair gather of the pose's axes
     for lo, hi in zip(np.r_[0, cut], np.r_[cut, rows.shape[0]], strict=True):
         i, f = rows[lo], faces[lo:hi]
@@ -375,13 +441,30 @@ def _exact_angles(
         c = rel @ axes[i].T
         n = normals[f]
         with np.errstate(invalid="ignore", divide="ignore"):
-            ok = (c[:, 0] > 0) & (np.sqrt(np.einsum("ij,ij->i", rel, rel)) < criteria.d_max_m)
-            ok &= np.abs(c[:, 2] / c[:, 0]) < criteria.h_max
-            ok &= np.abs(c[:, 1] / c[:, 0]) < criteria.v_max
+            distance_m = np.sqrt(np.einsum("ij,ij->i", rel, rel))
+            offset_v = np.abs(c[:, 2] / c[:, 0])
+            offset_h = np.abs(c[:, 1] / c[:, 0])
+            ok = (c[:, 0] > 0) & (distance_m < criteria.d_max_m)
+            ok &= offset_v < criteria.h_max
+            ok &= offset_h < criteria.v_max
             cosine = np.abs(n @ axes[i, 0]) / (normal_norms[f] * np.linalg.norm(axes[i, 0]))
         ok &= cosine > criteria.s_min
+        facing = np.einsum("ij,ij->i", n, rel)
         if criteria.front_facing_only:
-            ok &= np.einsum("ij,ij->i", n, rel) < 0
+            ok &= facing < 0
+        if imaging is not None:
+            # [a] only where [b]-[d] hold: there d > 0 and c_x > 0, and |n| > 0
+            k = np.flatnonzero(ok)
+            incidence = np.abs(facing[k]) / (normal_norms[f[k]] * distance_m[k])
+            ok[k] = imaging.shot_normally(
+                distance_m[k],
+                incidence,
+                offset_h[k],
+                offset_v[k],
+                motion[i, 0],
+                motion[i, 1],
+                ifov_rad,
+            )
         keep[lo:hi] = ok
     return keep
 
@@ -459,10 +542,17 @@ def _build_face_grid(mesh: Mesh, d_max_m: float, subset: np.ndarray | None = Non
 
 
 def _candidate_cells(
-    grid: _FaceGrid, poses: np.ndarray, axes: np.ndarray, criteria: Criteria
+    grid: _FaceGrid,
+    poses: np.ndarray,
+    axes: np.ndarray,
+    criteria: Criteria,
+    reach_m: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(pose, cell) pairs whose cell may hold a face meeting [b], [c] and [d]."""
+    """(pose, cell) pairs whose cell may hold a face meeting [b], [c] and [d] (and nearer than
+    ``reach_m``, a bound the caller guarantees no farther face can meet)."""
     d, h, v = criteria.d_max_m, criteria.h_max, criteria.v_max
+    if reach_m is not None:
+        d = min(d, reach_m)
     # the region meeting [b] and [c] (a pyramid cut by the ball |c| < d) lies in the sphere of
     # centre p + a c and radius a, a = d sqrt(1 + h^2 + v^2) / 2, when a < d: its apex and the
     # corners where its edges leave the ball are all at distance a from that centre
@@ -567,7 +657,9 @@ def evaluate(
     """Coverage of ``mesh`` by ``images``, as judged on site (section III-B).
 
     Images that are not ``ok`` are skipped (criterion [a]). The others are taken in time order
-    (ties in list order); each face is credited to the first image that covers it.
+    (ties in list order); each face is credited to the first image that covers it. With
+    ``criteria.imaging`` set, [a] is also judged per face from physics, each image's
+    ``speed_mps`` and ``yaw_rate_rps`` giving its motion blur (see :func:`visibility`).
 
     Parameters
     ----------
@@ -658,13 +750,22 @@ def _visibility_of_images(
         return sp.csr_matrix(shape, dtype=bool)
     poses = stack_poses(list(images))
     ok = np.array([im.ok for im in images], bool)
+    motion = np.array([[im.speed_mps, im.yaw_rate_rps] for im in images], np.float64)
     rows, cols = [], []
     for k, cam in enumerate(cameras):
         which = np.flatnonzero(ok & (image_camera == k))
         if which.shape[0] == 0:
             continue
         _check_camera(cam)
-        r, f = _visible_pairs(mesh, poses[which], cam.depression_deg, criteria)
+        ifov_rad = cam.ifov_rad if criteria.imaging is not None else None
+        r, f = _visible_pairs(
+            mesh,
+            poses[which],
+            cam.depression_deg,
+            criteria,
+            motion=motion[which],
+            ifov_rad=ifov_rad,
+        )
         rows.append(which[r])
         cols.append(f)
     if not rows:
@@ -743,6 +844,11 @@ def quality(
     by the same way as section III-B"), with its absolute value as in [d]. kappa = 1 for every
     pair that meets [a]-[e] and 0 otherwise; pairs with kappa = 0 are not stored. Stored values
     are always positive: each term is bounded by the criteria (q > 3 - 1 - h_max - v_max + s_min).
+
+    The physics of ``criteria.imaging`` enters q only through kappa: a pair too dark, outside
+    the strobe's beam or blurred fails [a], so kappa = 0 and it is not stored. The formula
+    itself is the paper's and does not weigh brightness or blur (a nearer face already scores
+    higher through d / d_max, as the paper's brighter near images in section VIII suggest).
 
     Parameters
     ----------
@@ -843,7 +949,8 @@ def ground_truth_coverage(
 ) -> CoverageReport:
     """Coverage of the terrain's true mesh by the same images: what was really imaged.
 
-    :func:`evaluate` on ``terrain.mesh``; the result is not comparable face by face with a report
-    on the reconstructed mesh, only by its ratios.
+    :func:`evaluate` on ``terrain.mesh`` with each image at its *true* pose (the logged pose is
+    the navigation estimate, which the on-site evaluation uses); the result is not comparable
+    face by face with a report on the reconstructed mesh, only by its ratios.
     """
-    return evaluate(terrain.mesh, images, vehicle, criteria)
+    return evaluate(terrain.mesh, as_true_images(list(images)), vehicle, criteria)

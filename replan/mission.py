@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from replan.clearance import ClearanceField
+from replan.clearance import ClearanceField, leg_sequence
 from replan.cost import PlanCost, plan_cost
 from replan.coverage import (
     BestImages,
@@ -25,11 +25,13 @@ from replan.coverage import (
     evaluate,
     ground_truth_coverage,
 )
+from replan.errors import ErrorProfile, NavState
+from replan.errors import profile as error_profile
 from replan.images import Image
 from replan.mesh import Mesh
 from replan.planning import Plan, Planner, PlanningProblem
 from replan.reconstruct import ReconstructParams, reconstruct_mesh
-from replan.survey import SensorNoise, SurveyLog, fly_waypoints, lawnmower, simulate_survey
+from replan.survey import SURVEY_PATTERNS, SurveyLog, fly_waypoints, lawnmower, simulate_survey
 from replan.terrain import Terrain
 from replan.vehicle import TRI_TON, Limits, Vehicle
 
@@ -61,7 +63,16 @@ class MissionConfig:
     ----------
     survey_altitude_m : float
         Altitude of the initial lawn-mower survey (the paper's 2.0 m).
-    survey_noise : SensorNoise
+    survey_pattern : str
+        How the lawn-mower's tracks are spaced (:data:`replan.survey.SURVEY_PATTERNS`):
+        ``paper`` from the downward camera's field of view (the tank's three routes),
+        ``credited`` from the footprint criterion [c] credits, with ``survey_overlap``.
+    survey_overlap : float
+        Nominal overlap of neighbouring tracks' footprints, in [0, 1).
+    profile : str or ErrorProfile
+        The world's errors (:data:`replan.errors.PROFILES`: ``ideal``, ``tank``, ``sea``);
+        stored resolved. Its imaging physics, if any, joins the criteria (see
+        :attr:`judging`).
     reconstruct : ReconstructParams
     criteria : Criteria
     turn_weight_m_per_rad : float or None
@@ -72,15 +83,15 @@ class MissionConfig:
         How many times ②-③ run.
     waypoint_handling : str
         One of :data:`WAYPOINT_HANDLING`.
-    pose_noise_m, yaw_noise_deg : float
-        Error with which the re-observation reaches its way points.
     plan_on_truth : bool
         Plan on the ground-truth mesh instead of the reconstruction (a diagnostic that isolates
         the planner from the reconstruction).
     """
 
     survey_altitude_m: float = 2.0
-    survey_noise: SensorNoise = field(default_factory=SensorNoise)
+    survey_pattern: str = "paper"
+    survey_overlap: float = 0.2
+    profile: str | ErrorProfile = "ideal"
     reconstruct: ReconstructParams = field(default_factory=ReconstructParams)
     criteria: Criteria = field(default_factory=Criteria)
     turn_weight_m_per_rad: float | None = None
@@ -88,8 +99,6 @@ class MissionConfig:
     planner_time_limit_s: float = 30.0
     rounds: int = 1
     waypoint_handling: str = "check"
-    pose_noise_m: float = 0.0
-    yaw_noise_deg: float = 0.0
     plan_on_truth: bool = False
 
     def __post_init__(self) -> None:
@@ -99,10 +108,23 @@ class MissionConfig:
             raise ValueError(
                 f"unknown waypoint_handling {self.waypoint_handling!r}; known: {WAYPOINT_HANDLING}"
             )
-        for name in ("pose_noise_m", "yaw_noise_deg", "clearance_m"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be finite and >= 0; got {value}")
+        if not (np.isfinite(self.clearance_m) and self.clearance_m >= 0):
+            raise ValueError(f"clearance_m must be finite and >= 0; got {self.clearance_m}")
+        if self.survey_pattern not in SURVEY_PATTERNS:
+            raise ValueError(
+                f"unknown survey_pattern {self.survey_pattern!r}; known: {SURVEY_PATTERNS}"
+            )
+        if not (np.isfinite(self.survey_overlap) and 0 <= self.survey_overlap < 1):
+            raise ValueError(f"survey_overlap={self.survey_overlap} must be in [0, 1)")
+        object.__setattr__(self, "profile", error_profile(self.profile))
+
+    @property
+    def judging(self) -> Criteria:
+        """The criteria images are judged by: ``criteria`` with the profile's imaging physics
+        (criterion [a]) unless the criteria name their own."""
+        if self.criteria.imaging is None and self.profile.imaging is not None:
+            return dataclasses.replace(self.criteria, imaging=self.profile.imaging)
+        return self.criteria
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,6 +140,20 @@ class Round:
     truth: CoverageReport
     min_clearance_truth_m: float
     waypoints_adjusted: int = 0
+    collision_time_s: float | None = None
+    believed_clearance_m: float = float("inf")
+    duration_flown_s: float = 0.0
+    limit_violations: int = 0
+
+    @property
+    def collided(self) -> bool:
+        """The hull touched the true terrain during the re-observation (which stopped there)."""
+        return self.collision_time_s is not None
+
+    @property
+    def collides_on_belief(self) -> bool:
+        """The plan's own hull sweep touches the believed mesh (the mission's check)."""
+        return self.believed_clearance_m <= 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -183,12 +219,18 @@ class MissionResult:
             rows.append(self._row(phase, r.report, r.truth, r))
         return pd.DataFrame(rows)
 
+    @property
+    def collided(self) -> bool:
+        """The hull touched the true terrain in the survey or any re-observation."""
+        return self.survey.collided or any(r.collided for r in self.rounds)
+
     def _row(self, phase: str, report: CoverageReport, truth: CoverageReport, r: Round | None):
         row = {
             "terrain": self.terrain,
             "planner": self.planner,
             "seed": self.seed,
             "phase": phase,
+            "profile": self.config.profile.name,
             "coverage": report.ratio,
         }
         row |= {f"coverage_{k}": v for k, v in report.ratio_by_camera.items()}
@@ -203,8 +245,15 @@ class MissionResult:
             "calc_time_s": r.calc_time_s if r else 0.0,
             "status": r.plan.status if r else "ok",
             "min_clearance_m": r.plan.min_clearance_m if r else np.inf,
-            "min_clearance_truth_m": r.min_clearance_truth_m if r else np.inf,
+            "min_clearance_truth_m": (
+                r.min_clearance_truth_m if r else self.survey.flight.min_clearance_m
+            ),
             "waypoints_adjusted": r.waypoints_adjusted if r else 0,
+            "collided": r.collided if r else self.survey.collided,
+            "collides_on_belief": r.collides_on_belief if r else False,
+            "believed_clearance_m": r.believed_clearance_m if r else np.inf,
+            "duration_flown_s": r.duration_flown_s if r else self.survey.flight.duration_s,
+            "limit_violations": r.limit_violations if r else 0,
         }
         return row
 
@@ -230,28 +279,6 @@ def clip_waypoints(terrain: Terrain, limits: Limits, poses: np.ndarray) -> np.nd
         p[has, 2], ground[has] + limits.altitude_min_m, ground[has] + limits.altitude_max_m
     )
     return p
-
-
-def _unbounded(vehicle: Vehicle) -> Vehicle:
-    big = 1e6
-    return dataclasses.replace(vehicle, limits=Limits(-big, big, -big, big, 0.0, big))
-
-
-def _flight_sequence(plan: Plan) -> tuple[np.ndarray, np.ndarray]:
-    """Commanded poses from the start through each leg's inner vertices to each way point, and
-    the mask of those that are way points (where every camera takes an image). The heading is
-    held along a leg and changed at its way point."""
-    seq = [plan.start[None, :]]
-    mask = [np.array([False])]
-    yaw = plan.start[3]
-    for leg, pose in zip(plan.legs, plan.poses, strict=True):
-        inner = leg[1:-1]
-        seq.append(np.column_stack([inner, np.full(len(inner), yaw)]))
-        mask.append(np.zeros(len(inner), bool))
-        seq.append(pose[None, :])
-        mask.append(np.array([True]))
-        yaw = pose[3]
-    return np.vstack(seq), np.concatenate(mask)
 
 
 @dataclass(frozen=True, eq=False)
@@ -281,10 +308,19 @@ class OnSite:
     time_s: float
     stage_times_s: dict[str, float]
 
+    @property
+    def nav(self) -> NavState:
+        """The navigation error when the calculation phase starts."""
+        return self.survey.flight.nav_end
+
 
 @dataclass(frozen=True, eq=False)
 class Reobservation:
-    """A flown plan (phase ③)."""
+    """A flown plan (phase ③).
+
+    ``end_pose`` is where the vehicle believes it ended (its estimate), ``nav`` the navigation
+    error then; ``collision_time_s`` is set if the hull touched the true terrain (the flight
+    stopped there); ``limit_violations`` counts true poses outside the limits."""
 
     flown_plan: Plan
     images: list[Image]
@@ -292,15 +328,31 @@ class Reobservation:
     end_time_s: float
     min_clearance_truth_m: float
     adjusted: int = 0
+    nav: NavState | None = None
+    collision_time_s: float | None = None
+    duration_s: float = 0.0
+    limit_violations: int = 0
+
+
+def survey_waypoints(terrain: Terrain, vehicle: Vehicle, config: MissionConfig) -> np.ndarray:
+    """The lawn-mower of the initial survey, spaced as ``config.survey_pattern`` says."""
+    criteria = config.judging if config.survey_pattern == "credited" else None
+    return lawnmower(
+        terrain,
+        vehicle,
+        altitude_m=config.survey_altitude_m,
+        overlap=config.survey_overlap,
+        credited_by=criteria,
+    )
 
 
 def observe_initial(
     terrain: Terrain, vehicle: Vehicle, config: MissionConfig, seed: int = 0
 ) -> OnSite:
     """Fly the lawn-mower survey, reconstruct the mesh and evaluate its coverage."""
-    waypoints = lawnmower(terrain, vehicle, altitude_m=config.survey_altitude_m)
+    waypoints = survey_waypoints(terrain, vehicle, config)
     survey = simulate_survey(
-        terrain, vehicle, waypoints, seed=_seeds(seed, 1)[0], noise=config.survey_noise
+        terrain, vehicle, waypoints, seed=_seeds(seed, 1)[0], profile=config.profile
     )
     clock = time.perf_counter()
     if config.plan_on_truth:
@@ -309,15 +361,15 @@ def observe_initial(
         mesh = reconstruct_mesh(survey.points, config.reconstruct)
     reconstruct_s = time.perf_counter() - clock
     clock = time.perf_counter()
-    report = evaluate(mesh, survey.images, vehicle, config.criteria)
+    report = evaluate(mesh, survey.images, vehicle, config.judging)
     evaluate_s = time.perf_counter() - clock
     return OnSite(
         survey=survey,
         mesh=mesh,
         report=report,
-        truth=ground_truth_coverage(terrain, survey.images, vehicle, config.criteria),
-        start=np.asarray(survey.trajectory[-1, 1:5], np.float64),
-        time_s=float(survey.trajectory[-1, 0]),
+        truth=ground_truth_coverage(terrain, survey.images, vehicle, config.judging),
+        start=survey.flight.end_pose,
+        time_s=survey.flight.end_time_s,
         stage_times_s={"reconstruct": reconstruct_s, "evaluate": evaluate_s},
     )
 
@@ -331,19 +383,23 @@ def reobserve(
     t0_s: float,
     truth_field: ClearanceField | None = None,
     believed: Mesh | None = None,
+    nav: NavState | None = None,
 ) -> Reobservation:
-    """Fly a plan on the true terrain, imaging at the image cycle and at every way point.
+    """Fly a plan on the true terrain in the config's error profile, imaging at the image cycle
+    and at every way point; a contact of the hull with the true terrain ends the flight.
 
     ``check``: the plan must keep the limits over the ``believed`` mesh (the planner's
     contract; a ``ValueError`` names the way points that do not), and is flown with the
     altitude control keeping the window over the true terrain, which the believed mesh only
     approximates (the ``adjusted`` count says how many way points that moved). ``clip``: no
     check; x, y and the altitude are clipped into the limits, as the paper's actual way points
-    were. ``ignore_limits``: flown as computed.
+    were. ``ignore_limits``: flown as computed. Where no surface lies beneath a way point
+    (beyond the terrain's rim) its altitude is left as commanded. ``nav`` is the navigation
+    error to continue from (the survey's at its end).
     """
     handling = config.waypoint_handling
     if plan.is_empty:
-        return Reobservation(plan, [], plan.start, t0_s, float("inf"))
+        return Reobservation(plan, [], plan.start, t0_s, float("inf"), nav=nav)
     if handling == "check" and believed is not None:
         down = np.tile([0.0, 0.0, -1.0], (plan.n_waypoints, 1))
         bad = vehicle.limits.violations(plan.poses, believed.first_hit(plan.poses[:, :3], down)[1])
@@ -352,31 +408,39 @@ def reobserve(
                 f"plan of {plan.planner!r} breaks the limits over the believed mesh: "
                 + "; ".join(bad[:5])
             )
-    seq, mask = _flight_sequence(plan)
-    flown_vehicle = _unbounded(vehicle) if handling == "ignore_limits" else vehicle
+    seq, leg_of_move = leg_sequence(plan.start, plan.legs, plan.poses[:, 3])
+    mask = np.r_[False, np.r_[leg_of_move[1:] != leg_of_move[:-1], True]]
     if handling != "ignore_limits":
         seq[1:] = clip_waypoints(terrain, vehicle.limits, seq[1:])
     flown_plan = _plan_from_sequence(plan, seq, mask)
     moved = np.linalg.norm(flown_plan.poses[:, :3] - plan.poses[:, :3], axis=1) > 1e-9
+    field_ = truth_field or ClearanceField(terrain.mesh)
     flight = fly_waypoints(
         terrain,
-        flown_vehicle,
+        vehicle,
         seq,
         seed=seed,
         image_at_waypoints=mask,
-        image_failure_prob=config.survey_noise.image_failure_prob,
-        pose_noise_m=config.pose_noise_m,
-        yaw_noise_deg=config.yaw_noise_deg,
+        profile=config.profile,
+        nav=nav,
         t0_s=t0_s,
+        check_limits=False,
+        truth_field=field_,
     )
-    field = truth_field or ClearanceField(terrain.mesh)
+    true = flight.trajectory
+    altitude = terrain.altitude(true[:, 1:4])
+    outside = vehicle.limits.violations(true[:, 1:5], np.where(np.isfinite(altitude), altitude, 0))
     return Reobservation(
         flown_plan=flown_plan,
         images=list(flight.images),
-        end_pose=flight.flown_waypoints[-1],
+        end_pose=flight.end_pose,
         end_time_s=flight.end_time_s,
-        min_clearance_truth_m=float(field.distance(flight.trajectory[:, 1:4]).min()),
+        min_clearance_truth_m=flight.min_clearance_m,
         adjusted=int(moved.sum()),
+        nav=flight.nav_end,
+        collision_time_s=flight.collision_time_s,
+        duration_s=flight.duration_s,
+        limit_violations=len({msg.split(":")[0] for msg in outside}),
     )
 
 
@@ -390,6 +454,15 @@ def _plan_from_sequence(plan: Plan, seq: np.ndarray, mask: np.ndarray) -> Plan:
     )
     legs = tuple(seq[a : b + 1, :3] for a, b in zip(starts, ends, strict=True))
     return dataclasses.replace(plan, waypoints=waypoints, legs=legs)
+
+
+def _believed_clearance(field_: ClearanceField, vehicle: Vehicle, plan: Plan) -> float:
+    """The mission's own check of a plan: the smallest clearance of the hull swept along it,
+    on the believed mesh (inf for an empty plan)."""
+    if plan.is_empty:
+        return float("inf")
+    seq, _ = leg_sequence(plan.start, plan.legs, plan.poses[:, 3])
+    return float(field_.sweep_clearance(vehicle.hull, seq).min())
 
 
 def _seeds(seed: int, n: int) -> list[int]:
@@ -424,8 +497,10 @@ def run_mission(
     onsite = onsite or observe_initial(terrain, vehicle, config, seed)
     flight_seeds = _seeds(seed, 1 + config.rounds)[1:]
     images = list(onsite.survey.images)
-    report, start, t_now = onsite.report, onsite.start, onsite.time_s
+    report, start, t_now, nav = onsite.report, onsite.start, onsite.time_s, onsite.nav
     truth_field = ClearanceField(terrain.mesh)
+    believed_field = ClearanceField(onsite.mesh)
+    judging = config.judging
     rounds = []
     for k in range(config.rounds):
         clock = time.perf_counter()
@@ -434,7 +509,7 @@ def run_mission(
             report=report,
             vehicle=vehicle,
             start=start,
-            criteria=config.criteria,
+            criteria=judging,
             turn_weight_m_per_rad=config.turn_weight_m_per_rad,
             clearance_m=config.clearance_m,
             time_limit_s=config.planner_time_limit_s,
@@ -444,11 +519,19 @@ def run_mission(
         if k == 0:
             stage_times = onsite.stage_times_s | stage_times
         flown = reobserve(
-            terrain, vehicle, plan, config, flight_seeds[k], t_now + 1.0, truth_field, onsite.mesh
+            terrain,
+            vehicle,
+            plan,
+            config,
+            flight_seeds[k],
+            t_now + 1.0,
+            truth_field,
+            onsite.mesh,
+            nav,
         )
         images += flown.images
-        start, t_now = flown.end_pose, flown.end_time_s
-        report = evaluate(onsite.mesh, images, vehicle, config.criteria, previous=report)
+        start, t_now, nav = flown.end_pose, flown.end_time_s, flown.nav
+        report = evaluate(onsite.mesh, images, vehicle, judging, previous=report)
         rounds.append(
             Round(
                 plan=plan,
@@ -457,12 +540,18 @@ def run_mission(
                 calc_time_s=float(sum(stage_times.values())),
                 calc_stage_times_s=stage_times,
                 report=report,
-                truth=ground_truth_coverage(terrain, images, vehicle, config.criteria),
+                truth=ground_truth_coverage(terrain, images, vehicle, judging),
                 min_clearance_truth_m=flown.min_clearance_truth_m,
                 waypoints_adjusted=flown.adjusted,
+                collision_time_s=flown.collision_time_s,
+                believed_clearance_m=_believed_clearance(believed_field, vehicle, plan),
+                duration_flown_s=flown.duration_s,
+                limit_violations=flown.limit_violations,
             )
         )
-    best = best_images(onsite.mesh, images, vehicle, config.criteria, visibility=report.visibility)
+        if flown.collision_time_s is not None:
+            break  # the vehicle hit the seabed: the mission ends there
+    best = best_images(onsite.mesh, images, vehicle, judging, visibility=report.visibility)
     return MissionResult(
         terrain=terrain.name,
         planner=planner.name,

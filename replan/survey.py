@@ -2,27 +2,36 @@
 records the light-section laser point cloud, the camera images and the flown trajectory.
 
 Flight model (used for the survey and, through :func:`fly_waypoints`, for re-planned paths):
-the vehicle starts at the first way point; for each leg it turns on the spot to the leg's
-horizontal heading at ``vehicle.yaw_rate_dps``, moves in a straight line at ``vehicle.speed_mps``
-(3-D distance; a purely vertical leg keeps its heading), and at the next way point turns on the
-spot to that way point's yaw. Images taken "at a way point" are taken once that last turn is done,
-so their pose is the way point's full pose.
+the hovering motion of :mod:`replan.motion`, the same one :func:`replan.cost.plan_cost` scores:
+the vehicle translates to each way point holding its heading and pivots there to the way
+point's yaw. Images taken "at a way point" are taken once that turn is done. The world's errors
+(:mod:`replan.errors`) move the true path off the commanded one and the logged poses off the
+true ones; the hull is checked against the true terrain, and a contact ends the flight.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import ndimage
 
+from replan.clearance import ClearanceField
+from replan.errors import ErrorProfile, NavState, control_error
+from replan.errors import profile as error_profile
 from replan.geometry import as_poses, wrap_angle
 from replan.images import Image
+from replan.motion import Motion, hover_motion
 from replan.terrain import Terrain
 from replan.vehicle import TRI_TON, Camera, Vehicle
 
+if TYPE_CHECKING:
+    from replan.coverage import Criteria
+
 __all__ = [
-    "SensorNoise",
+    "SURVEY_PATTERNS",
     "RangingParams",
     "Flight",
     "SurveyLog",
@@ -34,6 +43,10 @@ __all__ = [
     "laser_rays",
 ]
 
+#: How a survey's tracks may be spaced: ``paper`` from the downward camera's field of view (the
+#: tank's three routes), ``credited`` from the footprint criterion [c] credits.
+SURVEY_PATTERNS = ("paper", "credited")
+
 #: Legs whose horizontal headings differ by less than this are one straight run (radians).
 _SAME_HEADING_RAD = 1e-3
 #: Legs shorter than this horizontally are vertical: they keep the current heading (metres).
@@ -41,61 +54,6 @@ _VERTICAL_LEG_M = 1e-6
 
 
 # -- parameters -----------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class SensorNoise:
-    """Measurement errors of the survey.
-
-    Parameters
-    ----------
-    range_sigma_m : float
-        Standard deviation of the Gaussian error along each laser ray, metres (>= 0).
-    outlier_fraction : float
-        Fraction of laser returns in [0, 1) replaced by a false return short of the true hit, as
-        backscatter from particles in the water column: uniformly spread over the lit sheet's
-        area, so the false range r has density proportional to r on [0, hit range].
-    image_failure_prob : float
-        Probability in [0, 1] that an image is disturbed (``Image.ok`` false; criterion [a]).
-    drift_xy_m_per_sqrt_s, drift_z_m_per_sqrt_s : float
-        Navigation drift: the vehicle's position estimate is the true position plus a Gaussian
-        random walk whose standard deviation grows as this times sqrt(elapsed seconds), as
-        dead reckoning with a DVL does. 0 (default) turns drift off.
-    drift_yaw_deg_per_sqrt_s : float
-        The same for the heading estimate (a FOG drifts very little), degrees.
-    """
-
-    range_sigma_m: float = 0.005
-    outlier_fraction: float = 0.01
-    image_failure_prob: float = 0.02
-    drift_xy_m_per_sqrt_s: float = 0.0
-    drift_z_m_per_sqrt_s: float = 0.0
-    drift_yaw_deg_per_sqrt_s: float = 0.0
-
-    def __post_init__(self) -> None:
-        for label in (
-            "range_sigma_m",
-            "drift_xy_m_per_sqrt_s",
-            "drift_z_m_per_sqrt_s",
-            "drift_yaw_deg_per_sqrt_s",
-        ):
-            value = getattr(self, label)
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"SensorNoise: {label}={value} must be finite and >= 0")
-        if not (0.0 <= self.outlier_fraction < 1.0):
-            raise ValueError(
-                f"SensorNoise: outlier_fraction={self.outlier_fraction} must be in [0, 1)"
-            )
-        _check_probability("SensorNoise: image_failure_prob", self.image_failure_prob)
-
-    @property
-    def drifts(self) -> bool:
-        """True if any navigation drift is switched on."""
-        return (
-            self.drift_xy_m_per_sqrt_s > 0
-            or self.drift_z_m_per_sqrt_s > 0
-            or self.drift_yaw_deg_per_sqrt_s > 0
-        )
-
-
 @dataclass(frozen=True)
 class RangingParams:
     """The light-section ranging simulation.
@@ -125,76 +83,71 @@ class RangingParams:
 # -- results --------------------------------------------------------------------------------------
 @dataclass(frozen=True, eq=False)
 class Flight:
-    """A flown path: the images it took and the vehicle's poses over time.
+    """A flown path: the images it took and the vehicle's true and estimated poses over time.
 
     Attributes
     ----------
     waypoints : (n, 4) float64
-        The commanded way points (x, y, z, yaw).
+        The commanded way points (x, y, z, yaw); the first is the start.
+    reached : (n, 4) float64
+        Where the vehicle's estimate arrived (the command within the acceptance radius).
     flown_waypoints : (n, 4) float64
-        The poses actually reached (equal to ``waypoints`` unless pose noise was asked for).
+        The true poses on arrival.
     waypoint_time_s : (n,) float64
         When each way point was reached and turned to its yaw.
     images : list of Image
-        In time order; at equal times, in the vehicle's camera order.
+        In time order; at equal times, in the vehicle's camera order. ``pose`` is the logged
+        estimate, ``true_pose`` the truth.
     trajectory : (T, 5) float64
-        t, x, y, z, yaw sampled at the control rate, plus the final pose.
+        t, x, y, z, yaw as truly flown, at the control rate, plus the last pose.
+    estimate : (T, 5) float64
+        The navigation estimate at the same times.
+    motion : Motion
+        The commanded motion the estimate follows (before the control error).
+    nav_end : NavState
+        The navigation error at the end, for the next phase to continue from.
+    collision_time_s : float or None
+        When the hull touched the true terrain; the flight stopped there.
+    min_clearance_m : float
+        Smallest hull clearance to the true terrain along the flight (capped; nan unchecked).
     """
 
     waypoints: np.ndarray
+    reached: np.ndarray
     flown_waypoints: np.ndarray
     waypoint_time_s: np.ndarray
     images: list[Image]
     trajectory: np.ndarray
-    _seg_t0: np.ndarray = field(repr=False)
-    _seg_t1: np.ndarray = field(repr=False)
-    _seg_p0: np.ndarray = field(repr=False)
-    _seg_p1: np.ndarray = field(repr=False)
-    _seg_yaw0: np.ndarray = field(repr=False)
-    _seg_dyaw: np.ndarray = field(repr=False)
-    _seg_leg: np.ndarray = field(repr=False)
+    estimate: np.ndarray
+    motion: Motion = field(repr=False)
+    nav_end: NavState = field(repr=False)
+    collision_time_s: float | None = None
+    min_clearance_m: float = float("nan")
+
+    @property
+    def collided(self) -> bool:
+        return self.collision_time_s is not None
 
     @property
     def start_time_s(self) -> float:
-        return float(self.waypoint_time_s[0])
+        return float(self.trajectory[0, 0])
 
     @property
     def end_time_s(self) -> float:
-        return float(self.waypoint_time_s[-1])
+        return float(self.trajectory[-1, 0])
 
     @property
     def duration_s(self) -> float:
         return self.end_time_s - self.start_time_s
 
+    @property
+    def end_pose(self) -> np.ndarray:
+        """(4,) float64: the commanded-frame pose the vehicle believes it ended at."""
+        return self.estimate[-1, 1:5].copy()
+
     def poses_at(self, time_s: np.ndarray) -> np.ndarray:
-        """The vehicle's true poses at the given times (clamped to the flight).
-
-        Parameters
-        ----------
-        time_s : (m,) float64
-
-        Returns
-        -------
-        (m, 4) float64: x, y, z, yaw.
-        """
-        i, frac = self._locate(time_s)
-        pos = self._seg_p0[i] + frac[:, None] * (self._seg_p1[i] - self._seg_p0[i])
-        yaw = wrap_angle(self._seg_yaw0[i] + frac * self._seg_dyaw[i])
-        return np.column_stack([pos, yaw])
-
-    def legs_at(self, time_s: np.ndarray) -> np.ndarray:
-        """(m,) int64: which leg (0 = way point 0 -> 1) the vehicle is on at each time."""
-        return self._seg_leg[self._locate(time_s)[0]]
-
-    def _locate(self, time_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        t = np.clip(
-            np.atleast_1d(np.asarray(time_s, np.float64)), self._seg_t0[0], self._seg_t1[-1]
-        )
-        i = np.clip(np.searchsorted(self._seg_t0, t, side="right") - 1, 0, len(self._seg_t0) - 1)
-        span = self._seg_t1[i] - self._seg_t0[i]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            frac = np.where(span > 0, (t - self._seg_t0[i]) / np.where(span > 0, span, 1.0), 1.0)
-        return i, np.clip(frac, 0.0, 1.0)
+        """(m, 4) float64: the true poses at the given times (interpolated, clamped)."""
+        return _interp_poses(self.trajectory, time_s)
 
 
 @dataclass(frozen=True, eq=False)
@@ -205,7 +158,7 @@ class SurveyLog:
     ----------
     points : (P, 3) float64
         Laser returns in the world frame, as the vehicle computes them from its navigation
-        estimate (equal to the true pose when drift is off).
+        estimate (equal to the true pose when navigation is perfect).
     point_track : (P,) int64
         Survey track each point was measured on (see :func:`leg_tracks`), for colouring as the
         paper's Fig. 15 does.
@@ -216,8 +169,8 @@ class SurveyLog:
     point_is_outlier : (P,) bool
         Ground truth for tests: the point is a simulated backscatter return, not the surface.
     images : list of Image
-        Every camera at every image sample and at the survey's turning way points. Their poses
-        are the navigation estimate (the flown pose when drift is off).
+        Every camera at every image sample and at the survey's turning way points, logged at
+        the navigation estimate (``true_pose``: the truth).
     trajectory : (T, 5) float64
         t, x, y, z, yaw as truly flown, at the control rate.
     waypoints : (n, 4) float64
@@ -225,6 +178,10 @@ class SurveyLog:
     laser_names : tuple of str
     n_rays : int
         Rays cast in total (hits and misses).
+    flight : Flight
+        The flight itself (estimate, navigation error at its end, collision).
+    profile : str
+        The error profile it was flown in.
     """
 
     points: np.ndarray
@@ -237,6 +194,13 @@ class SurveyLog:
     waypoints: np.ndarray
     laser_names: tuple[str, ...]
     n_rays: int
+    flight: Flight | None = field(default=None, repr=False)
+    profile: str = "ideal"
+
+    @property
+    def collided(self) -> bool:
+        """True if the hull touched the true terrain (the survey stopped there)."""
+        return self.flight is not None and self.flight.collided
 
     @property
     def n_points(self) -> int:
@@ -258,6 +222,7 @@ def lawnmower(
     n_tracks: int | None = None,
     follow_radius_m: float = 1.0,
     waypoint_spacing_m: float = 0.25,
+    credited_by: Criteria | None = None,
 ) -> np.ndarray:
     """Way points of a lawn-mower survey at constant altitude over the terrain.
 
@@ -300,6 +265,11 @@ def lawnmower(
         Horizontal radius of the terrain following's look-around, metres (> 0).
     waypoint_spacing_m : float
         Spacing of candidate way points along the path, metres (> 0).
+    credited_by : Criteria, optional
+        Size the footprint by what criterion [c] credits instead of the field of view: across
+        the track ``2 h v_max`` (image horizontal), along it ``2 h h_max``. For Tri-TON at 2 m
+        that is 1.52 m instead of the camera's 2.60 m, so that no strip between tracks is
+        imaged but never credited.
 
     Returns
     -------
@@ -340,6 +310,9 @@ def lawnmower(
     fov_h, fov_v = (camera.fov_h_deg, camera.fov_v_deg) if camera else (0.0, 0.0)
     width_m = 2.0 * altitude_m * np.tan(np.deg2rad(fov_h) / 2.0)
     length_m = 2.0 * altitude_m * np.tan(np.deg2rad(fov_v) / 2.0)
+    if credited_by is not None:
+        width_m = min(width_m, 2.0 * altitude_m * credited_by.v_max) if camera else width_m
+        length_m = min(length_m, 2.0 * altitude_m * credited_by.h_max) if camera else length_m
 
     bx = (max(terrain.bounds_xy_m[0], lim.x_min_m), min(terrain.bounds_xy_m[1], lim.x_max_m))
     by = (max(terrain.bounds_xy_m[2], lim.y_min_m), min(terrain.bounds_xy_m[3], lim.y_max_m))
@@ -552,78 +525,75 @@ def fly_waypoints(
     *,
     image_at_waypoints: bool | np.ndarray = True,
     periodic_images: bool = True,
-    image_failure_prob: float = 0.02,
-    pose_noise_m: float = 0.0,
-    yaw_noise_deg: float = 0.0,
+    profile: str | ErrorProfile = "ideal",
+    nav: NavState | None = None,
     t0_s: float = 0.0,
-    control_rate_hz: float = 1.0,
+    control_rate_hz: float = 2.0,
+    collisions: bool = True,
+    check_limits: bool = True,
+    truth_field: ClearanceField | None = None,
 ) -> Flight:
-    """Fly way points (see the module's flight model) and record images and the trajectory.
+    """Fly way points (the hovering motion of :mod:`replan.motion`) in an error profile, and
+    record the images and the true and estimated trajectories.
+
+    The vehicle's estimate follows the commanded path through each way point where it images
+    (reached within the profile's acceptance radius), wandering by the control error; the true
+    pose is the estimate less the navigation error (:mod:`replan.errors`). Images are logged at
+    the estimate and carry the true pose. If ``collisions``, the hull is checked against the
+    true terrain along the true path; at the first contact the flight stops, and nothing
+    after it is recorded.
 
     Parameters
     ----------
     terrain : Terrain
-        Only for checking the limits (altitude over the terrain).
     vehicle : Vehicle
     waypoints : (n, 4) float64
         x, y, z, yaw; the vehicle starts at the first.
     seed : int or numpy.random.Generator
     image_at_waypoints : bool or (n,) bool
         Every camera takes an image at every way point (True), at none (False), or at those
-        where the mask is true.
+        where the mask is true; those are the stops where the acceptance radius applies.
     periodic_images : bool
         Every camera also takes an image every ``vehicle.image_sample_s`` from ``t0_s``.
-    image_failure_prob : float
-        Probability in [0, 1] that an image is disturbed (``ok`` false).
-    pose_noise_m, yaw_noise_deg : float
-        Standard deviation of the error with which each way point is reached (Gaussian, per
-        axis); the path is flown through the reached poses and images record them.
+    profile : str or ErrorProfile
+        The world's errors; ``"ideal"`` flies exactly as commanded.
+    nav : NavState, optional
+        The navigation error to continue from (default: a new mission's, starting right).
     t0_s : float
         Mission time at the first way point.
     control_rate_hz : float
-        Rate of the recorded trajectory.
+        Rate of the recorded trajectory (and of the collision check's placements).
+    collisions : bool
+        Check the hull against the true terrain.
+    check_limits : bool
+        Reject commanded way points outside the vehicle's limits (``ValueError``).
+    truth_field : ClearanceField, optional
+        The true terrain's field, to reuse between flights.
 
     Returns
     -------
     Flight
-
-    Raises
-    ------
-    ValueError
-        On a way point outside the vehicle's limits (which one, which limit) or a parameter out
-        of range.
     """
-    wp = check_waypoints(terrain, vehicle, waypoints)
-    _check_probability("image_failure_prob", image_failure_prob)
-    for label, value in (("pose_noise_m", pose_noise_m), ("yaw_noise_deg", yaw_noise_deg)):
-        if not (np.isfinite(value) and value >= 0):
-            raise ValueError(f"{label}={value} must be finite and >= 0")
+    prof = error_profile(profile)
+    if check_limits:
+        wp = check_waypoints(terrain, vehicle, waypoints)
+    else:
+        wp = as_poses(waypoints, name="waypoints")
+        if wp.shape[0] == 0:
+            raise ValueError("waypoints is empty; give at least one way point")
     if not (np.isfinite(control_rate_hz) and control_rate_hz > 0):
         raise ValueError(f"control_rate_hz={control_rate_hz} must be positive")
     if not np.isfinite(t0_s):
         raise ValueError(f"t0_s={t0_s} must be finite")
     mask = _waypoint_mask(image_at_waypoints, len(wp))
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    rng_pose, rng_image = rng.spawn(2)
-
-    flown = wp.copy()
-    if pose_noise_m > 0:
-        flown[:, :3] += rng_pose.normal(0.0, pose_noise_m, (len(wp), 3))
-    if yaw_noise_deg > 0:
-        flown[:, 3] = wrap_angle(
-            flown[:, 3] + rng_pose.normal(0.0, np.deg2rad(yaw_noise_deg), len(wp))
-        )
+    rng_reach, rng_control, rng_nav, rng_image = rng.spawn(4)
+    nav = nav or NavState.start(prof, rng_nav, t0_s, wp[0])
+    field_ = (truth_field or ClearanceField(terrain.mesh)) if collisions else None
     return _fly(
-        vehicle,
-        wp,
-        flown,
-        mask,
-        periodic_images,
-        image_failure_prob,
-        rng_image,
-        t0_s,
-        control_rate_hz,
-    )
+        vehicle, wp, mask, periodic_images, prof, nav, (rng_reach, rng_control, rng_nav, rng_image),
+        t0_s, control_rate_hz, field_,
+    ).flight
 
 
 def _waypoint_mask(image_at_waypoints: bool | np.ndarray, n: int) -> np.ndarray:
@@ -638,84 +608,127 @@ def _waypoint_mask(image_at_waypoints: bool | np.ndarray, n: int) -> np.ndarray:
     return mask
 
 
+def _reach(prof: ErrorProfile, rng: np.random.Generator, wp: np.ndarray, stops: np.ndarray):
+    """The poses the estimate arrives at: each stop anywhere within the acceptance radius."""
+    reached = wp.copy()
+    idx = np.flatnonzero(stops)
+    idx = idx[idx > 0]
+    if prof.reach_radius_m > 0 and idx.size:
+        r = prof.reach_radius_m * np.sqrt(rng.random(idx.size))
+        a = rng.uniform(-np.pi, np.pi, idx.size)
+        reached[idx, 0] += r * np.cos(a)
+        reached[idx, 1] += r * np.sin(a)
+    if prof.reach_yaw_deg > 0 and idx.size:
+        tol = np.deg2rad(prof.reach_yaw_deg)
+        reached[idx, 3] = wrap_angle(reached[idx, 3] + rng.uniform(-tol, tol, idx.size))
+    return reached
+
+
 def _fly(
     vehicle: Vehicle,
     wp: np.ndarray,
-    flown: np.ndarray,
     mask: np.ndarray,
     periodic_images: bool,
-    failure_prob: float,
-    rng_image: np.random.Generator,
+    prof: ErrorProfile,
+    nav: NavState,
+    rngs: tuple[np.random.Generator, ...],
     t0_s: float,
     control_rate_hz: float,
-) -> Flight:
-    speed, yaw_rate = vehicle.speed_mps, vehicle.yaw_rate_rps
-    t0s, t1s, p0s, p1s, yaw0s, dyaws, legs = [], [], [], [], [], [], []
-    t, yaw = float(t0_s), float(flown[0, 3])
-    arrive = np.empty(len(flown))
-    arrive[0] = t
-
-    def add(duration: float, p0, p1, y0: float, dy: float, leg: int) -> None:
-        t0s.append(t)
-        t1s.append(t + duration)
-        p0s.append(p0)
-        p1s.append(p1)
-        yaw0s.append(y0)
-        dyaws.append(dy)
-        legs.append(leg)
-
-    for i in range(len(flown) - 1):
-        p, q = flown[i, :3], flown[i + 1, :3]
-        horiz = float(np.hypot(*(q[:2] - p[:2])))
-        if horiz > _VERTICAL_LEG_M:
-            head = float(np.arctan2(q[1] - p[1], q[0] - p[0]))
-            turn = float(wrap_angle(head - yaw))
-            if abs(turn) > 0:
-                add(abs(turn) / yaw_rate, p, p, yaw, turn, i)
-                t += abs(turn) / yaw_rate
-                yaw = head
-        dist = float(np.linalg.norm(q - p))
-        if dist > 0:
-            add(dist / speed, p, q, yaw, 0.0, i)
-            t += dist / speed
-        turn = float(wrap_angle(flown[i + 1, 3] - yaw))
-        if abs(turn) > 0:
-            add(abs(turn) / yaw_rate, q, q, yaw, turn, i)
-            t += abs(turn) / yaw_rate
-        yaw = float(flown[i + 1, 3])
-        arrive[i + 1] = t
-    if not t0s:  # a single way point, or nothing to do: a zero-length segment
-        add(0.0, flown[0, :3], flown[0, :3], yaw, 0.0, 0)
-    seg = dict(
-        _seg_t0=np.array(t0s),
-        _seg_t1=np.array(t1s),
-        _seg_p0=np.array(p0s, np.float64).reshape(-1, 3),
-        _seg_p1=np.array(p1s, np.float64).reshape(-1, 3),
-        _seg_yaw0=np.array(yaw0s),
-        _seg_dyaw=np.array(dyaws),
-        _seg_leg=np.array(legs, np.int64),
-    )
-    end = float(arrive[-1])
+    truth_field: ClearanceField | None,
+    sample_every_s: float | None = None,
+) -> _Flown:
+    """The flight, and its poses on the fine time grid (which holds the trajectory's times,
+    the images' and, every ``sample_every_s``, the terrain samples')."""
+    rng_reach, rng_control, rng_nav, rng_image = rngs
+    reached = _reach(prof, rng_reach, wp, mask)
+    motion = hover_motion(reached, vehicle.speed_mps, vehicle.yaw_rate_rps, t0_s)
+    end = motion.end_s
     traj_t = np.arange(t0_s, end, 1.0 / control_rate_hz)
     traj_t = np.r_[traj_t, end] if (len(traj_t) == 0 or traj_t[-1] < end) else traj_t
-    partial = Flight(wp, flown, arrive, [], np.zeros((0, 5)), **seg)
-    trajectory = np.column_stack([traj_t, partial.poses_at(traj_t)])
-
-    image_t, image_pose = arrive[mask], flown[mask]
+    image_t = motion.arrive_s[mask]
     if periodic_images:
-        periodic_t = np.arange(t0_s, end + 1e-9, vehicle.image_sample_s)
-        image_t = np.r_[image_t, periodic_t]
-        image_pose = np.concatenate([image_pose, partial.poses_at(periodic_t)])
-    order = np.argsort(image_t, kind="stable")
-    image_t, image_pose = image_t[order], image_pose[order]
+        image_t = np.r_[image_t, np.arange(t0_s, end + 1e-9, vehicle.image_sample_s)]
+    image_t = np.sort(image_t, kind="stable")
+    sample_t = np.zeros(0)
+    if sample_every_s is not None:
+        sample_t = np.arange(t0_s, end + 1e-9, sample_every_s)
+    grid = np.unique(np.concatenate([traj_t, image_t, sample_t]))
+    est = motion.poses_at(grid)
+    est[:, :3] += control_error(prof, rng_control, grid)
+    if prof.navigates_perfectly:
+        error, nav_end = np.zeros((len(grid), 4)), nav
+        if len(grid):
+            nav_end = dataclasses.replace(
+                nav, time_s=float(grid[-1]), position_xy=(float(est[-1, 0]), float(est[-1, 1]))
+            )
+    else:
+        # the error is driven by the true displacement, which the estimate's equals to first order
+        error, nav_end = nav.advance(prof, rng_nav, grid, est[:, :2] - np.asarray(nav.error[:2]))
+    true = est - error
+    true[:, 3] = wrap_angle(true[:, 3])
+
+    collision_t, min_clear = None, float("nan")
+    if truth_field is not None:
+        # the record: the exact clearance at every placement of the fine time grid
+        min_clear = float(truth_field.hull_clearance(vehicle.hull, true).min())
+        # contact: the hull swept between consecutive placements, resolved to 1 cm near 0
+        moves = truth_field.sweep_clearance(vehicle.hull, true, precision_m=0.01, cap_m=0.05)
+        hit = np.flatnonzero(moves <= 0.0)
+        if hit.size:
+            collision_t, min_clear = float(grid[hit[0]]), 0.0
+    stop = np.inf if collision_t is None else collision_t
+    rows = ((grid <= stop) & np.isin(grid, traj_t)) | (grid == min(stop, end))
+    trajectory = np.column_stack([grid, true])[rows]
+    estimate = np.column_stack([grid, est])[rows]
+
+    idx = np.searchsorted(grid, image_t)
+    taken = image_t <= stop
+    idx, image_t = idx[taken], image_t[taken]
+    rates = motion.rates_at(image_t)
     n_cam = len(vehicle.cameras)
-    ok = rng_image.random((len(image_t), n_cam)) >= failure_prob
+    ok = rng_image.random((len(image_t), n_cam)) >= prof.image_failure_prob
     images = [
-        Image(cam.name, image_pose[k], float(image_t[k]), bool(ok[k, c]))
-        for k in range(len(image_t))
+        Image(
+            cam.name, est[i], float(t), bool(ok[k, c]), true[i], float(rates[k, 0]),
+            float(rates[k, 1]),
+        )
+        for k, (i, t) in enumerate(zip(idx, image_t, strict=True))
         for c, cam in enumerate(vehicle.cameras)
     ]
-    return Flight(wp, flown, arrive, images, trajectory, **seg)
+    arrive = motion.arrive_s
+    at = np.searchsorted(grid, np.minimum(arrive, grid[-1]))
+    flight = Flight(
+        waypoints=wp,
+        reached=reached,
+        flown_waypoints=true[at],
+        waypoint_time_s=arrive,
+        images=images,
+        trajectory=trajectory,
+        estimate=estimate,
+        motion=motion,
+        nav_end=nav_end,
+        collision_time_s=collision_t,
+        min_clearance_m=min_clear,
+    )
+    sample_t = sample_t[sample_t <= stop]
+    return _Flown(flight, grid, true, est, sample_t)
+
+
+@dataclass(frozen=True, eq=False)
+class _Flown:
+    flight: Flight
+    grid_s: np.ndarray
+    true: np.ndarray
+    estimate: np.ndarray
+    sample_s: np.ndarray
+
+
+def _interp_poses(track: np.ndarray, time_s: np.ndarray) -> np.ndarray:
+    """(m, 4) poses interpolated in a (T, 5) t, x, y, z, yaw track (yaw along the short way)."""
+    t = np.clip(np.atleast_1d(np.asarray(time_s, np.float64)), track[0, 0], track[-1, 0])
+    yaw = np.unwrap(track[:, 4])
+    out = [np.interp(t, track[:, 0], track[:, k]) for k in (1, 2, 3)]
+    return np.column_stack([*out, wrap_angle(np.interp(t, track[:, 0], yaw))])
 
 
 # -- the survey -----------------------------------------------------------------------------------
@@ -724,24 +737,28 @@ def simulate_survey(
     vehicle: Vehicle,
     waypoints: np.ndarray,
     seed: int = 0,
-    noise: SensorNoise | None = None,
+    profile: str | ErrorProfile = "ideal",
     ranging: RangingParams | None = None,
-    control_rate_hz: float = 1.0,
+    control_rate_hz: float = 2.0,
+    collisions: bool = True,
+    truth_field: ClearanceField | None = None,
 ) -> SurveyLog:
     """Fly a survey and simulate what the light-section ranging system and the cameras record.
 
     At every terrain sample (every ``vehicle.terrain_sample_s`` from the start) each sheet laser
-    is cast against the true terrain as a fan of ``ranging.rays_per_laser`` rays in the sheet's
-    plane (the central ray at the laser's depression in the body's x-z plane, spreading
-    ``fan_deg`` across the vehicle) from the vehicle's reference point; all rays of all samples
-    go to the ray caster in one call. A ray that hits nothing within ``max_range_m`` gives no
-    point. Returns get Gaussian range noise; a fraction of them are replaced by backscatter at
-    a random range short of the hit (see :class:`SensorNoise`). With drift on, points and image
-    poses are expressed with the drifting navigation estimate, as the vehicle would log them.
+    is cast against the true terrain from the vehicle's *true* pose as a fan of
+    ``ranging.rays_per_laser`` rays in the sheet's plane (the central ray at the laser's
+    depression in the body's x-z plane, spreading ``fan_deg`` across the vehicle); all rays of
+    all samples go to the ray caster in one call. A ray that hits nothing within
+    ``max_range_m`` gives no point. Returns get Gaussian range noise; a fraction of them are
+    replaced by backscatter at a random range short of the hit, uniformly spread over the lit
+    sheet's area (the false range r has density proportional to r on [0, hit range]). Points
+    and image poses are logged with the navigation *estimate*, as the vehicle logs them; the
+    profile (:mod:`replan.errors`) says how wrong it is.
 
     Images are taken by every camera every ``vehicle.image_sample_s`` and at every way point
     where the vehicle turns (the ends of the tracks and transits; way points that only follow
-    the terrain along a track take none), each disturbed with ``noise.image_failure_prob``.
+    the terrain along a track take none), each disturbed at the profile's flat rate.
 
     Parameters
     ----------
@@ -751,12 +768,16 @@ def simulate_survey(
         E.g. from :func:`lawnmower`.
     seed : int
         The same seed gives the same log.
-    noise : SensorNoise, optional
-        Defaults to ``SensorNoise()``.
+    profile : str or ErrorProfile
+        The world's errors (``ideal``, ``tank``, ``sea`` or a profile).
     ranging : RangingParams, optional
         Defaults to ``RangingParams()``.
     control_rate_hz : float
         Rate of the recorded trajectory.
+    collisions : bool
+        Check the hull against the true terrain (a contact ends the survey there).
+    truth_field : ClearanceField, optional
+        The true terrain's field, to reuse.
 
     Returns
     -------
@@ -768,10 +789,8 @@ def simulate_survey(
         On a way point outside the vehicle's limits (which one and which limit) or a parameter
         out of range.
     """
-    noise = SensorNoise() if noise is None else noise
+    prof = error_profile(profile)
     ranging = RangingParams() if ranging is None else ranging
-    if not isinstance(noise, SensorNoise):
-        raise ValueError(f"noise must be a SensorNoise; got {type(noise).__name__}")
     if not isinstance(ranging, RangingParams):
         raise ValueError(f"ranging must be a RangingParams; got {type(ranging).__name__}")
     if not vehicle.lasers:
@@ -779,7 +798,7 @@ def simulate_survey(
     wp = check_waypoints(terrain, vehicle, waypoints)
     if not (np.isfinite(control_rate_hz) and control_rate_hz > 0):
         raise ValueError(f"control_rate_hz={control_rate_hz} must be positive")
-    rng_image, rng_range, rng_outlier, rng_drift = np.random.default_rng(seed).spawn(4)
+    rng_fly, rng_range, rng_outlier = np.random.default_rng(seed).spawn(3)
 
     # a way point is an imaging stop where the vehicle turns: path ends and changes of direction
     stop = np.ones(len(wp), bool)
@@ -790,28 +809,27 @@ def simulate_survey(
         same_yaw = np.abs(wrap_angle(wp[1:-1, 3] - head[:-1])) < _SAME_HEADING_RAD
         stop[1:-1] = ~(straight & same_yaw)
 
-    flight = _fly(
-        vehicle, wp, wp, stop, True, noise.image_failure_prob, rng_image, 0.0, control_rate_hz
+    rngs = tuple(rng_fly.spawn(4))
+    nav = NavState.start(prof, rngs[2], 0.0, wp[0])
+    field_ = (truth_field or ClearanceField(terrain.mesh)) if collisions else None
+    flown = _fly(
+        vehicle, wp, stop, True, prof, nav, rngs, 0.0, control_rate_hz, field_,
+        vehicle.terrain_sample_s,
     )
-    images = flight.images
-    nav = _Drift(noise, rng_drift, flight.end_time_s) if noise.drifts else None
-    if nav is not None:
-        image_t = np.array([im.time_s for im in images])
-        believed = nav.apply_to_poses(image_t, np.stack([im.pose for im in images]))
-        images = [Image(im.camera, believed[k], im.time_s, im.ok) for k, im in enumerate(images)]
-    sample_t = np.arange(0.0, flight.end_time_s + 1e-9, vehicle.terrain_sample_s)
-    poses = flight.poses_at(sample_t)
+    flight, sample_t = flown.flight, flown.sample_s
+    at = np.searchsorted(flown.grid_s, sample_t)
+    poses, logged = flown.true[at], flown.estimate[at]
     tracks_of_leg = leg_tracks(wp)
-    sample_track = tracks_of_leg[np.minimum(flight.legs_at(sample_t), len(tracks_of_leg) - 1)]
+    leg = flight.motion.steps_at(sample_t) - 1
+    sample_track = tracks_of_leg[np.minimum(leg, len(tracks_of_leg) - 1)]
 
     n_s, n_l, n_r = len(sample_t), len(vehicle.lasers), int(ranging.rays_per_laser)
     origins, dirs = laser_rays(vehicle, poses, n_r)
     _, dist = terrain.mesh.first_hit(origins, dirs, ranging.max_range_m)
 
     n_rays = len(dist)
-    rng_noise = rng_range.normal(0.0, noise.range_sigma_m, n_rays)
-    is_outlier = rng_outlier.random(n_rays) < noise.outlier_fraction
-    # uniform over the sheet's area (as particles evenly spread in the water): density ~ range
+    rng_noise = rng_range.normal(0.0, prof.range_sigma_m, n_rays)
+    is_outlier = rng_outlier.random(n_rays) < prof.outlier_fraction
     outlier_range = np.sqrt(rng_outlier.random(n_rays))
     hit = np.isfinite(dist)
     rng_m = np.where(is_outlier, outlier_range * dist, dist + rng_noise)
@@ -819,8 +837,7 @@ def simulate_survey(
     points = origins[hit] + rng_m[hit, None] * dirs[hit]
     ray_sample = np.repeat(np.arange(n_s), n_l * n_r)[hit]
     ray_laser = np.tile(np.repeat(np.arange(n_l), n_r), n_s)[hit]
-    if nav is not None:
-        points = nav.apply_to_points(sample_t[ray_sample], poses[ray_sample], points)
+    points = _log_points(points, poses[ray_sample], logged[ray_sample])
 
     return SurveyLog(
         points=points,
@@ -828,12 +845,23 @@ def simulate_survey(
         point_laser=ray_laser.astype(np.int64),
         point_time_s=sample_t[ray_sample],
         point_is_outlier=is_outlier[hit],
-        images=images,
+        images=flight.images,
         trajectory=flight.trajectory,
         waypoints=wp,
         laser_names=tuple(las.name for las in vehicle.lasers),
         n_rays=int(n_rays),
+        flight=flight,
+        profile=prof.name,
     )
+
+
+def _log_points(points: np.ndarray, true: np.ndarray, logged: np.ndarray) -> np.ndarray:
+    """Re-express points measured from the true poses in the frame of the logged estimate."""
+    rel = points - true[:, :3]
+    dyaw = logged[:, 3] - true[:, 3]
+    c, s = np.cos(dyaw), np.sin(dyaw)
+    rot = np.column_stack([c * rel[:, 0] - s * rel[:, 1], s * rel[:, 0] + c * rel[:, 1], rel[:, 2]])
+    return logged[:, :3] + rot
 
 
 def laser_rays(
@@ -877,47 +905,3 @@ def _fan_directions(depression_deg: float, fan_deg: float, n: int) -> np.ndarray
     central = np.array([np.cos(d), 0.0, np.sin(d)])
     across = np.array([0.0, 1.0, 0.0])
     return np.cos(phi)[:, None] * central + np.sin(phi)[:, None] * across
-
-
-class _Drift:
-    """A navigation estimate that drifts from the truth as a Gaussian random walk in time."""
-
-    def __init__(
-        self, noise: SensorNoise, rng: np.random.Generator, end_s: float, step_s: float = 1.0
-    ):
-        self._grid = np.arange(0.0, end_s + 2.0 * step_s, step_s)
-        sd = np.sqrt(step_s) * np.array(
-            [
-                noise.drift_xy_m_per_sqrt_s,
-                noise.drift_xy_m_per_sqrt_s,
-                noise.drift_z_m_per_sqrt_s,
-                np.deg2rad(noise.drift_yaw_deg_per_sqrt_s),
-            ]
-        )
-        steps = rng.normal(0.0, 1.0, (len(self._grid) - 1, 4)) * sd
-        self._walk = np.concatenate([np.zeros((1, 4)), np.cumsum(steps, axis=0)])
-
-    def offsets(self, t_s: np.ndarray) -> np.ndarray:
-        """(m, 4) float64: estimate minus truth (x, y, z, yaw) at the given times."""
-        t = np.asarray(t_s, np.float64)
-        return np.column_stack([np.interp(t, self._grid, self._walk[:, k]) for k in range(4)])
-
-    def apply_to_poses(self, t_s: np.ndarray, poses: np.ndarray) -> np.ndarray:
-        out = poses + self.offsets(t_s)
-        out[:, 3] = wrap_angle(out[:, 3])
-        return out
-
-    def apply_to_points(self, t_s: np.ndarray, poses: np.ndarray, points: np.ndarray) -> np.ndarray:
-        """Re-express points measured from the true poses with the drifting estimate."""
-        off = self.offsets(t_s)
-        rel = points - poses[:, :3]
-        c, s = np.cos(off[:, 3]), np.sin(off[:, 3])
-        rot = np.column_stack(
-            [c * rel[:, 0] - s * rel[:, 1], s * rel[:, 0] + c * rel[:, 1], rel[:, 2]]
-        )
-        return poses[:, :3] + off[:, :3] + rot
-
-
-def _check_probability(label: str, p: float) -> None:
-    if not (np.isfinite(p) and 0.0 <= p <= 1.0):
-        raise ValueError(f"{label}={p} must be a probability in [0, 1]")

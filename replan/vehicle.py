@@ -8,7 +8,7 @@ import numpy as np
 
 from replan.geometry import as_poses
 
-__all__ = ["Camera", "Laser", "Limits", "Vehicle", "TRI_TON", "TANK_LIMITS"]
+__all__ = ["Camera", "Laser", "Hull", "Limits", "Vehicle", "TRI_TON", "TRI_TON_HULL", "TANK_LIMITS"]
 
 
 @dataclass(frozen=True)
@@ -22,16 +22,28 @@ class Camera:
         Full horizontal and vertical field of view in water, degrees, each in (0, 180).
     depression_deg : float
         Mounting pitch, degrees in [-90, 90]; negative looks down (-90 straight down).
+    pixels_h, pixels_v : int
+        Image width and height, pixels, positive integers; Tri-TON's Lumenera Lu165 records
+        1392 x 1040 (paper, Fig. 5). Used by the motion-blur test of :mod:`replan.imaging`.
     """
 
     name: str
     fov_h_deg: float
     fov_v_deg: float
     depression_deg: float
+    pixels_h: int = 1392
+    pixels_v: int = 1040
 
     def __post_init__(self) -> None:
         if not self.name:
             raise ValueError("a camera needs a non-empty name")
+        for label in ("pixels_h", "pixels_v"):
+            value = getattr(self, label)
+            integer = isinstance(value, int | np.integer) and not isinstance(value, bool)
+            if not (integer and value > 0):
+                raise ValueError(
+                    f"camera {self.name!r}: {label}={value!r} must be a positive integer"
+                )
         for label, fov in (("fov_h_deg", self.fov_h_deg), ("fov_v_deg", self.fov_v_deg)):
             if not (np.isfinite(fov) and 0.0 < fov < 180.0):
                 raise ValueError(f"camera {self.name!r}: {label}={fov} must be in (0, 180) degrees")
@@ -44,6 +56,11 @@ class Camera:
     def looks_down(self) -> bool:
         """True for a downward camera, whose view of a face does not depend on heading."""
         return self.depression_deg <= -89.999
+
+    @property
+    def ifov_rad(self) -> float:
+        """Angle seen by one pixel along the image horizontal, fov_h / pixels_h, radians."""
+        return float(np.deg2rad(self.fov_h_deg) / self.pixels_h)
 
 
 @dataclass(frozen=True)
@@ -67,6 +84,67 @@ class Laser:
             )
         if not (np.isfinite(self.fan_deg) and 0.0 < self.fan_deg < 180.0):
             raise ValueError(f"laser {self.name!r}: fan_deg={self.fan_deg} must be in (0, 180)")
+
+
+@dataclass(frozen=True)
+class Hull:
+    """The vehicle's body as a box, turning with its yaw (roll and pitch are held level).
+
+    Every clearance in the toolkit is the distance from this box, not from the reference point
+    (where the cameras and lasers are); a flight whose box touches the true terrain collides.
+
+    Parameters
+    ----------
+    length_m, width_m, height_m : float
+        Extent along body x (forward), body y (left) and z (up), metres, each > 0.
+    centre_offset_m : (3,) float
+        Where the box's centre lies relative to the reference point, in the body frame.
+    """
+
+    length_m: float = 1.4
+    width_m: float = 0.6
+    height_m: float = 0.75
+    centre_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        for label in ("length_m", "width_m", "height_m"):
+            value = getattr(self, label)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"hull: {label}={value} must be positive and finite")
+        offset = tuple(float(v) for v in self.centre_offset_m)
+        if len(offset) != 3 or not np.isfinite(offset).all():
+            raise ValueError(
+                f"hull: centre_offset_m={self.centre_offset_m} must be 3 finite numbers"
+            )
+        object.__setattr__(self, "centre_offset_m", offset)
+
+    @property
+    def half_extents_m(self) -> np.ndarray:
+        """(3,) float64: half length, half width, half height."""
+        return 0.5 * np.array([self.length_m, self.width_m, self.height_m])
+
+    @property
+    def reach_m(self) -> float:
+        """Largest distance from the reference point to a point of the hull."""
+        corners = np.abs(self.centre_offset_m) + self.half_extents_m
+        return float(np.linalg.norm(corners))
+
+    @property
+    def turn_radius_m(self) -> float:
+        """Largest horizontal distance from the reference point to the hull: the radius of the
+        cylinder the hull sweeps in a pivot turn."""
+        corners = np.abs(self.centre_offset_m[:2]) + self.half_extents_m[:2]
+        return float(np.hypot(*corners))
+
+    @property
+    def below_m(self) -> float:
+        """How far the hull reaches below the reference point."""
+        return float(self.half_extents_m[2] - self.centre_offset_m[2])
+
+
+#: Tri-TON's body (Table I): 1.4 m long, 0.75 m high, 0.6 m wide, centred on its reference point
+#: (the paper gives no sensor positions; cameras and lasers are taken at the hull's centre).
+TRI_TON_HULL = Hull(length_m=1.4, width_m=0.6, height_m=0.75)
 
 
 @dataclass(frozen=True)
@@ -150,6 +228,8 @@ class Vehicle:
     terrain_sample_s, image_sample_s : float
         Sampling cycles of the ranging system and of the cameras, seconds.
     limits : Limits
+    hull : Hull
+        The body whose distance to the terrain every clearance measures.
     """
 
     name: str
@@ -160,6 +240,7 @@ class Vehicle:
     terrain_sample_s: float = 1.0
     image_sample_s: float = 10.0
     limits: Limits = Limits()
+    hull: Hull = TRI_TON_HULL
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "cameras", tuple(self.cameras))
@@ -173,6 +254,16 @@ class Vehicle:
             value = getattr(self, label)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"vehicle {self.name!r}: {label}={value} must be positive")
+        if not isinstance(self.hull, Hull):
+            raise ValueError(f"vehicle {self.name!r}: hull must be a Hull; got {self.hull!r}")
+        lim = self.limits
+        span = min(lim.x_max_m - lim.x_min_m, lim.y_max_m - lim.y_min_m)
+        if 2 * self.hull.turn_radius_m > span:
+            raise ValueError(
+                f"vehicle {self.name!r}: its hull turns in a circle "
+                f"{2 * self.hull.turn_radius_m:.2f} m across, wider than its limits' area "
+                f"({span:.2f} m across)"
+            )
 
     def camera(self, name: str) -> Camera:
         """The camera called ``name``; ``KeyError`` listing the known ones otherwise."""
@@ -207,4 +298,5 @@ TRI_TON = Vehicle(
     terrain_sample_s=1.0,
     image_sample_s=10.0,
     limits=TANK_LIMITS,
+    hull=TRI_TON_HULL,
 )

@@ -1,19 +1,24 @@
 """The paper's own mesh evaluation (section III-B), literally: the reference the fast one equals.
 
-Every (pose, face) pair is tested against [b]-[d] and front-facing, and [e] is the point-in-
-triangle sign test against every other face, O(F) per pair (vectorised over the faces only).
+Every (pose, face) pair is tested against [b]-[d] and front-facing, then, with
+``criteria.imaging``, against [a] from physics written out pair by pair in scalar arithmetic
+(:func:`shot_normally_literally`, independent of ``replan.imaging``'s vectorised methods), and
+[e] is the point-in-triangle sign test against every other face, O(F) per pair (vectorised over
+the faces only).
 Alongside the verdict it reports which pairs lie within a small margin of a threshold or of a
 grazing occlusion, where float32 ray casting and float64 arithmetic may honestly disagree.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from replan.coverage import Criteria
 from replan.geometry import camera_axes
+from replan.imaging import Imaging
 from replan.mesh import Mesh
 from replan.vehicle import Camera
 
@@ -29,7 +34,7 @@ GRAZING_SINE = 0.05
 class ReferenceVisibility:
     """Per (pose, face) pair, each (n_poses, F) bool.
 
-    visible: criteria [b]-[e] hold; occluded: [b]-[d] hold but [e] fails; ambiguous: some
+    visible: criteria [a]-[e] hold; occluded: [a]-[d] hold but [e] fails; ambiguous: some
     margin is within eps of its threshold, so float rounding may decide the verdict.
     """
 
@@ -44,14 +49,17 @@ def reference_visibility(
     camera: Camera,
     criteria: Criteria | None = None,
     margins: bool = True,
+    motion: np.ndarray | None = None,
 ) -> ReferenceVisibility:
     """The paper's test for every (pose, face) pair; see the module docstring.
 
     ``margins=False`` skips the ambiguity margins (``ambiguous`` is then all false), to time
-    the paper's test alone.
+    the paper's test alone. ``motion`` (n, 2): speed (m/s) and yaw rate (rad/s) per pose for
+    the blur of [a]; None: at rest.
     """
     criteria = Criteria() if criteria is None else criteria
     poses = np.asarray(poses, np.float64).reshape(-1, 4)
+    motion = np.zeros((poses.shape[0], 2)) if motion is None else np.asarray(motion, float)
     tri = mesh.triangles
     centres = tri.mean(axis=1)
     normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
@@ -84,6 +92,14 @@ def reference_visibility(
         if criteria.front_facing_only:
             near |= _near(facing, 0.0, scale=np.linalg.norm(normals, axis=1) * d)
         for f in np.flatnonzero(ok):
+            if criteria.imaging is not None:
+                shot, fragile = shot_normally_literally(
+                    criteria.imaging, camera, p, centres[f], normals[f], c[f], *motion[i]
+                )
+                near[f] |= fragile
+                if not shot:
+                    ok[f] = False
+                    continue
             occluded, grazing = occluded_by_any(tri, normals, p, centres[f], f, criteria, margins)
             ok[f] = not occluded
             occluded_pairs[i, f] = occluded
@@ -91,6 +107,56 @@ def reference_visibility(
         visible[i] = ok
         ambiguous[i] = near if margins else False
     return ReferenceVisibility(visible, occluded_pairs, ambiguous)
+
+
+def shot_normally_literally(
+    imaging: Imaging,
+    camera: Camera,
+    p: np.ndarray,
+    m: np.ndarray,
+    n: np.ndarray,
+    c: np.ndarray,
+    speed_mps: float,
+    yaw_rate_rps: float,
+) -> tuple[bool, bool]:
+    """[a] from physics for one (pose, face) pair, one number at a time.
+
+    With r = |m - p|, cos i = |n . (p - m)| / (|n| r) and (c_x, c_y, c_z) the face centre in the
+    camera frame, the face is shot normally when
+
+    - GN / N >= r exp(c r) / sqrt(cos i) (lit; never when cos i = 0),
+    - |c_y / c_x| < tan(beam_h / 2) and |c_z / c_x| < tan(beam_v / 2) (in the strobe's beam),
+    - exposure (v / r + omega) / (fov_h / pixels_h) <= blur_max_px (sharp).
+
+    Returns
+    -------
+    shot : bool
+    fragile : bool
+        Some margin is within a relative THRESHOLD_EPS of its threshold.
+    """
+    r = math.sqrt(sum((float(a) - float(b)) ** 2 for a, b in zip(m, p, strict=True)))
+    dot = sum(float(a) * (float(b) - float(e)) for a, b, e in zip(n, p, m, strict=True))
+    cos_incidence = abs(dot) / (math.sqrt(sum(float(a) ** 2 for a in n)) * r)
+    available = imaging.guide_number_m / imaging.f_number
+    if cos_incidence > 0:
+        needed = r * math.exp(imaging.attenuation_per_m * r) / math.sqrt(cos_incidence)
+    else:
+        needed = math.inf
+    lit = available >= needed
+    across, along = abs(float(c[1]) / float(c[0])), abs(float(c[2]) / float(c[0]))
+    half_h = math.tan(math.radians(imaging.beam_h_deg) / 2)
+    half_v = math.tan(math.radians(imaging.beam_v_deg) / 2)
+    in_beam = across < half_h and along < half_v
+    ifov = math.radians(camera.fov_h_deg) / camera.pixels_h
+    blur = imaging.exposure_s * (speed_mps / r + yaw_rate_rps) / ifov
+    sharp = blur <= imaging.blur_max_px
+
+    def near(value: float, threshold: float) -> bool:
+        return abs(value - threshold) <= THRESHOLD_EPS * (abs(value) + abs(threshold))
+
+    fragile = (needed < math.inf and near(needed, available)) or near(across, half_h)
+    fragile = fragile or near(along, half_v) or near(blur, imaging.blur_max_px)
+    return lit and in_beam and sharp, fragile
 
 
 def occluded_by_any(

@@ -3,6 +3,9 @@ with the paper's brute-force test, report invariants, eq. (6), and bad input."""
 
 from __future__ import annotations
 
+import itertools
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -21,6 +24,7 @@ from replan.coverage import (
     visibility,
 )
 from replan.images import Image
+from replan.imaging import CLEAR_TANK, COASTAL, DEEP_SEA, TURBID_HARBOUR, Imaging
 from replan.mesh import Mesh
 from replan.terrain import from_heightmap, heightmap_mesh
 from replan.vehicle import TRI_TON, Camera
@@ -444,3 +448,248 @@ def test_visibility_of_a_face_subset_is_the_full_matrix_restricted_to_it():
         assert part.nnz > 0
     with pytest.raises(ValueError, match="face index 99999999 is out of range"):
         visibility(mesh, poses, TRI_TON.cameras[0], faces=[99999999])
+
+
+# -- criterion [a] from physics (replan.imaging) --------------------------------------------------
+
+
+def random_imaging(seed: int) -> tuple[Imaging, np.ndarray]:
+    """Strobe, water and exposure drawn so that each part of [a] decides some pairs of
+    :func:`random_scene`, and (8, 2) speeds and yaw rates for its poses."""
+    rng = np.random.default_rng(seed)
+    imaging = Imaging(
+        guide_number_m=float(rng.uniform(8.0, 24.0)),
+        f_number=float(rng.uniform(1.4, 2.8)),
+        attenuation_per_m=float(rng.uniform(0.0, 0.3)),
+        exposure_s=float(10 ** rng.uniform(-3.0, -1.8)),
+        blur_max_px=float(rng.uniform(0.5, 4.0)),
+        beam_h_deg=float(rng.uniform(40.0, 120.0)),
+        beam_v_deg=float(rng.uniform(40.0, 120.0)),
+    )
+    motion = np.column_stack([rng.uniform(0.0, 0.4, 8), rng.uniform(0.0, 0.3, 8)])
+    return imaging, motion
+
+
+@settings(max_examples=50, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), camera=st.sampled_from(TRI_TON.cameras))
+def test_visibility_with_imaging_equals_the_literal_reference(seed, camera):
+    mesh, poses, criteria = random_scene(seed)
+    imaging, motion = random_imaging(seed)
+    criteria = replace(criteria, imaging=imaging)
+    motion = motion[: poses.shape[0]]
+    fast = visibility(mesh, poses, camera, criteria, motion=motion).toarray()
+    ref = reference_visibility(mesh, poses, camera, criteria, motion=motion)
+    decided = ~ref.ambiguous
+    assert np.array_equal(fast[decided], ref.visible[decided])
+
+
+def test_random_imaging_scenes_exercise_each_part_of_a():
+    # the equality above means little unless darkness, the beam and blur each remove pairs
+    # that [b]-[e] keep, and leave others
+    removed = dict(dark=0, beam=0, blur=0)
+    kept = 0
+    for seed in range(12):
+        mesh, poses, criteria = random_scene(seed)
+        imaging, motion = random_imaging(seed)
+        motion = motion[: poses.shape[0]]
+        for camera in TRI_TON.cameras:
+            base = visibility(mesh, poses, camera, criteria).toarray()
+            phys = visibility(
+                mesh, poses, camera, replace(criteria, imaging=imaging), motion=motion
+            ).toarray()
+            assert not (phys & ~base).any()
+            kept += int(phys.sum())
+            # each part alone, the others made harmless
+            parts = dict(
+                dark=replace(imaging, beam_h_deg=179.0, beam_v_deg=179.0, blur_max_px=1e9),
+                beam=replace(imaging, guide_number_m=1e6, blur_max_px=1e9),
+                blur=replace(imaging, guide_number_m=1e6, beam_h_deg=179.0, beam_v_deg=179.0),
+            )
+            for name, part in parts.items():
+                alone = visibility(
+                    mesh, poses, camera, replace(criteria, imaging=part), motion=motion
+                ).toarray()
+                removed[name] += int((base & ~alone).sum())
+    assert kept >= 300
+    assert min(removed.values()) >= 100, removed
+
+
+def test_nearer_faces_are_lit_where_far_ones_are_not():
+    # faces square to the eye vector: lit out to W(c GN / N) / c = 3.583 m in clear tank water
+    reach_m = CLEAR_TANK.max_lit_range_m()
+    assert reach_m == pytest.approx(3.583, abs=1e-3)
+    directions = np.array([[0.0, 0.0, -1.0], [0.1, 0, -1], [-0.1, 0, -1], [0, 0.1, -1]])
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    ranges_m = [2.0, reach_m - 0.01, reach_m + 0.01, 3.9]
+    mesh = mesh_of(*(triangle(r * u, -u) for r, u in zip(ranges_m, directions, strict=True)))
+    assert seen(mesh)[0].tolist() == [True, True, True, True]
+    lit = seen(mesh, criteria=Criteria(imaging=CLEAR_TANK))[0]
+    assert lit.tolist() == [True, True, False, False]
+
+
+def test_an_oblique_face_is_darker_than_a_square_one_at_the_same_range():
+    # at 3.3 m in clear tank water, r exp(c r) = 3.893 against GN / N = 4.286: lit only where
+    # sqrt(cos i) >= 0.9083, cos i >= 0.825; a 40 deg tilt (cos 0.766) passes [d] but is dark
+    tilt = np.deg2rad(40.0)
+    square_on = mesh_of(triangle([0, 0, -3.3], [0, 0, 1]))
+    oblique = mesh_of(triangle([0, 0, -3.3], [np.sin(tilt), 0, np.cos(tilt)]))
+    criteria = Criteria(imaging=CLEAR_TANK)
+    assert seen(square_on, criteria=criteria)[0, 0]
+    assert seen(oblique)[0, 0]
+    assert not seen(oblique, criteria=criteria)[0, 0]
+
+
+@pytest.mark.parametrize(("y_m", "expected"), [(1.6, True), (1.7, False)])
+def test_a_face_outside_the_strobe_beam_is_dark(y_m, expected):
+    # beam 80 deg across: |c_y / c_x| < tan 40 deg = 0.839, here y / 2; [c] widened to 1.2
+    wide = Criteria(h_max=1.2, v_max=1.2, s_min=0.0)
+    mesh = mesh_of(triangle([0, y_m, -2.0], [0, 0, 1]))
+    bright = replace(CLEAR_TANK, guide_number_m=100.0)
+    assert seen(mesh, criteria=wide)[0, 0]
+    assert seen(mesh, criteria=replace(wide, imaging=bright))[0, 0] == expected
+
+
+@pytest.mark.parametrize(("speed_mps", "expected"), [(0.145, True), (0.180, False)])
+def test_motion_blur_beyond_blur_max_px_is_not_covered(speed_mps, expected):
+    # at 2 m with 1/100 s: blur = 0.01 (v / 2) / (64.4 deg / 1392) = 0.90 px at 0.145 m/s and
+    # 1.11 px at 0.180 m/s, against blur_max_px = 1
+    imaging = replace(CLEAR_TANK, exposure_s=0.01)
+    criteria = Criteria(imaging=imaging)
+    mesh = mesh_of(triangle([0, 0, -2.0], [0, 0, 1]))
+    motion = np.array([[speed_mps, 0.0]])
+    fast = visibility(mesh, ORIGIN, FORWARD_AS_DOWN, criteria, motion=motion).toarray()
+    ref = reference_visibility(mesh, ORIGIN, FORWARD_AS_DOWN, criteria, motion=motion)
+    assert not ref.ambiguous.any()
+    assert fast[0, 0] == ref.visible[0, 0] == expected
+    # at rest the same image is sharp
+    assert visibility(mesh, ORIGIN, FORWARD_AS_DOWN, criteria)[0, 0]
+
+
+#: The forward camera's optics (64.4 deg over 1392 pixels) looking straight down.
+FORWARD_AS_DOWN = Camera("forward-down", FORWARD.fov_h_deg, FORWARD.fov_v_deg, -90.0)
+
+
+def test_turbid_water_covers_no_more_than_clear_water():
+    mesh, images = survey_images(7, n=40)
+    by_water = [Criteria()] + [
+        Criteria(imaging=w) for w in (CLEAR_TANK, DEEP_SEA, COASTAL, TURBID_HARBOUR)
+    ]
+    reports = [evaluate(mesh, images, TRI_TON, c) for c in by_water]
+    for clearer, murkier in itertools.pairwise(reports):
+        assert (murkier.visibility > clearer.visibility).nnz == 0
+        assert np.all(murkier.covered <= clearer.covered)
+        assert murkier.ratio <= clearer.ratio
+    ratios = [r.ratio for r in reports]
+    assert ratios[0] > ratios[2] > ratios[3] > ratios[4]
+
+
+def test_a_moving_image_covers_no_more_than_the_same_image_at_rest():
+    mesh, images = survey_images(8, n=30)
+    criteria = Criteria(imaging=replace(CLEAR_TANK, exposure_s=0.02))
+    moving = [
+        Image(im.camera, im.pose, im.time_s, im.ok, None, speed, yaw)
+        for im, speed, yaw in zip(
+            images,
+            np.linspace(0.0, 0.3, len(images)),
+            np.linspace(0.2, 0.0, len(images)),
+            strict=True,
+        )
+    ]
+    at_rest = evaluate(mesh, images, TRI_TON, criteria)
+    blurred = evaluate(mesh, moving, TRI_TON, criteria)
+    assert (blurred.visibility > at_rest.visibility).nnz == 0
+    assert blurred.visibility.nnz < at_rest.visibility.nnz
+    assert blurred.ratio < at_rest.ratio
+    # evaluate takes each image's motion: its rows equal visibility() with that motion
+    for i in (0, 10, 29):
+        im = moving[i]
+        row = visibility(
+            mesh,
+            im.pose,
+            TRI_TON.camera(im.camera),
+            criteria,
+            motion=[[im.speed_mps, im.yaw_rate_rps]],
+        )
+        assert (blurred.visibility[i] != row).nnz == 0 or not im.ok
+
+
+def test_imaging_none_is_todays_behaviour():
+    mesh, images = survey_images(9)
+    assert Criteria(imaging=None) == Criteria()
+    today = evaluate(mesh, images, TRI_TON)
+    moving = [Image(im.camera, im.pose, im.time_s, im.ok, None, 0.5, 0.5) for im in images]
+    for criteria in (Criteria(), Criteria(imaging=None)):
+        report = evaluate(mesh, moving, TRI_TON, criteria)
+        assert (report.visibility != today.visibility).nnz == 0
+        assert report.ratio == today.ratio
+        assert np.array_equal(report.first_image, today.first_image)
+    # without imaging, motion is ignored by visibility as well
+    pose = images[0].pose
+    camera = TRI_TON.camera(images[0].camera)
+    still = visibility(mesh, pose, camera)
+    assert (visibility(mesh, pose, camera, motion=[[9.0, 9.0]]) != still).nnz == 0
+
+
+def test_imaging_removes_pairs_but_never_adds_them_on_the_tank():
+    from replan.terrain import load
+
+    mesh = load("tank").mesh
+    rng = np.random.default_rng(1)
+    # 0.5-3.5 m above the floor (-4.95 to -3.95 m): near for both cameras, far for the strobe
+    poses = np.column_stack(
+        [
+            rng.uniform(1, 11, 30),
+            rng.uniform(-3, 3, 30),
+            rng.uniform(-3.5, -1.5, 30),
+            rng.uniform(-3, 3, 30),
+        ]
+    )
+    for camera in TRI_TON.cameras:
+        base = visibility(mesh, poses, camera)
+        clear = visibility(mesh, poses, camera, Criteria(imaging=CLEAR_TANK))
+        deep = visibility(mesh, poses, camera, Criteria(imaging=DEEP_SEA))
+        assert (clear > base).nnz == 0 and (deep > clear).nnz == 0
+        assert 0 < deep.nnz < clear.nnz < base.nnz
+
+
+def test_quality_with_imaging_is_eq6_on_the_pairs_that_stay():
+    # physics enters q only through kappa: the same q where the pair stays, none where not
+    mesh, images = survey_images(10)
+    criteria = Criteria(imaging=DEEP_SEA)
+    q_today = quality(mesh, images, TRI_TON)
+    q_phys = quality(mesh, images, TRI_TON, criteria)
+    vis = evaluate(mesh, images, TRI_TON, criteria).visibility
+    assert ((q_phys != 0) != vis).nnz == 0
+    assert 0 < q_phys.nnz < q_today.nnz
+    kept = q_phys.tocoo()
+    assert np.array_equal(kept.data, np.asarray(q_today[kept.row, kept.col]).ravel())
+
+
+def test_best_image_skips_a_nearer_image_blurred_by_a_turn():
+    # the near image (r = 1 m, higher q) is taken in a 0.5 rad/s turn: 1/500 s x 0.5 rad/s
+    # / 0.81 mrad = 1.24 px > 1 px; the far one (r = 2 m) at rest is best
+    mesh = mesh_of(triangle([0, 0, -2.0], [0, 0, 1]))
+    near = Image("downward", np.array([0, 0, -1.0, 0]), time_s=10.0, yaw_rate_rps=0.5)
+    far = Image("downward", np.array([0, 0, 0.0, 0]), time_s=20.0)
+    assert best_images(mesh, [near, far], TRI_TON).image[0] == 0
+    assert best_images(mesh, [near, far], TRI_TON, Criteria(imaging=CLEAR_TANK)).image[0] == 1
+
+
+@pytest.mark.parametrize(
+    ("motion", "message"),
+    [
+        (np.zeros((2, 2)), r"motion has shape \(2, 2\), not \(1, 2\)"),
+        (np.zeros(2), r"motion has shape \(2,\), not \(1, 2\)"),
+        ([[-0.1, 0.0]], "motion of pose 0: speed_mps=-0.1 must be finite and >= 0"),
+        ([[0.1, np.nan]], "motion of pose 0: yaw_rate_rps=nan must be finite"),
+    ],
+)
+def test_bad_motion_is_an_error(motion, message):
+    mesh = mesh_of(triangle([0, 0, -2.0], [0, 0, 1]))
+    with pytest.raises(ValueError, match=message):
+        visibility(mesh, ORIGIN, DOWN, Criteria(imaging=CLEAR_TANK), motion=motion)
+
+
+def test_criteria_imaging_must_be_an_imaging():
+    with pytest.raises(ValueError, match="criteria: imaging='clear_tank' must be an Imaging"):
+        Criteria(imaging="clear_tank")
