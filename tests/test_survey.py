@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from replan.errors import IDEAL, ErrorProfile
 from replan.survey import (
     RangingParams,
-    SensorNoise,
     fly_waypoints,
     lawnmower,
     leg_tracks,
@@ -100,25 +100,44 @@ def test_flight_times_follow_speed_and_yaw_rate(flat):
     z = FLOOR_Z_M + 2.0
     wp = np.array([[1.0, 0.0, z, 0.0], [2.0, 0.0, z, 0.0], [2.0, 1.0, z, np.pi]])
     flight = fly_waypoints(flat, TRI_TON, wp, seed=0, periodic_images=False)
-    # 1 m at 0.1 m/s; then turn 90 deg (18 s at 5 deg/s), 1 m, turn 90 deg
-    np.testing.assert_allclose(flight.waypoint_time_s, [0.0, 10.0, 10.0 + 18 + 10 + 18])
+    # hovering: 1 m at 0.1 m/s holding yaw 0; 1 m sideways (no turn to face the leg), then the
+    # pivot of 180 deg at 5 deg/s at the last way point
+    np.testing.assert_allclose(flight.waypoint_time_s, [0.0, 10.0, 10.0 + 10 + 36])
     assert len(flight.images) == 3 * len(TRI_TON.cameras)
     np.testing.assert_allclose(flight.images[-1].pose, wp[-1])
+    np.testing.assert_allclose(flight.images[-1].true_pose, wp[-1])
     t = flight.trajectory[:, 0]
     assert t[-1] == pytest.approx(flight.end_time_s)
-    assert np.diff(t).max() <= 1.0 + 1e-9
+    assert np.diff(t).max() <= 0.5 + 1e-9  # the default control rate, 2 Hz
     np.testing.assert_allclose(flight.poses_at(np.array([5.0]))[0], [1.5, 0.0, z, 0.0])
+    # sway along the second leg at the first heading, then half the pivot after 18 s
+    np.testing.assert_allclose(flight.poses_at(np.array([15.0]))[0], [2.0, 0.5, z, 0.0])
+    np.testing.assert_allclose(flight.poses_at(np.array([38.0]))[0], [2.0, 1.0, z, np.pi / 2])
+    assert flight.collision_time_s is None and flight.min_clearance_m > 0
+    np.testing.assert_allclose(flight.end_pose, wp[-1])
 
 
-def test_fly_waypoints_pose_noise_and_mask(flat):
+def test_fly_waypoints_reach_error_and_mask(flat):
     z = FLOOR_Z_M + 2.0
     wp = np.array([[1.0, 0.0, z, 0.0], [3.0, 0.0, z, 0.0], [3.0, 1.0, z, 1.0]])
-    flight = fly_waypoints(
-        flat, TRI_TON, wp, seed=3, pose_noise_m=0.05, image_at_waypoints=np.array([0, 0, 1], bool)
-    )
-    assert not np.allclose(flight.flown_waypoints, wp)
-    stop_images = [im for im in flight.images if im.time_s == flight.waypoint_time_s[-1]]
-    np.testing.assert_allclose(stop_images[0].pose, flight.flown_waypoints[-1])
+    reach = IDEAL.replace(reach_radius_m=0.1, reach_yaw_deg=2.0)
+    mask = np.array([0, 0, 1], bool)
+    for seed in range(3):
+        flight = fly_waypoints(flat, TRI_TON, wp, seed=seed, profile=reach, image_at_waypoints=mask)
+        # the acceptance radius applies at imaging stops only
+        np.testing.assert_array_equal(flight.reached[:2], wp[:2])
+        off = flight.reached[2] - wp[2]
+        assert 0 < np.hypot(off[0], off[1]) <= 0.1
+        assert 0 < abs(off[3]) <= np.deg2rad(2.0)
+        assert off[2] == 0.0
+        # navigation and control are perfect: the truth is the estimate
+        np.testing.assert_allclose(flight.flown_waypoints, flight.reached, atol=1e-12)
+        assert not np.allclose(flight.flown_waypoints, wp)
+        stop_images = [im for im in flight.images if im.time_s == flight.waypoint_time_s[-1]]
+        assert len(stop_images) == len(TRI_TON.cameras)
+        np.testing.assert_allclose(stop_images[0].pose, flight.flown_waypoints[-1])
+    same = fly_waypoints(flat, TRI_TON, wp, seed=2, profile=reach, image_at_waypoints=mask)
+    np.testing.assert_array_equal(same.reached, flight.reached)
     with pytest.raises(ValueError, match=r"image_at_waypoints must be a bool or an \(3,\) bool"):
         fly_waypoints(flat, TRI_TON, wp, image_at_waypoints=np.ones(2, bool))
 
@@ -133,15 +152,17 @@ def test_waypoint_outside_limits_names_it(flat):
         fly_waypoints(flat, TRI_TON, wp)
 
 
-def test_bad_noise_and_ranging_parameters():
+def test_bad_profile_and_ranging_parameters():
     with pytest.raises(ValueError, match=r"outlier_fraction=1.5 must be in \[0, 1\)"):
-        SensorNoise(outlier_fraction=1.5)
+        ErrorProfile("t", outlier_fraction=1.5)
     with pytest.raises(ValueError, match=r"range_sigma_m=-0.1 must be finite and >= 0"):
-        SensorNoise(range_sigma_m=-0.1)
+        ErrorProfile("t", range_sigma_m=-0.1)
     with pytest.raises(ValueError, match=r"image_failure_prob=2 must be a probability"):
-        SensorNoise(image_failure_prob=2)
+        ErrorProfile("t", image_failure_prob=2)
     with pytest.raises(ValueError, match=r"rays_per_laser=1 must be an integer >= 2"):
         RangingParams(rays_per_laser=1)
+    with pytest.raises(KeyError, match=r"unknown error profile 'nope'; known: ideal, tank, sea"):
+        simulate_survey(flat_terrain(), TRI_TON, lawnmower(flat_terrain()), profile="nope")
 
 
 # -- survey ---------------------------------------------------------------------------------------
@@ -190,34 +211,38 @@ def test_image_failure_probability(flat):
     wp = lawnmower(flat)
     ranging = RangingParams(rays_per_laser=10)
     never = simulate_survey(
-        flat, TRI_TON, wp, noise=SensorNoise(image_failure_prob=0.0), ranging=ranging
+        flat, TRI_TON, wp, profile=IDEAL.replace(image_failure_prob=0.0), ranging=ranging
     )
     always = simulate_survey(
-        flat, TRI_TON, wp, noise=SensorNoise(image_failure_prob=1.0), ranging=ranging
+        flat, TRI_TON, wp, profile=IDEAL.replace(image_failure_prob=1.0), ranging=ranging
     )
     assert all(im.ok for im in never.images)
     assert not any(im.ok for im in always.images)
 
 
-def test_drift_moves_points_more_as_time_goes_on(flat):
+def test_drift_moves_the_true_path_more_as_time_goes_on(flat):
     wp = lawnmower(flat)
     ranging = RangingParams(rays_per_laser=50)
-    exact = simulate_survey(
-        flat,
-        TRI_TON,
-        wp,
-        seed=2,
-        noise=SensorNoise(outlier_fraction=0.0, range_sigma_m=0.0),
+    exact = IDEAL.replace(outlier_fraction=0.0, range_sigma_m=0.0)
+    drifted = simulate_survey(
+        flat, TRI_TON, wp, seed=2, profile=exact.replace(nav_walk_m_per_sqrt_m=0.01),
         ranging=ranging,
     )
-    drift = SensorNoise(outlier_fraction=0.0, range_sigma_m=0.0, drift_xy_m_per_sqrt_s=0.01)
-    drifted = simulate_survey(flat, TRI_TON, wp, seed=2, noise=drift, ranging=ranging)
-    assert exact.points.shape == drifted.points.shape
-    shift = np.linalg.norm(drifted.points - exact.points, axis=1)
-    early = shift[exact.point_time_s < 20].mean()
-    late = shift[exact.point_time_s > 300].mean()
-    assert early < late
-    np.testing.assert_allclose(drifted.points[:, 2], exact.points[:, 2])  # only x-y drifts
+    assert drifted.profile.endswith("+nav_walk_m_per_sqrt_m=0.01")
+    flight = drifted.flight
+    t = flight.trajectory[:, 0]
+    np.testing.assert_array_equal(t, flight.estimate[:, 0])
+    error = np.linalg.norm(flight.trajectory[:, 1:3] - flight.estimate[:, 1:3], axis=1)
+    assert error[t < 20].mean() < error[t > 300].mean()
+    # the estimate follows the command; only x-y drifts, so the floor stays where it is
+    np.testing.assert_allclose(flight.trajectory[:, 3], flight.estimate[:, 3])  # z
+    np.testing.assert_allclose(flight.trajectory[:, 4], flight.estimate[:, 4])  # yaw
+    np.testing.assert_allclose(drifted.points[:, 2], FLOOR_Z_M, atol=1e-9)
+    shift = [np.linalg.norm(im.pose[:2] - im.true_pose[:2]) for im in drifted.images]
+    assert max(shift) > 0
+    np.testing.assert_allclose(
+        [im.pose[2] - im.true_pose[2] for im in drifted.images], 0.0, atol=1e-12
+    )
 
 
 def test_tank_survey(tank_log):

@@ -1,0 +1,111 @@
+"""The `error_sources` experiment: what each error of the world does to coverage.
+
+Each source of the ``sea`` profile (:mod:`replan.errors`) is switched on alone over the
+``ideal`` world at 0, its ``sea`` magnitude and twice that, and the mission is run with
+``paper`` and ``ilp+ortools`` on ``tank`` and ``vents``. Writes ``results/error_sources/``:
+``runs.csv`` and ``table.md`` (source × magnitude → believed and truth coverage, collisions,
+per planner, mean over seeds).
+
+Run: ``replan experiment error_sources [--quick] [--force] [--dask-local N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+
+import pandas as pd
+
+from experiments import runner
+from experiments.runner import ExperimentConfig, PlannerSpec
+from replan.errors import IDEAL, SEA, ErrorProfile
+from replan.mission import MissionConfig
+
+NAME = "error_sources"
+TERRAINS = ("tank", "vents")
+SEEDS = (0, 1)
+PLANNERS = ("paper", "ilp+ortools")
+#: source -> the profile fields it sets (to the sea profile's values, times the magnitude)
+SOURCES = {
+    "navigation drift": ("nav_scale_error", "heading_bias_deg", "nav_walk_m_per_sqrt_m"),
+    "depth noise": ("depth_sigma_m",),
+    "way-point reach": ("reach_radius_m", "reach_yaw_deg"),
+    "altitude keeping": ("altitude_keeping_sigma_m",),
+    "current": ("current_mps",),
+    "ranging noise": ("range_sigma_m", "outlier_fraction"),
+    "flat image failures": ("image_failure_prob",),
+}
+MAGNITUDES = (1.0, 2.0)
+
+
+def source_profiles() -> list[ErrorProfile]:
+    """``ideal``, each source at each magnitude alone, the strobe physics alone, and ``sea``."""
+    out = [IDEAL]
+    for source, fields in SOURCES.items():
+        for k in MAGNITUDES:
+            changes = {f: getattr(SEA, f) * k for f in fields}
+            out.append(IDEAL.replace(name=f"{source} x{k:g}", **changes))
+    out.append(IDEAL.replace(name="strobe physics (deep sea water)", imaging=SEA.imaging))
+    out.append(SEA)
+    return out
+
+
+def config(quick: bool = False) -> ExperimentConfig:
+    """The grid: terrains × seeds × profiles × planners (quick: tank, one seed)."""
+    return ExperimentConfig(
+        name=NAME,
+        terrains=("tank",) if quick else TERRAINS,
+        planners=tuple(PlannerSpec(p) for p in PLANNERS),
+        seeds=(0,) if quick else SEEDS,
+        mission=MissionConfig(survey_pattern="credited"),
+        mission_grid={"profile": source_profiles()},
+    )
+
+
+def table(rows: pd.DataFrame) -> pd.DataFrame:
+    """One row per (terrain, profile, planner): coverage believed and truth, collisions."""
+    summary = runner.experiment_table(
+        rows, ["coverage", "coverage_truth", "cost"], by=("terrain", "profile", "planner")
+    )
+    wide = summary.pivot_table(
+        index=["terrain", "profile"],
+        columns="planner",
+        values=["coverage_mean", "coverage_truth_mean", "collisions"],
+        sort=False,
+    )
+    wide.columns = [f"{p}: {metric.removesuffix('_mean')}" for metric, p in wide.columns]
+    return wide.reset_index()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="replan experiment error_sources", description=__doc__.splitlines()[0]
+    )
+    parser.add_argument("--quick", action="store_true", help="tank, one seed")
+    runner.add_executor_arguments(parser)
+    args = parser.parse_args(argv)
+    rows, wall_s = runner.run_from_args(config(args.quick), args)
+    result = table(rows)
+    folder = args.out / NAME
+    suffix = "_quick" if args.quick else ""
+    text = [
+        "# error_sources: what each error of the world does to coverage",
+        "",
+        "Each source of the `sea` profile alone over the `ideal` world (x1: the sea's "
+        "magnitude, x2: twice it); survey tracks spaced by criterion [c]'s footprint; mean "
+        "over seeds of the re-observation's coverage of the believed mesh and of the truth, and "
+        "the runs whose hull touched the seabed.",
+        "",
+        runner.provenance(rows, wall_s),
+        "",
+        runner.markdown(result.round(3)),
+    ]
+    (folder / f"table{suffix}.md").write_text("\n".join(text))
+    with pd.option_context("display.width", 220, "display.max_columns", 20):
+        print(result.round(3).to_string(index=False))
+    print(f"\nwrote {folder}/runs.csv and table{suffix}.md")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,164 @@
+"""The mission loop in every error profile (replan.mission): it runs, repeats for a seed, flies
+for the duration its plan's cost reports, stops at a collision and judges the truth from the
+true poses."""
+
+from __future__ import annotations
+
+from functools import cache
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import planners
+from replan.coverage import evaluate, ground_truth_coverage
+from replan.errors import PROFILES
+from replan.images import Image
+from replan.mission import (
+    WAYPOINT_HANDLING,
+    MissionConfig,
+    MissionResult,
+    run_mission,
+    survey_waypoints,
+)
+from replan.survey import fly_waypoints, leg_tracks
+from replan.terrain import Terrain, from_heightmap, load
+from replan.vehicle import TRI_TON
+
+FLOOR_Z_M = -4.95
+#: Wall-clock columns, the only ones that may differ between two runs of one seed.
+CLOCK_COLUMNS = ["calc_time_s"]
+
+
+@cache
+def _tank() -> Terrain:
+    return load("tank")
+
+
+@cache
+def _mission(profile: str, handling: str, seed: int = 0) -> MissionResult:
+    config = MissionConfig(profile=profile, waypoint_handling=handling, planner_time_limit_s=10.0)
+    return run_mission(_tank(), planners.make("paper"), TRI_TON, config, seed=seed)
+
+
+def _table(result: MissionResult) -> pd.DataFrame:
+    return result.table().drop(columns=CLOCK_COLUMNS)
+
+
+@pytest.mark.parametrize("handling", WAYPOINT_HANDLING)
+@pytest.mark.parametrize("profile", sorted(PROFILES))
+def test_every_profile_and_handling_runs(profile, handling):
+    result = _mission(profile, handling)
+    table = result.table()
+    assert list(table["phase"]) == ["initial", "reobservation"]
+    assert (table["profile"] == profile).all()
+    for column in (
+        "collided", "collides_on_belief", "believed_clearance_m", "duration_flown_s",
+        "limit_violations",
+    ):
+        assert column in table.columns
+    assert 0.0 < table["coverage_truth"].iloc[0] <= table["coverage_truth"].iloc[1] <= 1.0
+    assert table["collided"].any() == result.collided
+    assert (table["duration_flown_s"] > 0).all()
+
+
+def test_same_seed_same_table():
+    result = _mission("sea", "clip")
+    config = MissionConfig(profile="sea", waypoint_handling="clip", planner_time_limit_s=10.0)
+    again = run_mission(_tank(), planners.make("paper"), TRI_TON, config, seed=0)
+    pd.testing.assert_frame_equal(_table(again), _table(result))
+    other = run_mission(_tank(), planners.make("paper"), TRI_TON, config, seed=1)
+    assert not _table(other).equals(_table(result))
+
+
+def test_ideal_flies_for_the_duration_its_cost_reports():
+    result = _mission("ideal", "check")
+    row = result.table().iloc[1]
+    assert row["duration_s"] > 0
+    assert row["duration_flown_s"] == pytest.approx(row["duration_s"], rel=0.01)
+    survey = result.survey.flight
+    assert result.table().iloc[0]["duration_flown_s"] == pytest.approx(survey.duration_s)
+
+
+def test_truth_coverage_of_a_mission_uses_the_true_poses():
+    result = _mission("sea", "check")
+    judging = result.config.judging
+    moved = [im for im in result.images if not np.array_equal(im.pose, im.true_pose)]
+    assert len(moved) > len(result.images) // 2  # the sea's navigation drifts
+    at_truth = [
+        Image(im.camera, im.true_pose, im.time_s, im.ok, None, im.speed_mps, im.yaw_rate_rps)
+        for im in result.images
+    ]
+    expected = evaluate(_tank().mesh, at_truth, TRI_TON, judging)
+    assert result.rounds[-1].truth.ratio == pytest.approx(expected.ratio, abs=1e-12)
+
+
+def test_truth_coverage_of_an_image_is_that_of_its_true_pose():
+    tank = _tank()
+    true_pose = np.array([4.0, 0.0, FLOOR_Z_M + 2.0, 0.0])
+    logged = true_pose + [1.5, 1.0, 0.0, 0.4]
+    camera = "downward"
+    image = Image(camera, logged, 0.0, True, true_pose)
+    truth = ground_truth_coverage(tank, [image], TRI_TON)
+    at_true = evaluate(tank.mesh, [Image(camera, true_pose)], TRI_TON)
+    at_logged = evaluate(tank.mesh, [Image(camera, logged)], TRI_TON)
+    assert truth.ratio > 0
+    assert truth.ratio == at_true.ratio
+    np.testing.assert_array_equal(truth.covered, at_true.covered)
+    assert not np.array_equal(truth.covered, at_logged.covered)
+
+
+# -- collisions -----------------------------------------------------------------------------------
+def test_a_flight_into_the_floor_collides_and_records_nothing_after():
+    flat = from_heightmap(np.full((35, 61), FLOOR_Z_M), 0.2, (0.0, -3.4), name="flat")
+    z = FLOOR_Z_M + 2.0
+    wp = np.array([[3.0, 0.0, z, 0.0], [3.0, 0.0, FLOOR_Z_M - 0.5, 0.0], [6.0, 0.0, z, 0.0]])
+    flight = fly_waypoints(flat, TRI_TON, wp, seed=0, check_limits=False)
+    assert flight.collided
+    # the hull's bottom is 0.375 m below the reference point: contact after 1.625 m at 0.1 m/s,
+    # reported at the start of the control step (0.5 s) the contact happens in
+    contact_s = (2.0 - 0.375) / TRI_TON.speed_mps
+    assert contact_s - 0.5 <= flight.collision_time_s <= contact_s
+    assert flight.min_clearance_m == 0.0
+    assert flight.images, "the start's images are taken before the contact"
+    assert max(im.time_s for im in flight.images) <= flight.collision_time_s
+    assert flight.trajectory[-1, 0] == pytest.approx(flight.collision_time_s)
+    assert flight.end_time_s < flight.waypoint_time_s[-1]
+    safe = fly_waypoints(flat, TRI_TON, wp[[0, 2]], seed=0)
+    assert not safe.collided and safe.min_clearance_m > 0
+
+
+# -- configuration --------------------------------------------------------------------------------
+def test_unknown_profile_lists_the_known_ones():
+    with pytest.raises(KeyError, match=r"unknown error profile 'nope'; known: ideal, tank, sea"):
+        MissionConfig(profile="nope")
+    assert MissionConfig(profile="tank").profile is PROFILES["tank"]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"survey_pattern": "x"}, r"unknown survey_pattern 'x'; known: \('paper', 'credited'\)"),
+        ({"survey_overlap": 1.0}, r"survey_overlap=1.0 must be in \[0, 1\)"),
+        ({"survey_overlap": -0.1}, r"survey_overlap=-0.1 must be in \[0, 1\)"),
+    ],
+)
+def test_bad_survey_options(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        MissionConfig(**kwargs)
+
+
+def test_credited_survey_has_more_tracks_than_the_papers():
+    tank = _tank()
+
+    def tracks(pattern: str) -> int:
+        wp = survey_waypoints(tank, TRI_TON, MissionConfig(survey_pattern=pattern))
+        return int(leg_tracks(wp).max()) + 1
+
+    assert tracks("paper") == 3
+    assert tracks("credited") > tracks("paper")
+
+
+def test_judging_adds_the_profiles_imaging_physics():
+    assert MissionConfig(profile="ideal").judging.imaging is None
+    assert MissionConfig(profile="tank").judging.imaging is PROFILES["tank"].imaging
