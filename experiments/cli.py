@@ -20,6 +20,7 @@ EXPERIMENTS: dict[str, str] = {
     "sweep_threshold": "experiments.sweep_threshold:main",
     "sweep_turn_weight": "experiments.sweep_turn_weight:main",
     "scaling": "experiments.scaling:main",
+    "error_sources": "experiments.error_sources:main",
 }
 
 

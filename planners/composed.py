@@ -15,6 +15,7 @@ dropped) and differs only in its stages, so the comparison measures the stages:
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import asdict, dataclass
 
@@ -23,8 +24,8 @@ import numpy as np
 from planners.grouping import group_faces
 from planners.ordering import order_views_with_headings
 from planners.selection import max_coverage, set_cover
-from planners.transit import legs_clearance, straight_legs
-from planners.viewpoints import rich_viewpoints
+from planners.transit import avoiding_legs, legs_clearance, straight_legs
+from planners.viewpoints import ViewCandidates, rich_viewpoints
 from replan.planning import Plan, PlanningProblem, Waypoint
 
 __all__ = [
@@ -64,7 +65,8 @@ class ComposedParams:
     group_link_m, min_group_area_m2 : float
         As the paper's planner: which uncovered faces are planned for.
     leg_check_step_m : float
-        Sampling step of the straight legs' clearance record.
+        First spacing of the hull's placements in the legs' clearance record
+        (:func:`planners.transit.legs_clearance`).
     transit_time_limit_s : float
         OMPL's limit per leg that must be re-planned.
     refine_trust_region_m : float
@@ -156,6 +158,17 @@ class ComposedPlanner:
             p.seed_spacing_m,
             p.n_free_headings,
         )
+        space = self._free_space(problem) if self.transit == "ompl" else None
+        if space is not None and cands.n:
+            # transit keeps the hull's turning circle free, so a view whose circle is not free
+            # could never be reached: leave it out of the selection rather than drop it after
+            free = space.valid(cands.poses[:, :3])
+            if not free.all():
+                notes.append(
+                    f"{int((~free).sum())} of {cands.n} candidates left out: the hull's "
+                    "turning circle there is not free"
+                )
+                cands = _subset(cands, free, faces)
         times["viewpoints"] = time.perf_counter() - clock
         if cands.unobservable.size:
             notes.append(f"{cands.unobservable.size} faces have no usable view point")
@@ -184,7 +197,6 @@ class ComposedPlanner:
             return self._empty(problem, times, notes)
 
         clock = time.perf_counter()
-        space = self._free_space(problem) if self.transit == "ompl" else None
         distances = None
         if space is not None:
             from planners.ompl_transit import transit_cost_matrix
@@ -247,7 +259,10 @@ class ComposedPlanner:
             from planners.refine import RefineParams, refine_plan
 
             clock = time.perf_counter()
+            given = plan
             plan = refine_plan(problem, plan, RefineParams(trust_region_m=p.refine_trust_region_m))
+            if space is not None:
+                plan = _put_back_unfree(plan, given, space)
             times = dict(plan.stage_times_s)
             times.setdefault("refine", time.perf_counter() - clock)
         return self._with_transit(problem, plan, seed, times, space)
@@ -273,12 +288,12 @@ class ComposedPlanner:
     def _free_space(self, problem: PlanningProblem):
         from planners.ompl_transit import FreeSpace
 
-        return FreeSpace.for_params(problem.mesh, problem.limits, self._transit_params(problem))
+        return FreeSpace.for_params(
+            problem.mesh, problem.limits, self._transit_params(problem), problem.vehicle.hull
+        )
 
     def _with_transit(self, problem, plan: Plan, seed: int, times: dict, space) -> Plan:
         """The plan with its legs: straight, or collision-free from OMPL, each re-validated."""
-        import dataclasses
-
         notes = list(plan.notes)
         status = plan.status
         legs = plan.legs
@@ -299,10 +314,22 @@ class ComposedPlanner:
                 notes.append(f"transit failed on legs {bad}: flown straight, not collision-free")
                 status = "failed" if status == "ok" else status
             times["transit"] = time.perf_counter() - clock
-        clearance = legs_clearance(problem.mesh, legs, self.params.leg_check_step_m)
+            clearance = legs_clearance(
+                problem.mesh,
+                legs,
+                self.params.leg_check_step_m,
+                start=problem.start,
+                yaws=plan.poses[:, 3],
+                hull=problem.vehicle.hull,
+                resolve_m=problem.clearance_m,
+            )
+        else:
+            legs, clearance = avoiding_legs(problem, plan.poses, self.params.leg_check_step_m)
         close = int((clearance < problem.clearance_m - 1e-9).sum())
         if close:
-            notes.append(f"{close} legs come closer than {problem.clearance_m} m to the mesh")
+            notes.append(
+                f"{close} legs bring the hull closer than {problem.clearance_m} m to the mesh"
+            )
         return dataclasses.replace(
             plan,
             legs=legs,
@@ -311,6 +338,56 @@ class ComposedPlanner:
             notes=tuple(notes),
             min_clearance_m=float(clearance.min()) if legs else np.inf,
         )
+
+
+def _subset(cands: ViewCandidates, keep: np.ndarray, faces: np.ndarray) -> ViewCandidates:
+    """The candidates where ``keep``; ``unobservable`` becomes the ``faces`` none of them covers."""
+    rows = np.flatnonzero(keep)
+    visibility = cands.visibility[rows]
+    covered = np.zeros(cands.visibility.shape[1], bool)
+    covered[visibility.indices] = True
+    return dataclasses.replace(
+        cands,
+        poses=cands.poses[rows],
+        cameras=cands.cameras[rows],
+        target_face=cands.target_face[rows],
+        visibility=visibility,
+        unobservable=np.setdiff1d(faces, np.flatnonzero(covered)),
+        free_heading=None if cands.free_heading is None else cands.free_heading[rows],
+    )
+
+
+def _put_back_unfree(refined: Plan, given: Plan, space) -> Plan:
+    """``refined`` with every way point that refinement moved to where the hull's turning
+    circle is not free put back where ``given`` had it (refinement checks the hull at the
+    view's heading only; transit needs the whole circle free). Legs become straight; transit
+    is planned afterwards."""
+    moved = np.array(
+        [
+            not np.array_equal(a.position, b.position)
+            for a, b in zip(refined.waypoints, given.waypoints, strict=True)
+        ],
+        bool,
+    )
+    if not moved.any():
+        return refined
+    bad = np.zeros(moved.size, bool)
+    bad[moved] = ~space.valid(refined.poses[moved, :3])
+    if not bad.any():
+        return refined
+    waypoints = tuple(
+        g if b else r for r, g, b in zip(refined.waypoints, given.waypoints, bad, strict=True)
+    )
+    return dataclasses.replace(
+        refined,
+        waypoints=waypoints,
+        legs=straight_legs(refined.start, np.stack([w.position for w in waypoints])),
+        notes=(
+            *refined.notes,
+            f"refine: {int(bad.sum())} moved views put back: the hull's turning circle is not "
+            "free where they were moved",
+        ),
+    )
 
 
 class GreedyOrtools(ComposedPlanner):

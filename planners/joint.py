@@ -21,7 +21,7 @@ from planners.composed import ComposedParams, _check_optional_count
 from planners.grouping import group_faces
 from planners.ordering import ORTOOLS_COST_SCALE, order_views_with_headings
 from planners.selection import set_cover
-from planners.transit import legs_clearance, straight_legs
+from planners.transit import avoiding_legs
 from planners.viewpoints import rich_viewpoints
 from replan.geometry import wrap_angle
 from replan.planning import Plan, PlanningProblem, Waypoint
@@ -154,11 +154,14 @@ class JointPlanner:
                     faces=np.sort(mine),
                 )
             )
-        legs = straight_legs(problem.start, np.array([w.position for w in waypoints]))
-        clearance = legs_clearance(problem.mesh, legs, c.leg_check_step_m)
+        legs, clearance = avoiding_legs(
+            problem, np.array([w.pose for w in waypoints]).reshape(-1, 4), c.leg_check_step_m
+        )
         close = int((clearance < problem.clearance_m - 1e-9).sum())
         if close:
-            notes.append(f"{close} legs come closer than {problem.clearance_m} m to the mesh")
+            notes.append(
+                f"{close} legs bring the hull closer than {problem.clearance_m} m to the mesh"
+            )
         return Plan(
             self.name,
             record,

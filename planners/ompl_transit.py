@@ -3,10 +3,29 @@
 
 This is the one module of the project that imports ``ompl`` (the 2.x nanobind bindings).
 
-The free space is the vehicle's box of limits minus a clearance around the believed mesh, with
-the vehicle's altitude window (see :class:`FreeSpace`). A leg is straight when the straight
-segment is free; otherwise OMPL plans it, the path is simplified, and the result is accepted only
-if it passes a strict re-validation at a finer resolution than the planner used.
+The free space is the vehicle's box of limits, with its altitude window, where the vehicle's
+**hull** keeps a clearance from the believed mesh (see :class:`FreeSpace`). A leg is straight
+when the straight segment is free; otherwise OMPL plans it, the path is simplified, and the
+result is accepted only if it passes a strict re-validation at a finer resolution than the
+planner used.
+
+The hull, not a yaw: a leg is flown holding the departing way point's yaw (:mod:`replan.motion`),
+but the free space tests a yaw-independent body that holds the hull at every yaw -- the vertical
+cylinder it sweeps in a pivot turn (radius ``hull.turn_radius_m``, from ``hull.below_m`` below
+the reference point to the hull's top). Why:
+
+* the all-pairs roadmap (:func:`transit_cost_matrix`) is built before the ordering, which is
+  what gives a free-heading (downward) view its yaw and so each leg its departing yaw; a
+  per-yaw free space would need one roadmap per heading the ordering may choose (K for the
+  downward views, and one per forward view's own yaw);
+* the pivot turns are free with no further check: each leg's ends are free states, so the hull
+  may turn there to any yaw, the turn from the arriving to the departing heading included;
+* the state space stays R^3 and the test is one look-up in a height grid per state, as cheap as
+  the point's distance was, so OMPL's per-state calls and the vectorised batches stay fast.
+
+The price is conservatism sideways: the cylinder is 2 x 0.76 m across where Tri-TON's hull is
+0.6 m wide (1.4 m long), so the space between tall obstacles must be about 0.5 m wider than the
+hull needs at its best heading. Vertically the cylinder is the hull's own extent.
 
 Reproducibility: OMPL draws every random number from generators seeded by one process-wide seed
 generator, ``ompl::RNG::setSeed``. The 2.0.1 bindings do not expose that static function, so it
@@ -18,7 +37,9 @@ limit, so what it returns depends on the machine's speed: it is not reproducible
 
 Speed: OMPL's default motion validator calls the Python state checker once per state; here a
 motion is checked in one vectorised call (:class:`_SegmentMotionValidator`), and the all-pairs
-matrix checks all its straight segments and roadmap edges in vectorised batches.
+matrix checks all its straight segments and roadmap edges in vectorised batches. The hull test
+is a grid look-up per state (built once per space, in about a tenth of a second for the
+benchmark terrains).
 """
 
 from __future__ import annotations
@@ -38,12 +59,13 @@ import scipy.sparse as sp
 from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
+from scipy.ndimage import maximum_filter1d
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
-from replan.clearance import ClearanceField
+from planners.transit import RECORD_CAP_M
 from replan.mesh import Mesh
-from replan.vehicle import Limits
+from replan.vehicle import TRI_TON_HULL, Hull, Limits
 
 __all__ = [
     "ALTITUDE_MODES",
@@ -65,16 +87,24 @@ ALTITUDE_MODES = ("window", "ceiling")
 LEG_STATUSES = ("straight", "planned", "failed", "time_limit")
 
 #: Clearances are reported up to this distance (as :func:`planners.transit.legs_clearance` does).
-REPORT_CAP_M = 2.0
+REPORT_CAP_M = RECORD_CAP_M
 #: Points per batch of validity checks: bounds the memory of the sample arrays.
 _BATCH_POINTS = 1 << 18
 #: The first pass over a batch of segments samples this many times coarser than asked, so that
 #: most blocked segments are rejected before they are sampled finely.
 _COARSE_FACTOR = 8
-#: Faces longer than this are subdivided for the distance queries (the surface is unchanged).
-_DISTANCE_MAX_EDGE_M = 0.25
-#: Batches at least this large use both cores for the KD-tree queries.
-_PARALLEL_POINTS = 20_000
+#: Side of the cells of the height grid behind the hull test, metres.
+_GRID_CELL_M = 0.05
+#: Faces longer than this are subdivided before they are rasterised (the surface is unchanged):
+#: a long sliver would otherwise raise the height of every cell of its bounding box.
+_RASTER_MAX_EDGE_M = 0.25
+#: (triangle, cell) pairs per rasterisation batch: bounds its memory.
+_RASTER_BATCH = 1 << 21
+#: The reported clearance is the largest of these levels that the body test proves (metres; the
+#: clearance itself is added): 5 cm apart up to 0.5 m, 10 cm apart up to the cap.
+_REPORT_LEVELS_M = tuple(
+    float(v) for v in np.round(np.r_[np.arange(0.0, 0.501, 0.05), np.arange(0.6, 1.001, 0.1)], 2)
+)
 
 
 @dataclass(frozen=True)
@@ -84,7 +114,8 @@ class TransitParams:
     Parameters
     ----------
     clearance_m : float
-        Smallest distance to the believed mesh anywhere on a transit, metres, > 0.
+        Smallest distance of the hull (its turning cylinder, see :class:`FreeSpace`) to the
+        believed mesh anywhere on a transit, metres, > 0.
     planner : {"rrtconnect", "prmstar"}
         OMPL planner for a leg whose straight segment is blocked.
     time_limit_s : float
@@ -137,14 +168,15 @@ class TransitParams:
 
 class PathCheck(NamedTuple):
     """Outcome of :func:`validate_path`: whether every sample is free, and the smallest
-    clearance to the believed mesh along the path (capped at :data:`REPORT_CAP_M`)."""
+    clearance of the transit body (:class:`FreeSpace`) to the believed mesh along the path
+    (capped at :data:`REPORT_CAP_M`)."""
 
     ok: bool
     min_clearance_m: float
 
 
 class FreeSpace:
-    """Where the vehicle may be during transit.
+    """Where the vehicle's reference point may be during transit.
 
     A point is free when
 
@@ -153,7 +185,20 @@ class FreeSpace:
       ``[limits.altitude_min_m, limits.altitude_max_m]`` (``altitude_mode="window"``) or at most
       ``limits.altitude_max_m`` (``"ceiling"``); a point with no surface beneath is not free;
     * that surface is not the underside of a face (the point would be inside a closed object);
-    * its distance to the mesh is at least ``clearance_m``.
+    * the **transit body** there is at least ``clearance_m`` from the mesh: the vertical
+      cylinder the hull sweeps in a pivot turn on the spot, of radius ``hull.turn_radius_m``
+      about the point, from ``hull.below_m`` below it to the hull's top. It holds the hull at
+      every yaw, so a free leg is free whatever heading it is flown at, and the pivot turns at
+      its ends are free too.
+
+    The body test is one look-up per point in a height grid: each cell of side
+    :data:`_GRID_CELL_M` holds an upper bound on the mesh's height over it, and a second grid the
+    highest of those within ``turning radius + clearance`` of each cell. The body keeps the
+    clearance where its bottom less the clearance is at or above that height: every mesh point
+    horizontally within the clearance of the cylinder is then at least the clearance below it,
+    and every other one is farther than the clearance sideways. The test is conservative, never
+    the other way: a surface above the body within that radius (an overhang) blocks it too, and
+    cells add up to two cell diagonals sideways and the slope across a cell upwards.
 
     Parameters
     ----------
@@ -162,13 +207,18 @@ class FreeSpace:
     limits : Limits
     clearance_m : float
     altitude_mode : {"window", "ceiling"}
+    hull : Hull
+        The vehicle's hull (default Tri-TON's).
 
     Attributes
     ----------
     bounds : (2, 3) float64
         A box that contains every free point: x and y from the limits, z from the lowest point
-        of the mesh plus the smallest allowed altitude to its highest point plus
-        ``altitude_max_m``. It is the OMPL state space's box.
+        of the mesh plus the smallest allowed altitude (at least the hull's depth below the point
+        plus the clearance) to its highest point plus ``altitude_max_m``. It is the OMPL state
+        space's box.
+    body_radius_m, body_below_m, body_above_m : float
+        The transit body: radius, and how far it reaches below and above the point.
     """
 
     def __init__(
@@ -177,11 +227,14 @@ class FreeSpace:
         limits: Limits,
         clearance_m: float = 0.3,
         altitude_mode: str = "window",
+        hull: Hull = TRI_TON_HULL,
     ):
         if not isinstance(mesh, Mesh):
             raise TypeError(f"mesh must be a replan.mesh.Mesh; got {type(mesh).__name__}")
         if not isinstance(limits, Limits):
             raise TypeError(f"limits must be a replan.vehicle.Limits; got {type(limits).__name__}")
+        if not isinstance(hull, Hull):
+            raise TypeError(f"hull must be a replan.vehicle.Hull; got {type(hull).__name__}")
         if not (np.isfinite(clearance_m) and clearance_m > 0):
             raise ValueError(f"clearance_m={clearance_m} must be positive and finite")
         if altitude_mode not in ALTITUDE_MODES:
@@ -192,8 +245,13 @@ class FreeSpace:
         self.limits = limits
         self.clearance_m = float(clearance_m)
         self.altitude_mode = altitude_mode
+        self.hull = hull
+        self.body_radius_m = hull.turn_radius_m
+        self.body_below_m = hull.below_m
+        self.body_above_m = float(hull.half_extents_m[2] + hull.centre_offset_m[2])
+        self._reach_cache: dict[float, np.ndarray] = {}
         low_alt = limits.altitude_min_m if altitude_mode == "window" else 0.0
-        low_alt = max(low_alt, self.clearance_m)
+        low_alt = max(low_alt, self.body_below_m + self.clearance_m)
         self.bounds = np.array(
             [
                 [limits.x_min_m, limits.y_min_m, mesh.bounds[0, 2] + low_alt],
@@ -203,45 +261,62 @@ class FreeSpace:
         self.bounds.setflags(write=False)
 
     @classmethod
-    def for_params(cls, mesh: Mesh, limits: Limits, params: TransitParams) -> FreeSpace:
-        """The free space with the clearance and altitude mode of ``params``."""
-        return cls(mesh, limits, params.clearance_m, params.altitude_mode)
+    def for_params(
+        cls, mesh: Mesh, limits: Limits, params: TransitParams, hull: Hull = TRI_TON_HULL
+    ) -> FreeSpace:
+        """The free space with the clearance and altitude mode of ``params``, for ``hull``."""
+        return cls(mesh, limits, params.clearance_m, params.altitude_mode, hull)
 
     def __repr__(self) -> str:
         return (
             f"FreeSpace({self.mesh!r}, clearance {self.clearance_m} m, "
-            f"altitude {self.altitude_mode}, box {self.bounds.tolist()})"
+            f"altitude {self.altitude_mode}, body radius {self.body_radius_m:.3f} m from "
+            f"{self.body_below_m:.3f} m below to {self.body_above_m:.3f} m above, "
+            f"box {self.bounds.tolist()})"
         )
 
-    # -- geometry caches ----------------------------------------------------------------------
+    # -- the height grid ------------------------------------------------------------------------
     @cached_property
-    def _distance_mesh(self) -> Mesh:
-        """The same surface with short edges: the distance bounds below lean on a small
-        centre-to-vertex radius, which long slivers (a heightmap's walls) would make large."""
-        if float(self.mesh.edge_lengths.max()) <= _DISTANCE_MAX_EDGE_M:
+    def _grid(self) -> tuple[np.ndarray, np.ndarray]:
+        """(origin (2,), heights (nx, ny)): an upper bound on the mesh's height over each cell,
+        -inf over none of it. The grid covers the limits and the mesh, grown by the widest
+        footprint any query uses, so that a point outside it has no mesh within that footprint."""
+        lim = self.limits
+        pad = self.body_radius_m + max(REPORT_CAP_M, self.clearance_m) + 2 * _GRID_CELL_M
+        lo = np.minimum([lim.x_min_m, lim.y_min_m], self.mesh.bounds[0, :2]) - pad
+        hi = np.maximum([lim.x_max_m, lim.y_max_m], self.mesh.bounds[1, :2]) + pad
+        shape = np.ceil((hi - lo) / _GRID_CELL_M).astype(np.int64) + 1
+        return lo, _raster_heights(self._raster_mesh, lo, tuple(shape), _GRID_CELL_M)
+
+    @cached_property
+    def _raster_mesh(self) -> Mesh:
+        if float(self.mesh.edge_lengths.max()) <= _RASTER_MAX_EDGE_M:
             return self.mesh
-        return self.mesh.subdivided(_DISTANCE_MAX_EDGE_M)
+        return self.mesh.subdivided(_RASTER_MAX_EDGE_M)
 
-    @cached_property
-    def _tree(self) -> cKDTree:
-        # Unbalanced, non-compact nodes answer the bounded queries below about 4x faster on the
-        # benchmark terrains than scipy's defaults.
-        return cKDTree(self._distance_mesh.centres, balanced_tree=False, compact_nodes=False)
+    def _reach_heights(self, margin_m: float) -> np.ndarray:
+        """(nx, ny): the highest cell height within ``body radius + margin_m`` of each cell."""
+        if margin_m not in self._reach_cache:
+            _, heights = self._grid
+            radius_cells = (self.body_radius_m + margin_m) / _GRID_CELL_M
+            self._reach_cache[margin_m] = _dilate(heights, radius_cells)
+        return self._reach_cache[margin_m]
 
-    @cached_property
-    def _radius_m(self) -> float:
-        """Largest distance from a face centre to one of its vertices."""
-        m = self._distance_mesh
-        return float(np.linalg.norm(m.triangles - m.centres[:, None, :], axis=2).max())
+    def _cells(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Grid cell (i, j) of each point, and whether it lies inside the grid."""
+        origin, heights = self._grid
+        ij = np.floor((p[:, :2] - origin) / _GRID_CELL_M).astype(np.int64)
+        inside = np.all((ij >= 0) & (ij < np.array(heights.shape)), axis=1)
+        ij = np.clip(ij, 0, np.array(heights.shape) - 1)
+        return ij[:, 0], ij[:, 1], inside
 
-    @cached_property
-    def _exact(self) -> ClearanceField:
-        # capped at the clearance itself: the check only asks "at least clearance_m?"
-        return ClearanceField(self._distance_mesh, cap_m=self.clearance_m)
-
-    @cached_property
-    def _report(self) -> ClearanceField:
-        return ClearanceField(self._distance_mesh, cap_m=REPORT_CAP_M)
+    def _body_gap(self, p: np.ndarray, margin_m: float) -> np.ndarray:
+        """(n,): how far the body's bottom is above the highest mesh point horizontally within
+        ``margin_m`` of the body (+inf where there is none)."""
+        i, j, inside = self._cells(p)
+        gap = p[:, 2] - self.body_below_m - self._reach_heights(float(margin_m))[i, j]
+        # outside the grid there is no mesh within the widest footprint
+        return np.where(inside, gap, np.inf)
 
     # -- point checks -------------------------------------------------------------------------
     def valid(self, points: np.ndarray) -> np.ndarray:
@@ -265,7 +340,7 @@ class FreeSpace:
         ok = self._in_box(p)
         idx = np.flatnonzero(ok)
         if idx.size:
-            ok[idx] = self._clear(p[idx])
+            ok[idx] = self._body_gap(p[idx], self.clearance_m) >= self.clearance_m
         idx = np.flatnonzero(ok)
         if idx.size:
             ok[idx] = self._altitude_ok(p[idx])
@@ -273,19 +348,6 @@ class FreeSpace:
 
     def _in_box(self, p: np.ndarray) -> np.ndarray:
         return np.all((p >= self.bounds[0]) & (p <= self.bounds[1]), axis=1)
-
-    def _clear(self, p: np.ndarray) -> np.ndarray:
-        c, r = self.clearance_m, self._radius_m
-        workers = -1 if p.shape[0] >= _PARALLEL_POINTS else 1
-        # Bounded query: unbounded nearest-neighbour search far from a flat mesh is ~20x slower.
-        d_centre, _ = self._tree.query(p, k=1, distance_upper_bound=c + r, workers=workers)
-        # A face centre lies on its face, so a centre nearer than c proves a face nearer than c;
-        # no centre within c + r proves every face is at least c away.
-        ok = d_centre >= c + r
-        unsure = np.flatnonzero((d_centre >= c) & ~ok)
-        if unsure.size:
-            ok[unsure] = self._exact.distance(p[unsure]) >= c
-        return ok
 
     def _altitude_ok(self, p: np.ndarray) -> np.ndarray:
         face, alt = self._altitude(p)
@@ -331,9 +393,13 @@ class FreeSpace:
                     else f"at most {lim.altitude_max_m}"
                 )
                 reasons.append(f"altitude {a:.3f} m not {window} m")
-        d = float(self._report.distance(p)[0])
-        if d < self.clearance_m:
-            reasons.append(f"clearance {d:.3f} m < {self.clearance_m} m")
+        if self._body_gap(p, self.clearance_m)[0] < self.clearance_m:
+            d = float(self.clearance(p)[0])
+            reasons.append(
+                f"hull clearance {d:.3f} m < {self.clearance_m} m (turning circle of radius "
+                f"{self.body_radius_m:.2f} m, {self.body_below_m:.3f} m below the point to "
+                f"{self.body_above_m:.3f} m above)"
+            )
         if not reasons and not bool(self.valid(p)[0]):
             # z outside the state box with every other test passing cannot happen; say so anyway
             reasons.append(f"z={z:.3f} m outside the box {self.bounds[:, 2].tolist()}")
@@ -344,36 +410,28 @@ class FreeSpace:
         return bool(self._valid_batch(np.array([[state[0], state[1], state[2]]]))[0])
 
     def clearance(self, points: np.ndarray) -> np.ndarray:
-        """(n,) float64: distance of each (n, 3) point to the mesh, capped at
-        :data:`REPORT_CAP_M`."""
-        return self._report.distance(_as_points(points, "points"))
+        """(n,) float64: a lower bound on the transit body's distance to the mesh at each
+        (n, 3) point, capped at :data:`REPORT_CAP_M`; <= 0 where it may touch.
+
+        It is the largest level s (of :data:`_REPORT_LEVELS_M` and the clearance) such that
+        every mesh point within s of the body sideways lies at least s below it, or, if none
+        is, the (negative) height of the highest mesh point within the body's radius above its
+        bottom. Never above the true distance; below it by at most the spacing of the levels
+        and the grid's conservatism (see the class docstring).
+        """
+        p = _as_points(points, "points")
+        levels = sorted({*_REPORT_LEVELS_M, min(self.clearance_m, REPORT_CAP_M)})
+        best = np.full(p.shape[0], -np.inf)
+        for s in levels:
+            best = np.maximum(best, np.minimum(s, self._body_gap(p, s)))
+        return np.minimum(best, REPORT_CAP_M)
 
     def min_clearance(self, points: np.ndarray) -> float:
-        """The smallest of :meth:`clearance` over (n, 3) points (inf for none), computed exactly
-        but only for the points that can hold the minimum."""
+        """The smallest of :meth:`clearance` over (n, 3) points (inf for none)."""
         p = _as_points(points, "points")
         if p.shape[0] == 0:
             return float("inf")
-        r = self._radius_m
-        workers = -1 if p.shape[0] >= _PARALLEL_POINTS else 1
-        d_centre, _ = self._tree.query(
-            p, k=1, distance_upper_bound=REPORT_CAP_M + r, workers=workers
-        )
-        # The distance to a face is at most that to its centre and at least that minus r, so
-        # only points whose lower bound is below the best exact value so far can hold the
-        # minimum; visiting them nearest first shrinks that bound quickly.
-        lower = d_centre - r
-        order = np.argsort(d_centre, kind="stable")
-        best = min(float(d_centre[order[0]]), REPORT_CAP_M)
-        chunk = 64
-        for lo in range(0, order.size, chunk):
-            idx = order[lo : lo + chunk]
-            idx = idx[lower[idx] < best]
-            if idx.size == 0:
-                break
-            best = min(best, float(self._report.distance(p[idx]).min()))
-            chunk *= 2
-        return best
+        return float(self.clearance(p).min())
 
     # -- segment checks -----------------------------------------------------------------------
     def segments_valid(self, a: np.ndarray, b: np.ndarray, resolution_m: float) -> np.ndarray:
@@ -453,13 +511,86 @@ def _path_length(path: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
 
 
+def _raster_heights(
+    mesh: Mesh, origin: np.ndarray, shape: tuple[int, int], cell_m: float
+) -> np.ndarray:
+    """(nx, ny) float64: an upper bound on the height of ``mesh`` over each grid cell (cell
+    (i, j) spans origin + cell_m * [i, i + 1) x [j, j + 1)); -inf where no face reaches.
+
+    Each face raises every cell of its bounding box to the lower of its highest vertex and the
+    highest corner of the cell on the face's plane (on the face the height is that plane's,
+    linear, so no higher over the cell); a vertical face raises them to its highest vertex.
+    """
+    nx, ny = shape
+    heights = np.full(nx * ny, -np.inf)
+    tri = mesh.triangles
+    lo_ij = np.floor((tri[:, :, :2].min(axis=1) - origin) / cell_m).astype(np.int64)
+    hi_ij = np.floor((tri[:, :, :2].max(axis=1) - origin) / cell_m).astype(np.int64)
+    lo_ij = np.maximum(lo_ij, 0)
+    hi_ij = np.minimum(hi_ij, np.array([nx - 1, ny - 1]))
+    keep = np.all(hi_ij >= lo_ij, axis=1)
+    tri, lo_ij, hi_ij = tri[keep], lo_ij[keep], hi_ij[keep]
+    top = tri[:, :, 2].max(axis=1)
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    level = np.abs(normal[:, 2]) > 1e-9 * np.linalg.norm(normal, axis=1)
+    nz = np.where(level, normal[:, 2], 1.0)
+    # the face's plane z = z0 + gx (x - x0) + gy (y - y0)
+    gx, gy = -normal[:, 0] / nz, -normal[:, 1] / nz
+    size = hi_ij - lo_ij + 1
+    count = size[:, 0] * size[:, 1]
+    ends = np.cumsum(count)
+    first = 0
+    while first < tri.shape[0]:
+        base = ends[first - 1] if first else 0
+        last = max(first + 1, int(np.searchsorted(ends, base + _RASTER_BATCH, side="right")))
+        sl = slice(first, last)
+        owner = np.repeat(np.arange(first, last), count[sl])
+        k = np.arange(owner.size) - np.repeat(ends[sl] - count[sl] - base, count[sl])
+        i = lo_ij[owner, 0] + k // size[owner, 1]
+        j = lo_ij[owner, 1] + k % size[owner, 1]
+        x = origin[0] + cell_m * (i + (gx[owner] > 0))
+        y = origin[1] + cell_m * (j + (gy[owner] > 0))
+        a = tri[owner, 0]
+        plane = a[:, 2] + gx[owner] * (x - a[:, 0]) + gy[owner] * (y - a[:, 1])
+        value = np.where(level[owner], np.minimum(top[owner], plane), top[owner])
+        np.maximum.at(heights, i * ny + j, value)
+        first = last
+    return heights.reshape(nx, ny)
+
+
+def _dilate(heights: np.ndarray, radius_cells: float) -> np.ndarray:
+    """(nx, ny): the largest of ``heights`` over the cells any point of which lies within
+    ``radius_cells`` cells of some point of each cell (a disc grown by a cell each way), as a
+    running maximum along x per row offset."""
+    nx, ny = heights.shape
+    out = np.full_like(heights, -np.inf)
+    along_x: dict[int, np.ndarray] = {}
+    reach = int(np.floor(radius_cells)) + 1
+    for dj in range(-reach, reach + 1):
+        gap = max(abs(dj) - 1, 0)
+        if gap > radius_cells:
+            continue
+        w = int(np.floor(np.sqrt(radius_cells**2 - gap**2) + 1e-9)) + 1
+        if w not in along_x:
+            along_x[w] = maximum_filter1d(
+                heights, size=2 * w + 1, axis=0, mode="constant", cval=-np.inf
+            )
+        row = along_x[w]
+        if dj >= 0:
+            np.maximum(out[:, : ny - dj], row[:, dj:], out=out[:, : ny - dj])
+        else:
+            np.maximum(out[:, -dj:], row[:, : ny + dj], out=out[:, -dj:])
+    return out
+
+
 def validate_path(
     space: FreeSpace,
     path: np.ndarray,
     resolution_m: float,
     clearance_step_m: float | None = None,
 ) -> PathCheck:
-    """Strict re-validation of a polyline: every sample along every segment must be free.
+    """Strict re-validation of a polyline: every sample along every segment must be free, the
+    hull's turning cylinder clear of the mesh there (:class:`FreeSpace`).
 
     Parameters
     ----------
@@ -470,14 +601,13 @@ def validate_path(
         Largest spacing of the validity samples along each segment.
     clearance_step_m : float, optional
         Largest spacing of the samples for the reported clearance (default ``resolution_m``);
-        the true minimum is at most half of it below the reported one. Exact distances far from
-        the mesh are costly, so a coarser step than the validity check's saves time.
+        the true minimum is at most half of it below the reported one.
 
     Returns
     -------
     PathCheck
-        ``ok`` and the smallest clearance to the mesh over the clearance samples (capped at
-        :data:`REPORT_CAP_M`).
+        ``ok`` and the transit body's smallest clearance to the mesh over the clearance samples
+        (:meth:`FreeSpace.clearance`, capped at :data:`REPORT_CAP_M`).
     """
     pl = _as_points(path, "path")
     if pl.shape[0] == 0:
@@ -626,9 +756,10 @@ class LegResult:
     length_m : float
         Length of ``path``.
     min_clearance_m : float
-        Smallest clearance to the believed mesh at samples along ``path`` spaced at most
-        ``check_resolution_m`` (the true minimum is at most half of that lower), capped at
-        :data:`REPORT_CAP_M`. Validity itself is checked at ``strict_resolution_m``.
+        Smallest clearance of the transit body (:meth:`FreeSpace.clearance`) to the believed
+        mesh at samples along ``path`` spaced at most ``check_resolution_m`` (the true minimum
+        is at most half of that lower), capped at :data:`REPORT_CAP_M`. Validity itself is
+        checked at ``strict_resolution_m``.
     time_s : float
         Wall time spent on the leg.
     note : str

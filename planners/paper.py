@@ -7,7 +7,8 @@
    with cost a_ij + W b_ij;
 5. order the groups by nearest neighbour on their start points, from the vehicle's position;
 6. improve the whole path by 3-opt (2-opt/Or-opt above a way point count threshold).
-Transit is straight lines; the plan notes any leg closer to the believed mesh than the clearance.
+Transit is straight lines; the plan notes any leg (with the turn at its end) on which the hull
+comes closer to the believed mesh than the clearance.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import numpy as np
 from planners.grouping import group_faces
 from planners.ordering import nearest_neighbour, order_views
 from planners.selection import screen_views
-from planners.transit import legs_clearance, straight_legs
+from planners.transit import avoiding_legs
 from planners.viewpoints import paper_viewpoints
 from replan.cost import pairwise_cost
 from replan.planning import Plan, PlanningProblem, Waypoint
@@ -48,10 +49,11 @@ class PaperParams:
     max_3opt_waypoints : int
         Above this many way points, 2-opt/Or-opt replaces 3-opt (the plan says so).
     enforce_limits : bool
-        Drop view points outside the vehicle's limits or closer than the clearance to the mesh.
-        The paper did not; its way points were clipped when flown.
+        Drop view points outside the vehicle's limits or whose hull comes closer than the
+        clearance to the mesh. The paper did not; its way points were clipped when flown.
     leg_check_step_m : float
-        Sampling step of the straight-leg clearance check.
+        First spacing of the hull's placements in the legs' clearance check
+        (:func:`planners.transit.legs_clearance`).
     """
 
     min_cover: int = 15
@@ -183,12 +185,13 @@ class PaperPlanner:
             Waypoint(*cands.poses[r], camera=str(cands.cameras[r]), faces=np.sort(f))
             for r, f in ordered
         )
-        legs = straight_legs(problem.start, np.array([w.position for w in waypoints]))
-        clearance = legs_clearance(problem.mesh, legs, p.leg_check_step_m)
+        legs, clearance = avoiding_legs(
+            problem, np.array([w.pose for w in waypoints]).reshape(-1, 4), p.leg_check_step_m
+        )
         close = int((clearance < problem.clearance_m).sum())
         if close:
             notes.append(
-                f"{close} straight legs come closer than {problem.clearance_m} m "
+                f"{close} straight legs bring the hull closer than {problem.clearance_m} m "
                 "to the believed mesh"
             )
         return Plan(

@@ -1,4 +1,12 @@
-"""Transit between way points: straight legs and their clearance to the believed mesh.
+"""Transit between way points: straight legs, and the hull's clearance to the believed mesh as
+it flies them.
+
+A plan is flown by the one motion model of :mod:`replan.motion`: each leg is translated holding
+the previous way point's heading (the start's for the first leg), and the vehicle pivots to the
+way point's yaw at the leg's last vertex before it (:func:`replan.clearance.leg_sequence`).
+:func:`legs_clearance` measures the vehicle's hull through exactly that motion
+(:meth:`replan.clearance.ClearanceField.sweep_clearance`), the turns included;
+:func:`avoiding_legs` lifts the straight legs that would bring it too close.
 
 The collision-free planner with OMPL lives in :mod:`planners.ompl_transit`; this module needs
 no motion-planning library.
@@ -8,10 +16,27 @@ from __future__ import annotations
 
 import numpy as np
 
-from replan.clearance import ClearanceField
+from replan.clearance import ClearanceField, leg_sequence
 from replan.mesh import Mesh
+from replan.planning import PlanningProblem
+from replan.vehicle import Hull
 
-__all__ = ["straight_legs", "legs_clearance"]
+__all__ = [
+    "HULL_PRECISION_M",
+    "RECORD_CAP_M",
+    "LIFTS_M",
+    "straight_legs",
+    "legs_clearance",
+    "avoiding_legs",
+]
+
+#: How far below the truth a recorded hull clearance may be (the sweep's precision), metres.
+HULL_PRECISION_M = 0.02
+#: How far above the higher end a leg that would come too close is lifted, tried in order.
+LIFTS_M = (0.5, 1.0, 1.5, 2.0, 3.0)
+#: Clearances are recorded up to this distance: a leg whose swept hull never comes within it
+#: reports it.
+RECORD_CAP_M = 1.0
 
 
 def straight_legs(start: np.ndarray, positions: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -30,16 +55,154 @@ def straight_legs(start: np.ndarray, positions: np.ndarray) -> tuple[np.ndarray,
     return tuple(np.stack([a, b]) for a, b in zip(pts[:-1], pts[1:], strict=True))
 
 
-def legs_clearance(mesh: Mesh, legs: tuple[np.ndarray, ...], step_m: float) -> np.ndarray:
-    """(n,) float64: the smallest clearance to ``mesh`` along each leg, sampled every ``step_m``
-    (capped at 1 m: a leg that never comes within 1 m reports 1)."""
+def legs_clearance(
+    mesh: Mesh,
+    legs: tuple[np.ndarray, ...],
+    step_m: float,
+    *,
+    start: np.ndarray | None = None,
+    yaws: np.ndarray | None = None,
+    hull: Hull | None = None,
+    precision_m: float = HULL_PRECISION_M,
+    cap_m: float = RECORD_CAP_M,
+    resolve_m: float | None = None,
+) -> np.ndarray:
+    """(n,) float64: the smallest clearance to ``mesh`` along each leg, capped at ``cap_m``.
+
+    With ``start``, ``yaws`` and ``hull`` (how every plan is recorded): the hull's swept
+    clearance while the plan is flown, leg i being the translation to way point i at the
+    heading held along it and the pivot turn to ``yaws[i]`` (at its last vertex before the way
+    point, see :func:`replan.clearance.leg_sequence`); a lower bound on the
+    true distance, at most ``precision_m`` below min(truth, ``cap_m``); <= 0 is a contact.
+
+    Without them: the reference point's clearance, sampled every ``step_m`` (the true minimum
+    is at most ``step_m / 2`` lower) -- the measure of the point vehicle, kept only for
+    :mod:`planners.refine`'s internal leg checks until it passes the hull.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    legs : n arrays (k_i, 3)
+        Leg i runs from the previous way point (``start`` for i = 0) to way point i.
+    step_m : float
+        Hull: the first spacing of its placements along the motion (``sweep_clearance``'s
+        ``step_m``). Point: the sampling step.
+    start : (4,) float64, optional
+        The pose the plan starts from (its yaw is the heading held on the first leg).
+    yaws : (n,) float64, optional
+        The way points' yaws.
+    hull : Hull, optional
+    precision_m, cap_m : float
+        The hull sweep's precision and the cap of every answer, metres (> 0).
+    resolve_m : float, optional
+        A threshold the caller counts legs against (the problem's clearance): legs measured
+        within ``precision_m`` below it are measured again at a tenth of the precision, so that
+        a leg whose hull in truth keeps the threshold is not counted for the slack of the
+        measure.
+
+    Returns
+    -------
+    (n,) float64
+
+    Raises
+    ------
+    ValueError
+        If only some of ``start``, ``yaws`` and ``hull`` are given, or ``yaws`` does not have
+        one yaw per leg.
+    """
+    given = {"start": start is not None, "yaws": yaws is not None, "hull": hull is not None}
+    if any(given.values()) and not all(given.values()):
+        missing = [name for name, ok in given.items() if not ok]
+        raise ValueError(
+            f"legs_clearance: the hull's clearance needs start, yaws and hull; missing {missing}"
+        )
+    if not (np.isfinite(cap_m) and cap_m > 0):
+        raise ValueError(f"legs_clearance: cap_m={cap_m} must be positive and finite")
     if not legs:
         return np.zeros(0)
-    field = ClearanceField(mesh, cap_m=1.0)
-    a = np.vstack([leg[:-1] for leg in legs])
-    b = np.vstack([leg[1:] for leg in legs])
-    owner = np.repeat(np.arange(len(legs)), [len(leg) - 1 for leg in legs])
-    seg = field.segment_clearance(a, b, step_m)
-    out = np.full(len(legs), np.inf)
-    np.minimum.at(out, owner, seg)
+    if hull is None:
+        field = ClearanceField(mesh, cap_m=cap_m)
+        a = np.vstack([leg[:-1] for leg in legs])
+        b = np.vstack([leg[1:] for leg in legs])
+        owner = np.repeat(np.arange(len(legs)), [len(leg) - 1 for leg in legs])
+        seg = field.segment_clearance(a, b, step_m)
+        out = np.full(len(legs), np.inf)
+        np.minimum.at(out, owner, seg)
+        return out
+    yaws = np.asarray(yaws, np.float64).reshape(-1)
+    if yaws.shape != (len(legs),):
+        raise ValueError(f"legs_clearance: {len(legs)} legs need as many yaws; got {yaws.shape}")
+    poses, leg_of_move = leg_sequence(start, legs, yaws)
+    # the field's own cap is at least twice the answer's, as every version of the hull query
+    # accepts (a branch and bound over the hull's surface needs that margin)
+    field = ClearanceField(mesh, cap_m=2.0 * cap_m)
+    moves = field.sweep_clearance(hull, poses, step_m=step_m, precision_m=precision_m, cap_m=cap_m)
+    out = np.full(len(legs), cap_m)
+    np.minimum.at(out, leg_of_move, moves)
+    if resolve_m is not None:
+        for i in np.flatnonzero((out < resolve_m) & (out >= resolve_m - precision_m)):
+            own = np.flatnonzero(leg_of_move == i)
+            finer = field.sweep_clearance(
+                hull,
+                poses[own[0] : own[-1] + 2],
+                step_m=step_m,
+                precision_m=precision_m / 10.0,
+                cap_m=cap_m,
+            )
+            out[i] = max(out[i], float(finer.min()))
     return out
+
+
+def avoiding_legs(
+    problem: PlanningProblem, poses: np.ndarray, step_m: float
+) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
+    """Straight legs, each lifted over the believed mesh where the hull flying it straight
+    would come closer than ``problem.clearance_m``: the vehicle's own obstacle avoidance, which
+    the paper takes for granted (section II, its third prerequisite).
+
+    A leg a -> b that is too close becomes a -> a' -> b' -> b, with a' and b' straight above a
+    and b at max(z_a, z_b) + lift for the first lift of :data:`LIFTS_M` whose swept hull keeps
+    the clearance and whose top stays within the altitude window's ceiling over the believed
+    mesh; a leg no lift clears stays straight (the caller notes it).
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+    poses : (n, 4) float64
+        The way points in flying order.
+    step_m : float
+        First spacing of the hull's placements (:func:`legs_clearance`).
+
+    Returns
+    -------
+    legs : n arrays (k_i, 3)
+    clearance : (n,) float64
+        Each leg's swept hull clearance (:func:`legs_clearance`).
+    """
+    p = np.asarray(poses, np.float64).reshape(-1, 4)
+    hull, c = problem.vehicle.hull, problem.clearance_m
+    legs = list(straight_legs(problem.start, p[:, :3]))
+    measure = {"hull": hull, "precision_m": HULL_PRECISION_M, "cap_m": RECORD_CAP_M, "resolve_m": c}
+    clearance = legs_clearance(
+        problem.mesh, tuple(legs), step_m, start=problem.start, yaws=p[:, 3], **measure
+    )
+    yaws_before = np.r_[problem.start[3], p[:-1, 3]]
+    ceiling = problem.limits.altitude_max_m
+    down = np.array([0.0, 0.0, -1.0])
+    for i in np.flatnonzero(clearance < c):
+        a, b = legs[i][0], legs[i][-1]
+        for lift in LIFTS_M:
+            z = max(a[2], b[2]) + lift
+            top = np.array([[a[0], a[1], z], [b[0], b[1], z]])
+            _, altitude = problem.mesh.first_hit(top, np.tile(down, (2, 1)))
+            if not np.all(altitude <= ceiling):
+                break
+            leg = np.vstack([a, top, b])
+            start = np.r_[a, yaws_before[i]]
+            d = legs_clearance(
+                problem.mesh, (leg,), step_m, start=start, yaws=p[i : i + 1, 3], **measure
+            )[0]
+            if d >= c:
+                legs[i], clearance[i] = leg, d
+                break
+    return tuple(legs), clearance

@@ -13,15 +13,17 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from planners.transit import HULL_PRECISION_M
 from replan.clearance import ClearanceField
 from replan.coverage import visibility
 from replan.planning import PlanningProblem
-from replan.vehicle import Camera
+from replan.vehicle import Camera, Hull
 
 __all__ = [
     "ViewCandidates",
     "centred_view_poses",
     "feasible_poses",
+    "hull_keeps_clearance",
     "paper_viewpoints",
     "rich_viewpoints",
     "seed_faces",
@@ -97,7 +99,14 @@ def centred_view_poses(
 
 def feasible_poses(problem: PlanningProblem, poses: np.ndarray) -> np.ndarray:
     """(n,) bool: inside the horizontal limits, within the altitude window over the believed mesh,
-    and at least the clearance away from it."""
+    and the vehicle's hull at the pose (at its yaw) at least the clearance away from the mesh.
+
+    The hull is checked at the pose's own heading only: the turn into it, from whatever heading
+    the vehicle arrives with, belongs to the leg that ends there (:func:`planners.transit.
+    legs_clearance`, or the turning circle that :mod:`planners.ompl_transit` keeps free). A view
+    whose heading an ordering may choose is checked at each heading it may get
+    (:func:`rich_viewpoints`).
+    """
     p = np.asarray(poses, np.float64).reshape(-1, 4)
     lim = problem.limits
     ok = (p[:, 0] >= lim.x_min_m) & (p[:, 0] <= lim.x_max_m)
@@ -107,10 +116,44 @@ def feasible_poses(problem: PlanningProblem, poses: np.ndarray) -> np.ndarray:
     down = np.tile([0.0, 0.0, -1.0], (p.shape[0], 1))
     _, altitude = problem.mesh.first_hit(p[:, :3], down)
     ok &= (altitude >= lim.altitude_min_m) & (altitude <= lim.altitude_max_m)
-    if problem.clearance_m > 0 and ok.any():
-        field = ClearanceField(problem.mesh, cap_m=max(problem.clearance_m * 2, 0.1))
-        ok[ok] = field.distance(p[ok, :3]) >= problem.clearance_m
+    if ok.any():
+        ok[ok] = hull_keeps_clearance(problem, p[ok])
     return ok
+
+
+def hull_keeps_clearance(problem: PlanningProblem, poses: np.ndarray) -> np.ndarray:
+    """(n,) bool: the vehicle's hull at each pose is at least ``problem.clearance_m`` from the
+    believed mesh and does not touch it (with a zero clearance, it still may not touch).
+
+    The reference point's distance d decides most poses at the cost of one point query: the hull
+    lies within ``hull.reach_m`` of the point, so d >= clearance + reach proves the pose clear;
+    it holds the ball of radius ``_inner_radius_m(hull)`` about the point, so d below clearance +
+    that radius proves it too close. The others are asked of the hull itself, capped just above
+    the clearance (an answer capped at exactly the clearance may fall a precision below it).
+    """
+    p = np.asarray(poses, np.float64).reshape(-1, 4)
+    hull = problem.vehicle.hull
+    c = float(problem.clearance_m)
+    ok = np.zeros(p.shape[0], bool)
+    if p.shape[0] == 0:
+        return ok
+    cap = c + HULL_PRECISION_M
+    point = ClearanceField(problem.mesh, cap_m=cap + hull.reach_m + HULL_PRECISION_M)
+    d = point.distance(p[:, :3])
+    ok[d >= c + hull.reach_m] = True
+    band = np.flatnonzero((d < c + hull.reach_m) & (d >= c + _inner_radius_m(hull)))
+    if band.size:
+        field = ClearanceField(problem.mesh, cap_m=2.0 * cap)
+        clearance = field.hull_clearance(hull, p[band], cap_m=cap)
+        ok[band] = (clearance >= c) & (clearance > 0)
+    return ok
+
+
+def _inner_radius_m(hull: Hull) -> float:
+    """Radius of the largest ball about the reference point inside the hull (0 if the point is
+    outside it)."""
+    margin = hull.half_extents_m - np.abs(np.asarray(hull.centre_offset_m))
+    return float(max(margin.min(), 0.0))
 
 
 def paper_viewpoints(
@@ -129,8 +172,8 @@ def paper_viewpoints(
     distance_m : float
         D, the view distance (must be below the criteria's d_max).
     enforce_limits : bool
-        Drop view points outside the limits or too close to the mesh (the paper did not, and
-        had to clip its way points when flying them).
+        Drop view points outside the limits or whose hull (at the view's heading) comes too
+        close to the mesh (the paper did not, and had to clip its way points when flying them).
     """
     if not (np.isfinite(distance_m) and 0 < distance_m < problem.criteria.d_max_m):
         raise ValueError(
@@ -202,9 +245,9 @@ def rich_viewpoints(
 
     For each seed face (see :func:`seed_faces`) and each distance D: a downward view straight
     above it, and forward views facing against its horizontal normal turned by each heading
-    offset, the face at the image centre (eq. 1-5 generalised). Candidates outside the limits or
-    closer than the clearance to the mesh are dropped, and so are those that cover none of
-    ``faces``.
+    offset, the face at the image centre (eq. 1-5 generalised). Candidates outside the limits, or
+    whose hull comes closer than the clearance to the mesh (a downward one at any of the K
+    headings below), are dropped, and so are those that cover none of ``faces``.
 
     A downward camera's heading is free: its candidates are judged at ``n_free_headings``
     headings 2 pi k / K and keep only the faces covered at every one of them, so an ordering may
@@ -244,6 +287,13 @@ def rich_viewpoints(
                 tgt.append(seeds)
         cand, tgt = np.vstack(cand), np.concatenate(tgt)
         ok = feasible_poses(problem, cand)
+        if camera.looks_down:
+            # the ordering may give the view any of the K headings: the hull must keep the
+            # clearance at each
+            for k in range(1, n_free_headings):
+                turned = cand[ok].copy()
+                turned[:, 3] = 2 * np.pi * k / n_free_headings
+                ok[ok] = hull_keeps_clearance(problem, turned)
         cand, tgt = cand[ok], tgt[ok]
         if camera.looks_down:
             vis = None

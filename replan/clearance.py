@@ -287,7 +287,7 @@ class ClearanceField:
         """
         p = as_poses(poses, name="swept poses")
         cap = self.cap_m if cap_m is None else float(cap_m)
-        for label, value in (("step_m", step_m), ("precision_m", precision_m)):
+        for label, value in (("step_m", step_m), ("precision_m", precision_m), ("cap_m", cap)):
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{label}={value} must be positive")
         if p.shape[0] < 2:
@@ -302,9 +302,15 @@ class ClearanceField:
         t0 = motion.t0_s[seg] + k * span
         t1 = t0 + span
         move = motion.step[seg] - 1
+        # placements are measured a little above the cap, so that an interval between two far
+        # placements is settled at the cap, not half its length below it
+        measure_cap = cap + step_m / 2.0
         ends = np.unique(np.r_[t0, t1])
-        value = dict(zip(ends, self.hull_clearance(hull, motion.poses_at(ends), cap), strict=True))
-        out = np.full(p.shape[0] - 1, cap)
+        value = dict(
+            zip(ends, self.hull_clearance(hull, motion.poses_at(ends), measure_cap), strict=True)
+        )
+        # a move that neither translates nor turns has no interval: its pose stands for it
+        out = np.minimum(self.hull_clearance(hull, p[1:], measure_cap), cap)
         upper = np.full(p.shape[0] - 1, np.inf)
         while t0.size:
             c0 = np.array([value[t] for t in t0])
@@ -318,7 +324,11 @@ class ClearanceField:
             mid = (t0 + t1) / 2.0
             fresh = np.unique(mid)
             value |= dict(
-                zip(fresh, self.hull_clearance(hull, motion.poses_at(fresh), cap), strict=True)
+                zip(
+                    fresh,
+                    self.hull_clearance(hull, motion.poses_at(fresh), measure_cap),
+                    strict=True,
+                )
             )
             t0, t1, move = np.r_[t0, mid], np.r_[mid, t1], np.r_[move, move]
         return np.minimum(out, cap)
@@ -327,8 +337,14 @@ class ClearanceField:
 def leg_sequence(
     start: np.ndarray, legs: tuple[np.ndarray, ...], yaws: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The commanded poses of a plan's flight: the start, each leg's inner vertices at the
-    heading held along it, and each way point at its yaw.
+    """The commanded poses of a plan's flight: the start, each leg's inner vertices, and each
+    way point at its yaw.
+
+    A leg's heading is the previous way point's (the start's for the first leg), held to the
+    leg's last vertex before its way point, where the vehicle pivots to the way point's yaw
+    and flies the last segment at it: a straight leg turns at its way point, and a leg that
+    climbs over an obstacle and descends onto its way point turns at the top, clear of what it
+    climbed over.
 
     Parameters
     ----------
@@ -350,7 +366,7 @@ def leg_sequence(
     for i, (leg, target) in enumerate(zip(legs, np.asarray(yaws, np.float64), strict=True)):
         inner = np.asarray(leg, np.float64)[1:]
         block = np.column_stack([inner, np.full(len(inner), yaw)])
-        block[-1, 3] = target
+        block[-2:, 3] = target
         seq.append(block)
         owner.append(np.full(len(inner), i))
         yaw = target

@@ -189,9 +189,14 @@ TANK = ErrorProfile(
     heading_bias_deg=0.5,
     heading_walk_deg_per_sqrt_h=0.0667,
     # Table III: the gap between the targets measured 19 cm for 31 cm and slope c 97 for 91 cm:
-    # the tracks disagree by ~0.1 m after ~12 m each; 0.03 m/sqrt(m) gives sigma 0.1 m at 12 m
+    # the tracks disagree by ~0.1 m after ~12 m each; 0.03 m/sqrt(m) gives sigma 0.1 m at 12 m.
+    # Table III's a (204 for 205 cm: routes 1 and 3, ~25 m of path apart, agree across the
+    # track to ~1 cm) argues for less across the track; an isotropic walk cannot give both
+    # (see results/paper_tank/table.md), so the gap's value is kept
     nav_walk_m_per_sqrt_m=0.03,
-    # Table III: vertical distance from the floor 492 for 495 cm
+    # white depth noise of 1 cm a sample (assumption: the resolution of a pressure sensor rated
+    # for Tri-TON's 800 m). It averages out over the floor's returns: Table III's floor, 492
+    # for 495 cm, is an offset, which a white noise does not give
     depth_sigma_m=0.01,
     # hovering way-point acceptance in a tank (assumption; Figs. 11-13's speed and yaw
     # tracking are not readable in the text): 0.1 m and 2 deg

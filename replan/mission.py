@@ -143,7 +143,7 @@ class Round:
     collision_time_s: float | None = None
     believed_clearance_m: float = float("inf")
     duration_flown_s: float = 0.0
-    limit_violations: int = 0
+    limit_violations: int = 0  # true trajectory samples (at the control rate) outside limits
 
     @property
     def collided(self) -> bool:
@@ -225,6 +225,9 @@ class MissionResult:
         return self.survey.collided or any(r.collided for r in self.rounds)
 
     def _row(self, phase: str, report: CoverageReport, truth: CoverageReport, r: Round | None):
+        survey_flight = self.survey.flight
+        if survey_flight is None:
+            raise ValueError("the mission's survey log has no flight (simulate_survey writes one)")
         row = {
             "terrain": self.terrain,
             "planner": self.planner,
@@ -246,13 +249,13 @@ class MissionResult:
             "status": r.plan.status if r else "ok",
             "min_clearance_m": r.plan.min_clearance_m if r else np.inf,
             "min_clearance_truth_m": (
-                r.min_clearance_truth_m if r else self.survey.flight.min_clearance_m
+                r.min_clearance_truth_m if r else survey_flight.min_clearance_m
             ),
             "waypoints_adjusted": r.waypoints_adjusted if r else 0,
             "collided": r.collided if r else self.survey.collided,
             "collides_on_belief": r.collides_on_belief if r else False,
             "believed_clearance_m": r.believed_clearance_m if r else np.inf,
-            "duration_flown_s": r.duration_flown_s if r else self.survey.flight.duration_s,
+            "duration_flown_s": r.duration_flown_s if r else survey_flight.duration_s,
             "limit_violations": r.limit_violations if r else 0,
         }
         return row

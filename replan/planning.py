@@ -44,7 +44,10 @@ class PlanningProblem:
     limits : Limits or None
         Where way points may be; None: the vehicle's limits.
     clearance_m : float
-        Distance to keep from the believed mesh.
+        Distance to keep between the vehicle's hull (``vehicle.hull``, the box at the pose's
+        yaw, not the reference point) and the believed mesh, metres: at every view pose, along
+        every leg and through every pivot turn, as the plan is flown by the motion model of
+        :mod:`replan.motion`.
     time_limit_s : float
         Budget for solver stages that take one.
     """
@@ -161,7 +164,10 @@ class Plan:
     notes : tuple of str
         What the planner wants a reader to know (a fallback it took, a limit it hit).
     min_clearance_m : float
-        Smallest distance from any leg to the believed mesh (inf if unknown or no legs).
+        Smallest distance from the hull to the believed mesh while the plan is flown (each leg
+        at the heading held along it, then the pivot turn at its way point), a lower bound at
+        most the measure's precision below the truth and capped (1 m for the registered
+        planners); <= 0 is a contact; inf if unknown or no legs.
     """
 
     planner: str

@@ -862,38 +862,360 @@ _TANK_ROWS = (
     ("vertical distance from floor", "cm"),
 )
 
+#: Cell of the 2-D profiles the features are fitted in, metres: a profile is thinned to one
+#: point per cell first, so that a feature's inlier count measures how much of it was seen
+#: (in 5 mm steps), not how often.
+_PROFILE_CELL_M = 0.005
+#: A fitted line's inliers lie within this of it, metres: above the ranging noise (5 mm) and
+#: the depth noise (1 cm) of a laser sample, below the registration error between two routes
+#: (several cm), so that a wall seen from two routes is two lines and the fit takes one.
+_LINE_TOL_M = 0.02
+#: Inliers of a line farther apart than this along it belong to separate features, metres.
+_LINE_GAP_M = 0.15
+#: The fewest profile points a feature's line must hold to be measured; with fewer, the
+#: dimensions it gives are NaN (the paper's "-").
+_MIN_FEATURE_POINTS = 20
+#: Orientation classes of profile lines, degrees from the profile's first axis: "flat" below
+#: the first, "steep" above the second, "inclined" between.
+_FLAT_DEG, _STEEP_DEG = 15.0, 75.0
 
-def _mode_refined(z: np.ndarray, bin_m: float = 0.005, window_m: float = 0.02) -> float:
-    """The most populated height, refined as the median of the points within ``window_m``."""
-    edges = np.arange(z.min(), z.max() + 2 * bin_m, bin_m)
-    hist, edges = np.histogram(z, bins=edges)
-    centre = edges[np.argmax(hist)] + bin_m / 2.0
-    return float(np.median(z[np.abs(z - centre) <= window_m]))
+
+def _dense_level(values: np.ndarray, window_m: float = 0.02) -> float:
+    """The densest level of 1-D values: the median of the ``window_m`` window that holds the
+    most of them, refined as the median within half a window of it. A robust mode: outliers
+    and a second, sparser sheet of the same surface (another route's) do not move it."""
+    v = np.sort(np.asarray(values, np.float64))
+    if v.size == 0:
+        return float("nan")
+    count = np.searchsorted(v, v + window_m, side="right") - np.arange(v.size)
+    i = int(np.argmax(count))
+    centre = float(np.median(v[i : i + count[i]]))
+    near = v[np.abs(v - centre) <= window_m / 2.0]
+    return float(np.median(near)) if near.size else centre
 
 
-def _edge(values: np.ndarray, high: bool, band_m: float = 0.02) -> float:
-    """Where a wall stands: the median of the values within ``band_m`` of the extreme (taken at
-    the 0.2 % quantile so that a few stray points do not move it)."""
-    if high:
-        extreme = np.quantile(values, 0.998)
-        return float(np.median(values[values >= extreme - band_m]))
-    extreme = np.quantile(values, 0.002)
-    return float(np.median(values[values <= extreme + band_m]))
+def _far_edge(values: np.ndarray, band_m: float = 0.02) -> float:
+    """Where 1-D values end on their high side: the median of those within ``band_m`` of the
+    99.8 % quantile (so that a few stray points do not move it)."""
+    extreme = float(np.quantile(values, 0.998))
+    return float(np.median(values[(values >= extreme - band_m) & (values <= extreme)]))
 
 
-def _robust_line(xz: np.ndarray, rounds: int = 8) -> tuple[np.ndarray, np.ndarray]:
-    """A total-least-squares line through (n, 2) points, refitted to its inliers (residual within
-    twice the median, at least 1 cm) so that stray points of a neighbouring face drop out."""
-    keep = np.ones(len(xz), bool)
-    for _ in range(rounds):
-        centre = xz[keep].mean(axis=0)
-        _, _, vt = np.linalg.svd(xz[keep] - centre, full_matrices=False)
-        residual = np.abs((xz - centre) @ vt[1])
-        new = residual <= max(0.01, 2.0 * float(np.median(residual[keep])))
-        if new.sum() < 10 or np.array_equal(new, keep):
+def _fit_floor(p: np.ndarray) -> tuple[np.ndarray, int]:
+    """The floor as a plane z = c0 x + c1 y + c2, by iteratively trimmed least squares on the
+    points about the cloud's densest height (the floor holds most of the returns); inliers lie
+    within 3 robust standard deviations (at least 1 cm).
+
+    Returns
+    -------
+    coefficients : (3,) float64
+    n_inliers : int
+    """
+    z0 = _dense_level(p[:, 2])
+    keep = np.abs(p[:, 2] - z0) <= 0.03
+    coef = np.array([0.0, 0.0, z0])
+    for _ in range(4):
+        if keep.sum() < 3:
             break
-        keep = new
-    return centre, vt[0]
+        a = np.column_stack([p[keep, 0], p[keep, 1], np.ones(int(keep.sum()))])
+        coef = np.linalg.lstsq(a, p[keep, 2], rcond=None)[0]
+        r = p[:, 2] - (p[:, :2] @ coef[:2] + coef[2])
+        mad = float(np.median(np.abs(r[keep])))
+        keep = np.abs(r) <= max(0.01, 3.0 * 1.4826 * mad)
+    return coef, int(keep.sum())
+
+
+def _thin_2d(q: np.ndarray, cell_m: float) -> np.ndarray:
+    """(m, 2) float64: the centroid of the points in each occupied ``cell_m`` cell of ``q``."""
+    if q.shape[0] == 0:
+        return np.zeros((0, 2))
+    group, n_groups = _grid_groups(q, cell_m)
+    counts = np.bincount(group, minlength=n_groups)
+    return np.column_stack(
+        [np.bincount(group, weights=q[:, k], minlength=n_groups) / counts for k in range(2)]
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class _Line:
+    """A line fitted in a 2-D profile (u, v): its centre, unit direction (u >= 0), and the one
+    contiguous run of inliers it was fitted to, (n, 2)."""
+
+    centre: np.ndarray
+    direction: np.ndarray
+    inliers: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.inliers.shape[0])
+
+    @property
+    def angle_deg(self) -> float:
+        """Angle to the profile's first axis, in [0, 90]."""
+        return float(np.degrees(np.arctan2(abs(self.direction[1]), abs(self.direction[0]))))
+
+    @property
+    def kind(self) -> str:
+        """``flat``, ``inclined`` or ``steep`` (see ``_FLAT_DEG``, ``_STEEP_DEG``)."""
+        a = self.angle_deg
+        return "flat" if a < _FLAT_DEG else "steep" if a > _STEEP_DEG else "inclined"
+
+    @property
+    def mean(self) -> np.ndarray:
+        return self.inliers.mean(axis=0)
+
+    def u_at(self, v: float) -> float:
+        """First coordinate where the line crosses the second coordinate ``v``."""
+        d = self.direction
+        return float(self.centre[0] + (v - self.centre[1]) * d[0] / d[1])
+
+    def v_at(self, u: float) -> float:
+        """Second coordinate where the line crosses the first coordinate ``u``."""
+        d = self.direction
+        return float(self.centre[1] + (u - self.centre[0]) * d[1] / d[0])
+
+
+def _tls(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Total-least-squares line through (m, 2) points: centre and unit direction (u >= 0)."""
+    centre = q.mean(axis=0)
+    _, _, vt = np.linalg.svd(q - centre, full_matrices=False)
+    d = vt[0] if vt[0][0] >= 0 else -vt[0]
+    return centre, d
+
+
+def _longest_run(q: np.ndarray, centre: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """(m,) bool: the most populated run of points along direction ``d`` in which consecutive
+    points are at most ``_LINE_GAP_M`` apart (one line's inliers may lie on two features)."""
+    s = (q - centre) @ d
+    order = np.argsort(s)
+    run = np.r_[0, np.cumsum(np.diff(s[order]) > _LINE_GAP_M)]
+    best = int(np.argmax(np.bincount(run)))
+    out = np.zeros(q.shape[0], bool)
+    out[order[run == best]] = True
+    return out
+
+
+def _ransac_line(
+    q: np.ndarray, rng: np.random.Generator, n_hypotheses: int = 600, reach_m: float = 0.25
+) -> tuple[_Line, np.ndarray] | None:
+    """The line through the most points of a 2-D profile: RANSAC over pairs of points at most
+    ``reach_m`` apart (so that a short feature among many points is still drawn), inliers within
+    ``_LINE_TOL_M``, refitted by total least squares to the longest contiguous run of inliers
+    (three rounds).
+
+    Returns
+    -------
+    (line, run) or None
+        ``run``: (m,) int64 indices into ``q`` of the line's inliers.
+    """
+    n = q.shape[0]
+    if n < _MIN_FEATURE_POINTS:
+        return None
+    tree = cKDTree(q)
+    first = rng.integers(0, n, n_hypotheses)
+    near = tree.query_ball_point(q[first], reach_m)
+    second = np.array([nb[rng.integers(len(nb))] for nb in near])
+    d = q[second] - q[first]
+    length = np.hypot(d[:, 0], d[:, 1])
+    ok = length > 2.0 * _LINE_TOL_M
+    if not ok.any():
+        return None
+    first, d = first[ok], d[ok] / length[ok, None]
+    normal = np.column_stack([-d[:, 1], d[:, 0]])
+    offset = np.einsum("hk,hk->h", q[first], normal)
+    count = (np.abs(q @ normal.T - offset) <= _LINE_TOL_M).sum(axis=0)
+    best = int(np.argmax(count))
+    centre, direction = q[first[best]], d[best]
+    run = np.zeros(0, np.int64)
+    for _ in range(3):
+        normal_b = np.array([-direction[1], direction[0]])
+        inlier = np.flatnonzero(np.abs((q - centre) @ normal_b) <= _LINE_TOL_M)
+        if inlier.size < 2:
+            return None
+        run = inlier[_longest_run(q[inlier], centre, direction)]
+        if run.size < 2:
+            return None
+        centre, direction = _tls(q[run])
+    return _Line(centre, direction, q[run]), run
+
+
+def _profile_lines(q: np.ndarray, rng: np.random.Generator, max_lines: int = 12) -> list[_Line]:
+    """Lines of a 2-D profile, strongest first: sequential RANSAC (:func:`_ransac_line`) on the
+    profile thinned to ``_PROFILE_CELL_M``, each line's inliers removed before the next, until
+    the strongest line left holds fewer than ``_MIN_FEATURE_POINTS``."""
+    q = _thin_2d(q, _PROFILE_CELL_M)
+    left = np.ones(q.shape[0], bool)
+    lines: list[_Line] = []
+    for _ in range(max_lines):
+        idx = np.flatnonzero(left)
+        found = _ransac_line(q[idx], rng)
+        if found is None or found[0].n < _MIN_FEATURE_POINTS:
+            break
+        lines.append(found[0])
+        left[idx[found[1]]] = False
+    return lines
+
+
+def _strongest(lines: list[_Line], kind: str, where=None) -> _Line | None:
+    """The line of the given kind with the most inliers among those ``where(line)`` accepts."""
+    fit = [ln for ln in lines if ln.kind == kind and (where is None or where(ln))]
+    return max(fit, key=lambda ln: ln.n) if fit else None
+
+
+def _tank_targets(p: np.ndarray, h: np.ndarray, cell_m: float = 0.05) -> list[np.ndarray]:
+    """The two targets' points (those raised 5 cm - 2 m above the floor), ordered by x.
+
+    A ``cell_m`` x-y grid: a cell is solid if at least 2 of its points, and a quarter of them,
+    are raised (backscatter in the water column is too sparse to fill a cell); one-cell holes
+    are closed (a thinned or denoised cloud leaves them) and groups of solid cells (8-connected)
+    under 0.1 m^2 dropped. The targets stand side by side along x: the occupied x-span is split
+    at its emptiest column within its middle 80 % of solid cells (where two routes' registration
+    errors narrow the gap, a few stray cells may bridge it), unless even that column holds more
+    than a third of the typical column's cells (one target only). Each target is grown by one
+    cell, since a wall's cell holds floor returns too.
+    """
+    from scipy import ndimage
+
+    raised = (h > 0.05) & (h < 2.0)
+    lo = p[:, :2].min(axis=0)
+    ij = np.floor((p[:, :2] - lo) / cell_m).astype(np.int64)
+    shape = tuple(int(s) for s in ij.max(axis=0) + 1)
+    flat = np.ravel_multi_index(ij.T, shape)
+    n_all = np.bincount(flat, minlength=int(np.prod(shape))).reshape(shape)
+    n_up = np.bincount(flat[raised], minlength=int(np.prod(shape))).reshape(shape)
+    solid = (n_up >= 2) & (n_up >= 0.25 * n_all)
+    labels, n_lab = ndimage.label(
+        ndimage.binary_closing(solid, structure=np.ones((3, 3))), structure=np.ones((3, 3))
+    )
+    if n_lab == 0:
+        return []
+    sizes = np.bincount(labels.ravel())
+    sizes[0] = 0
+    big = (sizes >= int(np.ceil(0.1 / cell_m**2)))[labels]
+    solid &= big
+    column = solid.sum(axis=1)  # the split is sought among the cells as seen, not as closed
+    if not column.any():
+        return []
+    mass = np.cumsum(column) / column.sum()
+    inner = np.flatnonzero((mass > 0.1) & (mass < 0.9))
+    parts = [big]
+    col = np.arange(shape[0])[:, None]
+    cut = np.zeros(1, np.int64)
+    if inner.size:
+        least = column[inner].min()
+        if least <= np.median(column[column > 0]) / 3.0:
+            run = inner[column[inner] == least]
+            # the middle of the longest run of emptiest columns
+            breaks = np.flatnonzero(np.diff(run) > 1)
+            pieces = np.split(run, breaks + 1)
+            cut = pieces[int(np.argmax([len(r) for r in pieces]))]
+            parts = [big & (col < cut[0]), big & (col > cut[-1])]
+    targets = []
+    for k, part in enumerate(parts):
+        grown = ndimage.binary_dilation(part, structure=np.ones((3, 3)))
+        if len(parts) == 2:  # not across the cut
+            grown &= (col < cut[0]) if k == 0 else (col > cut[-1])
+        member = raised & grown[ij[:, 0], ij[:, 1]]
+        if member.sum() >= _MIN_FEATURE_POINTS:
+            targets.append(p[member])
+    return targets
+
+
+@dataclass
+class _TankFeatures:
+    """The features of target 1 (and target 2's front wall) that Table III's rows come from,
+    each a profile line or None, and how far along +x target 1's points reach below its top."""
+
+    top: _Line | None = None
+    front: _Line | None = None
+    slope: _Line | None = None
+    back: _Line | None = None
+    side_lo: _Line | None = None
+    side_hi: _Line | None = None
+    front2: _Line | None = None
+    x_far: float = float("nan")
+
+
+def _target1_features(t1: np.ndarray, h1: np.ndarray, rng: np.random.Generator) -> _TankFeatures:
+    """Fit target 1's features in two profiles of its points (``h1``: heights above the floor).
+
+    The flat top is the densest height of the target's points (seen from every route); its
+    extent sets the two profiles: x-h in the middle 60 % of the top's length along y (front
+    wall, inclined face, back wall), y-h under the top, clear of the front wall and the slope
+    (the top again, and the side walls).
+    """
+    f = _TankFeatures()
+    level = _dense_level(h1)
+    on_top = np.abs(h1 - level) <= _LINE_TOL_M
+    if on_top.sum() < _MIN_FEATURE_POINTS:
+        return f
+    x_t0, x_t1 = np.quantile(t1[on_top, 0], [0.02, 0.98])
+    y_t0, y_t1 = np.quantile(t1[on_top, 1], [0.02, 0.98])
+    x_mid, y_mid = 0.5 * (x_t0 + x_t1), 0.5 * (y_t0 + y_t1)
+    band = np.abs(t1[:, 1] - y_mid) < 0.3 * (y_t1 - y_t0)
+    xz = _profile_lines(np.column_stack([t1[band, 0], h1[band]]), rng)
+    f.front = _strongest(xz, "steep", lambda ln: ln.mean[0] < x_mid)
+
+    # the inclined face: beyond the top's middle, below it, falling towards +x
+    def on_face(ln: _Line) -> bool:
+        return ln.mean[0] > x_mid and ln.direction[1] < 0 and ln.mean[1] < level
+
+    f.slope = _strongest(xz, "inclined", on_face)
+    if f.slope is not None:
+        # route 2's two lasers see the face some 25 s apart: two sheets, each tilted by the
+        # navigation's walk while it swept the face, each covering part of it. The face is
+        # their union: the sheets within 12 deg and 12 cm of the strongest, refitted together
+        normal = np.array([-f.slope.direction[1], f.slope.direction[0]])
+        sheets = [
+            ln.inliers
+            for ln in xz
+            if ln.kind == "inclined"
+            and on_face(ln)
+            and abs(ln.angle_deg - f.slope.angle_deg) < 12.0
+            and abs((ln.mean - f.slope.centre) @ normal) < 0.12
+        ]
+        union = np.concatenate(sheets)
+        f.slope = _Line(*_tls(union), union)
+    # how far target 1 reaches along +x below its top: over the points of the inclined face
+    # (within 10 cm of its line, taking in the sheets of it that the two lasers, seeing it
+    # some 20 s apart, made; at most 15 cm - about one laser sample's step down the face -
+    # below its lowest inlier, so that a wall of target 2 close behind does not count), else
+    # over all
+    near = band & (h1 < level - _LINE_TOL_M)
+    if f.slope is not None:
+        normal = np.array([-f.slope.direction[1], f.slope.direction[0]])
+        off = (np.column_stack([t1[:, 0], h1]) - f.slope.centre) @ normal
+        near &= (np.abs(off) < 0.10) & (h1 >= f.slope.inliers[:, 1].min() - 0.15)
+    if near.sum() >= _MIN_FEATURE_POINTS:
+        f.x_far = _far_edge(t1[near, 0])
+    x_after = x_t1 if f.slope is None else float(f.slope.mean[0])
+    f.back = _strongest(xz, "steep", lambda ln: ln.mean[0] > x_after and ln.mean[1] < level / 2)
+    x_front = x_t0 if f.front is None else f.front.u_at(level / 2)
+    under = (t1[:, 0] > x_front + 0.05) & (t1[:, 0] < x_t1 - 0.05)
+    yz = _profile_lines(np.column_stack([t1[under, 1], h1[under]]), rng)
+    f.top = _strongest(yz, "flat", lambda ln: abs(ln.mean[1] - level) <= 2 * _LINE_TOL_M)
+    f.side_lo = _strongest(yz, "steep", lambda ln: ln.mean[0] < y_mid)
+    f.side_hi = _strongest(yz, "steep", lambda ln: ln.mean[0] > y_mid)
+    return f
+
+
+def _front_wall(t2: np.ndarray, h2: np.ndarray, rng: np.random.Generator) -> _Line | None:
+    """Target 2's front wall (facing -x): the strongest steep line before the middle of its top,
+    in the x-h profile of its points clear of its side walls (the wall is seen mostly near its
+    ends, past target 1's shadow)."""
+    level = _dense_level(h2)
+    on_top = np.abs(h2 - level) <= _LINE_TOL_M
+    if on_top.sum() < _MIN_FEATURE_POINTS:
+        return None
+    x_mid = float(np.median(t2[on_top, 0]))
+    y_t0, y_t1 = np.quantile(t2[on_top, 1], [0.02, 0.98])
+    band = np.abs(t2[:, 1] - 0.5 * (y_t0 + y_t1)) < 0.5 * (y_t1 - y_t0) - 0.05
+    xz = _profile_lines(np.column_stack([t2[band, 0], h2[band]]), rng)
+    return _strongest(xz, "steep", lambda ln: ln.mean[0] < x_mid and ln.mean[1] < level)
+
+
+def _support(*lines: _Line | None) -> int:
+    return min((0 if ln is None else ln.n) for ln in lines)
 
 
 def measure_tank(
@@ -902,27 +1224,40 @@ def measure_tank(
     n_mesh_samples: int = 400_000,
     seed: int = 0,
 ) -> pd.DataFrame:
-    """Measure the tank's Table III dimensions from a point cloud or a mesh.
+    """Measure the tank's Table III dimensions from a point cloud or a mesh, robustly.
 
-    The method uses no ground truth beyond the scene's layout (two targets on a flat floor,
-    target 1 first along +x, its inclined face on its +x side):
+    The cloud may hold registration errors between the survey's routes (each route's points
+    shifted by its own navigation error: a wall seen from two routes is two parallel sheets),
+    outliers (backscatter) and noise. Every feature is a robust fit to the points near it, and
+    uses no ground truth beyond the scene's layout (two targets on a flat floor, prisms along
+    y, target 1 first along +x with its inclined face on its +x side):
 
-    * floor: the most populated height (5 mm histogram), refined by a median;
-    * targets: a 5 cm x-y grid of median heights; cells more than 5 cm above the floor (and
-      holding a fifth of the typical count of points or more), 8-connected; the two largest
-      components, each grown by a cell, ordered by x; their points more than 5 cm up;
-    * a: the distance between target 1's side walls (along y), each located as the median of
-      the points within 2 cm of the 0.2 % extreme;
-    * b: target 1's flat top (its most populated height) above the floor;
-    * theta and c: a total-least-squares line through target 1's inclined face in x-z (points
-      of an interior y band, between the top's height and the floor, away from the walls);
-      theta is its angle to the floor and c its slant length between the top's height and the
-      back wall;
-    * gap: from target 1's back wall to target 2's front wall (along x, same band);
-    * vertical distance from floor: the floor's depth.
+    * floor: a plane, by trimmed least squares about the densest height; heights h are taken
+      above it;
+    * targets: a 5 cm x-y grid of cells mostly raised 5 cm - 2 m above the floor, the x-span
+      split at its emptiest column (two routes' registration errors may all but close the
+      gap); the part before it is target 1 (if only one part is found, it is taken as
+      target 1);
+    * lines by sequential RANSAC (inliers within 2 cm, the longest contiguous run, refitted by
+      total least squares) in profiles of the targets' points, thinned to 5 mm: target 1's
+      x-h profile over the middle 60 % of its top's length (front wall, inclined face, back
+      wall), its y-h profile under its flat top (top, side walls), and target 2's x-h profile
+      clear of its side walls (front wall). Each feature is the line of its orientation (flat,
+      steep, inclined) and place with the most inliers: where two routes (or the two lasers of
+      one route) disagree, the better-seen sheet;
+    * a: between the two side walls, at their mean height; b: the top's height; theta: the
+      inclined face's angle to the floor, over the sheets of it near the strongest (route 2's
+      two lasers see it some 25 s apart, each sheet tilted by the navigation's walk while it
+      swept the face), refitted together; c: its length from where it meets the top's height
+      to where target 1 ends along +x - its back wall if seen (the back wall is low, faces
+      away from routes 1 and 3 and lies in target 2's shadow from route 2, so it seldom is),
+      else how far the inclined face's points reach; gap: from that end to target 2's front
+      wall; vertical distance from floor: the floor plane's depth under target 1.
 
-    A dimension that cannot be measured (too few points, e.g. after over-tight denoising) is NaN,
-    shown as "-" in the paper's Table IV.
+    A dimension whose features hold fewer than 20 profile points (a wall removed by over-tight
+    denoising, say) is NaN, the paper's "-"; ``attrs["points"]`` gives each row's support (the
+    fewest inliers among the lines it needs; for the floor, the plane's inliers), so a NaN
+    says why.
 
     Parameters
     ----------
@@ -931,15 +1266,16 @@ def measure_tank(
     spec : TankSpec, optional
         The ground truth to print beside the measurements (default ``TANK_SPEC``).
     n_mesh_samples, seed : int
+        ``seed`` also seeds the RANSAC; the same seed gives the same table.
 
     Returns
     -------
     pandas.DataFrame
         Columns ``parameter``, ``unit``, ``ground_truth``, ``measured``, ``error`` (measured -
-        ground truth), one row per Table III parameter, lengths in cm, angles in degrees.
+        ground truth), one row per Table III parameter, lengths in cm, angles in degrees;
+        ``attrs["points"]``: tuple of 6 ints, the support of each row.
     """
     import pandas as pd
-    from scipy import ndimage
 
     from replan.benchmark_terrains import TANK_SPEC
 
@@ -947,66 +1283,42 @@ def measure_tank(
     p = sample_surface(cloud, n_mesh_samples, seed) if isinstance(cloud, Mesh) else _as_cloud(cloud)
     if p.shape[0] < 10:
         raise ValueError(f"measure_tank needs a cloud of at least 10 points; got {p.shape[0]}")
+    rng = np.random.default_rng(seed)
     nan = float("nan")
-    a = b = c = theta = gap = nan
-    floor_z = _mode_refined(p[:, 2])
-
-    targets: list[np.ndarray] = []
-    cell = 0.05
-    lo = p[:, :2].min(axis=0)
-    ij = np.floor((p[:, :2] - lo) / cell).astype(np.int64)
-    shape = tuple(ij.max(axis=0) + 1)
-    flat = np.ravel_multi_index(ij.T, shape)
-    count = np.bincount(flat, minlength=int(np.prod(shape))).reshape(shape)
-    cells = grid_thin_xy(p, cell)  # median height per occupied cell
-    cij = np.floor((cells[:, :2] - lo) / cell).astype(np.int64)
-    cij = np.minimum(cij, np.array(shape) - 1)
-    median_z = np.full(shape, -np.inf)
-    median_z[cij[:, 0], cij[:, 1]] = cells[:, 2]
-    typical = float(np.median(count[count > 0]))
-    solid = (median_z > floor_z + 0.05) & (count >= max(2.0, 0.2 * typical))
-    labels, n_lab = ndimage.label(solid, structure=np.ones((3, 3)))
-    if n_lab:
-        sizes = np.bincount(labels.ravel())[1:]
-        raised = (p[:, 2] > floor_z + 0.05) & (p[:, 2] < floor_z + 2.0)
-        for k in np.argsort(sizes)[::-1][:2] + 1:
-            # one cell more all round: a wall's cell may hold mostly floor, but its points count
-            grown = ndimage.binary_dilation(labels == k, structure=np.ones((3, 3)))
-            member = raised & grown[ij[:, 0], ij[:, 1]]
-            if member.sum() >= 50:
-                targets.append(p[member])
-        targets.sort(key=lambda t: float(t[:, 0].mean()))
-
+    coef, n_floor = _fit_floor(p)
+    h = p[:, 2] - (p[:, :2] @ coef[:2] + coef[2])
+    targets = _tank_targets(p, h)
+    f = _TankFeatures()
+    centre_xy = np.median(p[:, :2], axis=0)
     if targets:
         t1 = targets[0]
-        y_lo, y_hi = _edge(t1[:, 1], high=False), _edge(t1[:, 1], high=True)
-        a = y_hi - y_lo
-        y_mid, half = 0.5 * (y_lo + y_hi), max(0.5 * a - 0.15, 0.05)
-        band1 = t1[np.abs(t1[:, 1] - y_mid) < half]
-        if len(band1) >= 50:
-            top_z = _mode_refined(band1[:, 2])
-            b = top_z - floor_z
-            x_front, x_back = _edge(band1[:, 0], high=False), _edge(band1[:, 0], high=True)
-            # the inclined face: below the top, above the floor, clear of both walls
-            face = band1[
-                (band1[:, 2] < top_z - 0.04)
-                & (band1[:, 2] > floor_z + 0.08)
-                & (band1[:, 0] > x_front + 0.05)
-                & (band1[:, 0] < x_back - 0.03)
-            ]
-            if len(face) >= 20:
-                centre, (dx, dz) = _robust_line(face[:, [0, 2]])
-                if abs(dx) > 1e-9 and abs(dz) > 1e-9:
-                    slope = dz / dx
-                    theta = float(np.degrees(np.arctan(abs(slope))))
-                    x_top = centre[0] + (top_z - centre[1]) / slope
-                    z_foot = centre[1] + slope * (x_back - centre[0])
-                    c = float(np.hypot(x_back - x_top, top_z - z_foot))
-            if len(targets) > 1:
-                t2 = targets[1]
-                band2 = t2[np.abs(t2[:, 1] - y_mid) < half]
-                if len(band2) >= 20:
-                    gap = _edge(band2[:, 0], high=False) - x_back
+        h1 = t1[:, 2] - (t1[:, :2] @ coef[:2] + coef[2])
+        f = _target1_features(t1, h1, rng)
+        centre_xy = np.median(t1[:, :2], axis=0)
+        if len(targets) > 1:
+            t2 = targets[1]
+            f.front2 = _front_wall(t2, t2[:, 2] - (t2[:, :2] @ coef[:2] + coef[2]), rng)
+
+    a = b = c = theta = gap = nan
+    x_end = None  # where target 1 ends along +x: its back wall, else its inclined face's reach
+    if f.side_lo is not None and f.side_hi is not None:
+        level = 0.5 * (f.side_lo.mean[1] + f.side_hi.mean[1])
+        a = f.side_hi.u_at(level) - f.side_lo.u_at(level)
+    if f.top is not None:
+        b = float(f.top.mean[1])
+    if f.back is not None:
+        x_end = f.back.u_at(float(np.median(f.back.inliers[:, 1])))
+    if f.slope is not None:
+        theta = f.slope.angle_deg
+        if x_end is None and np.isfinite(f.x_far):
+            x_end = f.x_far
+        if f.top is not None and x_end is not None:
+            top_edge = np.array([f.slope.u_at(b), b])
+            foot = np.array([x_end, f.slope.v_at(x_end)])
+            c = float(np.hypot(*(foot - top_edge)))
+    if x_end is not None and f.front2 is not None:
+        gap = f.front2.u_at(float(np.median(f.front2.inliers[:, 1]))) - x_end
+    floor_z = float(centre_xy @ coef[:2] + coef[2])
 
     truth = (
         100 * spec.length_a_m,
@@ -1017,7 +1329,7 @@ def measure_tank(
         -100 * spec.floor_z_m,
     )
     measured = (100 * a, 100 * b, 100 * c, theta, 100 * gap, -100 * floor_z)
-    return pd.DataFrame(
+    table = pd.DataFrame(
         {
             "parameter": [r[0] for r in _TANK_ROWS],
             "unit": [r[1] for r in _TANK_ROWS],
@@ -1026,6 +1338,15 @@ def measure_tank(
             "error": np.subtract(measured, truth),
         }
     )
+    table.attrs["points"] = (
+        _support(f.side_lo, f.side_hi),
+        _support(f.top),
+        _support(f.slope, f.top) if x_end is not None else 0,
+        _support(f.slope),
+        _support(f.front2) if x_end is not None else 0,
+        n_floor,
+    )
+    return table
 
 
 def tank_tables(points: np.ndarray, params: ReconstructParams | None = None) -> pd.DataFrame:
@@ -1038,7 +1359,8 @@ def tank_tables(points: np.ndarray, params: ReconstructParams | None = None) -> 
     -------
     pandas.DataFrame
         Columns ``parameter``, ``unit``, ``ground_truth``, ``before_denoising``,
-        ``after_denoising``.
+        ``after_denoising``, and ``points_before``, ``points_after``: each row's support in
+        :func:`measure_tank` (a NaN row's features held fewer than 20 profile points).
     """
     params = ReconstructParams() if params is None else params
     p = _as_cloud(points)
@@ -1048,4 +1370,7 @@ def tank_tables(points: np.ndarray, params: ReconstructParams | None = None) -> 
     out = before[["parameter", "unit", "ground_truth"]].copy()
     out["before_denoising"] = before["measured"].to_numpy()
     out["after_denoising"] = after["measured"].to_numpy()
+    out["points_before"] = before.attrs["points"]
+    out["points_after"] = after.attrs["points"]
+    out.attrs = {}  # the supports are columns here
     return out

@@ -321,6 +321,13 @@ def lawnmower(
             f"terrain {terrain.name!r}: its area x {terrain.bounds_xy_m[:2]}, "
             f"y {terrain.bounds_xy_m[2:]} lies outside the vehicle's limits {lim}"
         )
+    side = min(bx[1] - bx[0], by[1] - by[0])
+    if 2.0 * vehicle.hull.turn_radius_m > side:
+        raise ValueError(
+            f"vehicle {vehicle.name!r}: its hull turns in a circle "
+            f"{2.0 * vehicle.hull.turn_radius_m:.2f} m across, wider than terrain "
+            f"{terrain.name!r}'s imaging area ({side:.2f} m across)"
+        )
     along, across = (bx, by) if heading == "x" else (by, bx)
     u0, u1 = _inset(along, length_m)
     v0, v1 = _inset(across, width_m)

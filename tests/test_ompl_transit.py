@@ -1,5 +1,6 @@
 """OMPL transit: straight legs when free, planned legs around obstacles, strict re-validation,
-the all-pairs roadmap matrix, reproducibility and clear errors."""
+the all-pairs roadmap matrix, reproducibility and clear errors; the free space keeps the hull
+(its turning cylinder) clear at every yaw."""
 
 from __future__ import annotations
 
@@ -15,16 +16,19 @@ from planners.ompl_transit import (
     transit_cost_matrix,
     validate_path,
 )
+from replan import terrain
 from replan.clearance import ClearanceField
 from replan.mesh import Mesh
 from replan.terrain import heightmap_mesh
-from replan.vehicle import Limits
+from replan.vehicle import TRI_TON_HULL, Hull, Limits
 
 SPACING_M = 0.1
 LIMITS = Limits(0.0, 10.0, -3.0, 3.0, altitude_min_m=0.5, altitude_max_m=3.0)
 PARAMS = TransitParams(time_limit_s=1.0)
 A = np.array([2.0, -1.5, 1.0])
 B = np.array([8.0, -1.5, 1.0])
+#: How far below the truth the shared clearance field's hull sweep may answer.
+PRECISION_M = 0.02
 
 
 def _wall_mesh(height_m: float, y_end_m: float) -> Mesh:
@@ -60,11 +64,15 @@ def test_wall_blocks_the_straight_leg_and_the_planned_leg_clears_it(wall, space)
     np.testing.assert_array_equal(leg.path[0], A)
     np.testing.assert_array_equal(leg.path[-1], B)
     assert leg.length_m > np.linalg.norm(B - A) + 0.5
-    # independent check with the shared clearance field at the strict resolution
-    field = ClearanceField(wall, cap_m=2.0)
-    clearance = field.segment_clearance(leg.path[:-1], leg.path[1:], PARAMS.strict_resolution_m)
-    assert clearance.min() >= PARAMS.clearance_m - 1e-9
-    assert abs(leg.min_clearance_m - clearance.min()) <= PARAMS.check_resolution_m / 2
+    # independent check with the shared clearance field: the hull flown along the path at any
+    # heading, and pivoting at every vertex, keeps the clearance
+    field = ClearanceField(wall, cap_m=1.0)
+    swept = _hull_sweeps(field, leg.path)
+    assert swept.min() >= PARAMS.clearance_m - PRECISION_M
+    # the reported clearance is the turning cylinder's: at least the clearance, and never
+    # above the hull's own at any yaw
+    exact = _hull_at_yaws(field, _dense(leg.path, PARAMS.check_resolution_m))
+    assert PARAMS.clearance_m - 1e-9 <= leg.min_clearance_m <= exact.min() + 1e-9
     assert not wall.segments_blocked(leg.path[:-1], leg.path[1:]).any()
     alt = _altitudes(wall, leg.path)
     assert np.all((alt >= LIMITS.altitude_min_m) & (alt <= LIMITS.altitude_max_m))
@@ -72,12 +80,14 @@ def test_wall_blocks_the_straight_leg_and_the_planned_leg_clears_it(wall, space)
 
 
 def test_free_pair_gives_a_straight_leg(space):
-    b = np.array([4.0, 2.0, 1.5])
+    # far enough from the wall that the lowest point (A, 1 m up) decides the clearance
+    b = np.array([3.0, 2.0, 1.5])
     leg = plan_leg(space, A, b, PARAMS)
     assert leg.status == "straight"
     assert leg.path.shape == (2, 3)
     assert leg.length_m == pytest.approx(np.linalg.norm(b - A))
-    assert leg.min_clearance_m == pytest.approx(1.0, abs=0.03)  # height above the floor
+    # the hull's bottom above the floor at A
+    assert leg.min_clearance_m == pytest.approx(1.0 - TRI_TON_HULL.below_m, abs=1e-9)
 
 
 def test_same_seed_gives_the_same_path_and_another_seed_may_not(space):
@@ -90,7 +100,8 @@ def test_same_seed_gives_the_same_path_and_another_seed_may_not(space):
 
 
 def test_plan_legs_chains_the_legs_and_is_reproducible(space):
-    positions = np.array([B, [8.0, 2.0, 1.2], [2.0, 2.0, 1.2]])
+    # y = 2.5: the hull's turning circle (radius 0.76 m) passes the wall's end with room to spare
+    positions = np.array([B, [8.0, 2.5, 1.2], [2.0, 2.5, 1.2]])
     legs = plan_legs(space, A, positions, PARAMS, seed=3)
     assert [leg.status for leg in legs] == ["planned", "straight", "straight"]
     for leg, start, end in zip(legs, np.vstack([A, positions[:-1]]), positions, strict=True):
@@ -178,11 +189,16 @@ def test_unreachable_goal_is_time_limit_and_inf_in_the_matrix():
 
 
 def test_ceiling_mode_allows_flying_below_the_altitude_window(wall):
-    low = np.array([[2.0, -1.5, 0.4]])  # altitude 0.4 < 0.5, clearance 0.4 >= 0.3
-    window = FreeSpace(wall, LIMITS, 0.3, "window")
-    ceiling = FreeSpace(wall, LIMITS, 0.3, "ceiling")
+    # a window above the hull's own reach (0.375 m below the point + 0.3 m clearance)
+    limits = Limits(0.0, 10.0, -3.0, 3.0, altitude_min_m=1.0, altitude_max_m=3.0)
+    low = np.array([[2.0, -1.5, 0.8]])  # altitude 0.8 < 1.0, hull 0.425 m above the floor
+    window = FreeSpace(wall, limits, 0.3, "window")
+    ceiling = FreeSpace(wall, limits, 0.3, "ceiling")
     assert not window.valid(low)[0]
     assert ceiling.valid(low)[0]
+    too_low = np.array([[2.0, -1.5, 0.6]])  # hull 0.225 m above the floor
+    assert not ceiling.valid(too_low)[0]
+    assert "hull clearance 0.225 m < 0.3 m" in ceiling.explain(too_low[0])
 
 
 def test_a_point_inside_a_closed_object_is_not_free():
@@ -227,3 +243,91 @@ def test_bad_input_raises(space, wall):
         transit_cost_matrix(space, np.array([A, B]), PARAMS, roadmap_samples=0)
     with pytest.raises(ValueError, match="altitude_mode"):
         FreeSpace(wall, LIMITS, 0.3, "over")
+    with pytest.raises(TypeError, match="hull must be a replan.vehicle.Hull"):
+        FreeSpace(wall, LIMITS, 0.3, "window", hull=(1.4, 0.6, 0.75))
+
+
+# -- the hull ------------------------------------------------------------------------------------
+def _dense(path: np.ndarray, step_m: float) -> np.ndarray:
+    """Points along a polyline at most ``step_m`` apart, vertices included."""
+    out = [path[:1]]
+    for a, b in zip(path[:-1], path[1:], strict=True):
+        n = max(int(np.ceil(np.linalg.norm(b - a) / step_m)), 1)
+        out.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
+    return np.vstack(out)
+
+
+def _hull_at_yaws(field: ClearanceField, points: np.ndarray, k: int = 8) -> np.ndarray:
+    """(n,): the exact hull clearance at each point, the smallest over k headings."""
+    out = np.full(points.shape[0], np.inf)
+    for yaw in np.linspace(0.0, np.pi, k, endpoint=False):
+        poses = np.column_stack([points, np.full(points.shape[0], yaw)])
+        out = np.minimum(out, field.hull_clearance(TRI_TON_HULL, poses, cap_m=1.0))
+    return out
+
+
+def _hull_sweeps(field: ClearanceField, path: np.ndarray) -> np.ndarray:
+    """Swept-hull clearances of the path flown at four headings, and of a half turn (all a
+    centred box needs) on the spot at each vertex."""
+    out = []
+    for yaw in np.linspace(0.0, np.pi, 4, endpoint=False):
+        poses = np.column_stack([path, np.full(path.shape[0], yaw)])
+        out.append(field.sweep_clearance(TRI_TON_HULL, poses, step_m=0.05, precision_m=PRECISION_M))
+    for vertex in path:
+        turn = np.column_stack([np.tile(vertex, (3, 1)), [0.0, np.pi / 2, np.pi]])
+        out.append(field.sweep_clearance(TRI_TON_HULL, turn, step_m=0.05, precision_m=PRECISION_M))
+    return np.concatenate(out)
+
+
+def test_free_states_keep_the_hull_clear_at_every_yaw_and_the_report_is_a_lower_bound():
+    t = terrain.load("vents", seed=0)
+    limits = Limits()
+    space = FreeSpace(t.mesh, limits, 0.3)
+    rng = np.random.default_rng(4)
+    n = 4000
+    pts = np.column_stack(
+        [
+            rng.uniform(limits.x_min_m, limits.x_max_m, n),
+            rng.uniform(limits.y_min_m, limits.y_max_m, n),
+            rng.uniform(t.mesh.bounds[0, 2], t.mesh.bounds[1, 2] + 1.5, n),
+        ]
+    )
+    ok = space.valid(pts)
+    assert 100 < ok.sum() < n  # some free, some not
+    field = ClearanceField(t.mesh, cap_m=1.0)
+    free = pts[ok][:300]
+    exact = _hull_at_yaws(field, free)
+    assert exact.min() >= 0.3 - 1e-9
+    assert np.all(space.clearance(free) <= exact + 1e-9)
+    assert np.all(space.clearance(free) >= 0.3 - 1e-9)
+    # every point where the hull itself touches the mesh is rejected
+    touching = pts[:600][_hull_at_yaws(field, pts[:600], k=4) <= 0.0]
+    assert touching.size and not space.valid(touching).any()
+
+
+def test_flat_floor_the_hull_needs_its_depth_plus_the_clearance(wall):
+    space = FreeSpace(wall, LIMITS, 0.3)
+    below = TRI_TON_HULL.below_m
+    points = np.array([[2.0, -1.5, below + 0.3], [2.0, -1.5, below + 0.3 - 0.005]])
+    assert space.valid(points).tolist() == [True, False]
+    np.testing.assert_allclose(space.clearance(points), [0.3, 0.295], atol=1e-9)
+    # a smaller hull reaches less far below
+    small = FreeSpace(wall, LIMITS, 0.3, hull=Hull(0.4, 0.4, 0.2))
+    assert small.valid(np.array([[2.0, -1.5, 0.55]]))[0]
+    assert small.bounds[0, 2] == pytest.approx(0.5)  # the altitude window, above 0.1 + 0.3
+
+
+def test_a_gap_the_hull_fits_only_at_one_heading_is_not_free():
+    # two walls 1.4 m apart: Tri-TON's hull (0.6 m wide) flown along the gap keeps 0.4 m to each
+    # side, but its turning circle (0.76 m radius) does not fit: transit keeps every yaw free
+    xs = np.arange(0.0, 10.0 + 1e-9, SPACING_M)
+    ys = np.arange(-3.0, 3.0 + 1e-9, SPACING_M)
+    gx, gy = np.meshgrid(xs, ys)
+    z = np.where((np.abs(gy) >= 0.7 - 1e-9) & (np.abs(gy) <= 1.2 + 1e-9), 2.5, 0.0)
+    mesh = heightmap_mesh(z, SPACING_M, (0.0, -3.0))
+    field = ClearanceField(mesh, cap_m=1.0)
+    along = np.array([[5.0, 0.0, 1.2, 0.0]])
+    assert field.hull_clearance(TRI_TON_HULL, along, cap_m=1.0)[0] >= 0.3
+    space = FreeSpace(mesh, LIMITS, 0.3)
+    assert not space.valid(along[:, :3])[0]
+    assert "hull clearance" in space.explain(along[0, :3])

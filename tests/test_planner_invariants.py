@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 
 import planners
+from planners.transit import RECORD_CAP_M
+from replan.clearance import ClearanceField, leg_sequence
 from replan.cost import leg_lengths, plan_cost, turn_angles
 from replan.coverage import evaluate, visibility
 from replan.mission import MissionConfig, observe_initial, reobserve
@@ -32,14 +34,29 @@ PLANNER_TEST_PARAMS: dict[str, dict] = {
     "joint": {"solution_limit": 20, "candidates": _FAST},
 }
 
-#: Known failures: (planner, check) -> the reason. Empty is the goal.
-KNOWN_FAILURES: dict[tuple[str, str], str] = {}
+#: Known failures: (planner, scene, check) -> the reason. Empty is the goal. Straight transit
+#: lifts the legs that would bring the hull too close (planners.transit.avoiding_legs); on the
+#: true vents, one leg of each of these plans finds no lift that clears the chimneys below the
+#: altitude ceiling, and the plan notes it.
+_NO_LIFT = (
+    "straight transit: one leg near a chimney has no lift (planners.transit.LIFTS_M) that "
+    "clears it below the altitude window's ceiling; the plan notes the leg"
+)
+KNOWN_FAILURES: dict[tuple[str, str, str], str] = {
+    ("paper", "vents-truth", "hull_clearance"): _NO_LIFT,
+    ("greedy+ortools", "vents-truth", "hull_clearance"): _NO_LIFT,
+}
 
 #: Scenes: name -> (terrain, plan on the ground truth instead of the reconstruction).
 SCENES: dict[str, tuple[str, bool]] = {
     "tank": ("tank", False),
     "vents-truth": ("vents", True),
 }
+
+#: The independent hull measurement: the shared field's sweep of the flown motion, its first
+#: spacing and precision (an answer is at most the precision below the truth).
+SWEEP_STEP_M = 0.05
+SWEEP_PRECISION_M = 0.02
 
 PLANNER_NAMES = planners.available()
 CASES = [(p, s) for p in PLANNER_NAMES for s in SCENES]
@@ -72,15 +89,37 @@ def _plan(planner_name: str, scene: str, seed: int = 0) -> Plan:
     return planner.plan(_problem(scene), seed=seed)
 
 
-def _known_failure(planner_name: str, check: str) -> None:
-    reason = KNOWN_FAILURES.get((planner_name, check))
+@cache
+def _hull_by_leg(planner_name: str, scene: str) -> np.ndarray:
+    """(n,): the hull's swept clearance to the believed mesh on each leg of the plan, the turn
+    at its end included, measured with the shared clearance field (capped as plans record)."""
+    problem = _problem(scene)
+    plan = _plan(planner_name, scene)
+    if plan.is_empty:
+        return np.zeros(0)
+    poses, leg = leg_sequence(plan.start, plan.legs, plan.poses[:, 3])
+    field = ClearanceField(problem.mesh, cap_m=2.0 * RECORD_CAP_M)
+    moves = field.sweep_clearance(
+        TRI_TON.hull,
+        poses,
+        step_m=SWEEP_STEP_M,
+        precision_m=SWEEP_PRECISION_M,
+        cap_m=RECORD_CAP_M,
+    )
+    out = np.full(plan.n_waypoints, RECORD_CAP_M)
+    np.minimum.at(out, leg, moves)
+    return out
+
+
+def _known_failure(planner_name: str, scene: str, check: str) -> None:
+    reason = KNOWN_FAILURES.get((planner_name, scene, check))
     if reason:
         pytest.xfail(reason)
 
 
 @pytest.mark.parametrize("planner_name, scene", CASES)
 def test_check_plan_is_not_empty_and_has_a_valid_status(planner_name, scene):
-    _known_failure(planner_name, "plan_status")
+    _known_failure(planner_name, scene, "plan_status")
     plan = _plan(planner_name, scene)
     assert plan.planner == planner_name
     assert plan.status in ("ok", "optimal", "time_limit")
@@ -89,7 +128,7 @@ def test_check_plan_is_not_empty_and_has_a_valid_status(planner_name, scene):
 
 @pytest.mark.parametrize("planner_name, scene", CASES)
 def test_check_coverage_after_reobservation_not_below_before(planner_name, scene):
-    _known_failure(planner_name, "coverage_not_below")
+    _known_failure(planner_name, scene, "coverage_not_below")
     terrain, config, onsite = _onsite(scene)
     plan = _plan(planner_name, scene)
     flown = reobserve(terrain, TRI_TON, plan, config, seed=1, t0_s=onsite.time_s + 1.0)
@@ -101,7 +140,7 @@ def test_check_coverage_after_reobservation_not_below_before(planner_name, scene
 
 @pytest.mark.parametrize("planner_name, scene", CASES)
 def test_check_intended_faces_are_covered_by_their_waypoint(planner_name, scene):
-    _known_failure(planner_name, "intended_faces")
+    _known_failure(planner_name, scene, "intended_faces")
     problem = _problem(scene)
     plan = _plan(planner_name, scene)
     for i, w in enumerate(plan.waypoints):
@@ -114,7 +153,7 @@ def test_check_intended_faces_are_covered_by_their_waypoint(planner_name, scene)
 
 @pytest.mark.parametrize("planner_name, scene", CASES)
 def test_check_waypoints_inside_vehicle_limits(planner_name, scene):
-    _known_failure(planner_name, "limits")
+    _known_failure(planner_name, scene, "limits")
     problem = _problem(scene)
     plan = _plan(planner_name, scene)
     down = np.tile([0.0, 0.0, -1.0], (plan.n_waypoints, 1))
@@ -123,8 +162,47 @@ def test_check_waypoints_inside_vehicle_limits(planner_name, scene):
 
 
 @pytest.mark.parametrize("planner_name, scene", CASES)
+def test_check_hull_keeps_the_clearance_on_every_leg_and_turn(planner_name, scene):
+    _known_failure(planner_name, scene, "hull_clearance")
+    problem = _problem(scene)
+    clearance = _hull_by_leg(planner_name, scene)
+    assert clearance.size == _plan(planner_name, scene).n_waypoints > 0
+    # the measurement may be a precision below the truth, never above it
+    close = np.flatnonzero(clearance < problem.clearance_m - SWEEP_PRECISION_M)
+    assert close.size == 0, (
+        f"{close.size} legs bring the hull closer than {problem.clearance_m} m to the believed "
+        f"mesh (legs {close[:10].tolist()}, closest {clearance.min():.3f} m)"
+    )
+
+
+@pytest.mark.parametrize("planner_name, scene", CASES)
+def test_check_hull_keeps_the_clearance_at_every_waypoint(planner_name, scene):
+    _known_failure(planner_name, scene, "waypoint_hull")
+    problem = _problem(scene)
+    plan = _plan(planner_name, scene)
+    field = ClearanceField(problem.mesh, cap_m=2.0 * RECORD_CAP_M)
+    clearance = field.hull_clearance(TRI_TON.hull, plan.poses, cap_m=RECORD_CAP_M)
+    close = np.flatnonzero(clearance < problem.clearance_m)
+    assert close.size == 0, (
+        f"the hull at way points {close[:10].tolist()} (at their yaws) is closer than "
+        f"{problem.clearance_m} m to the believed mesh (closest {clearance.min():.3f} m)"
+    )
+
+
+@pytest.mark.parametrize("planner_name, scene", CASES)
+def test_check_min_clearance_is_the_hull_sweep(planner_name, scene):
+    _known_failure(planner_name, scene, "min_clearance")
+    plan = _plan(planner_name, scene)
+    measured = float(_hull_by_leg(planner_name, scene).min())
+    # two lower bounds, each at most the precision below min(truth, cap)
+    assert abs(plan.min_clearance_m - measured) <= SWEEP_PRECISION_M + 1e-9, (
+        f"plan records {plan.min_clearance_m:.4f} m, the hull's sweep measures {measured:.4f} m"
+    )
+
+
+@pytest.mark.parametrize("planner_name, scene", CASES)
 def test_check_each_view_visited_once(planner_name, scene):
-    _known_failure(planner_name, "visited_once")
+    _known_failure(planner_name, scene, "visited_once")
     plan = _plan(planner_name, scene)
     poses = np.round(plan.poses, 9)
     assert len({tuple(p) for p in poses}) == plan.n_waypoints
@@ -134,7 +212,7 @@ def test_check_each_view_visited_once(planner_name, scene):
 
 @pytest.mark.parametrize("planner_name, scene", CASES)
 def test_check_plan_cost_is_the_sum_over_legs(planner_name, scene):
-    _known_failure(planner_name, "cost_sum")
+    _known_failure(planner_name, scene, "cost_sum")
     problem = _problem(scene)
     plan = _plan(planner_name, scene)
     cost = plan_cost(plan, problem.W, TRI_TON)
@@ -151,7 +229,7 @@ def test_check_plan_cost_is_the_sum_over_legs(planner_name, scene):
 
 @pytest.mark.parametrize("planner_name, scene", CASES)
 def test_check_same_seed_same_plan(planner_name, scene):
-    _known_failure(planner_name, "determinism")
+    _known_failure(planner_name, scene, "determinism")
     planner = planners.make(planner_name, **PLANNER_TEST_PARAMS.get(planner_name, {}))
     a = _plan(planner_name, scene)
     b = planner.plan(_problem(scene), seed=0)
@@ -162,7 +240,7 @@ def test_check_same_seed_same_plan(planner_name, scene):
 
 @pytest.mark.parametrize("planner_name, scene", CASES)
 def test_check_problem_is_not_mutated(planner_name, scene):
-    _known_failure(planner_name, "not_mutated")
+    _known_failure(planner_name, scene, "not_mutated")
     problem = _problem(scene)
     before = {
         "covered": problem.report.covered.copy(),
@@ -182,7 +260,7 @@ def test_check_problem_is_not_mutated(planner_name, scene):
 
 @pytest.mark.parametrize("planner_name", PLANNER_NAMES)
 def test_check_nothing_uncovered_gives_an_empty_plan(planner_name):
-    _known_failure(planner_name, "empty")
+    _known_failure(planner_name, "tank", "empty")
     problem = _problem("tank")
     report = problem.report
     full = dataclasses.replace(

@@ -21,6 +21,7 @@ from replan.reconstruct import (
     reconstruct_mesh_timed,
     reconstruction_error,
     remove_noise,
+    sample_surface,
     split_long_edges,
     tank_tables,
     triangulate,
@@ -204,7 +205,8 @@ def test_tank_reconstruction_error(tank, tank_reconstruction):
     assert floor.max_m < 0.05
     mesh = tank_reconstruction.mesh
     on_floor = (mesh.centres[:, 0] > 1.5) & (mesh.centres[:, 0] < 4.5)
-    assert (mesh.normals[on_floor, 2] < 0.71).sum() <= 3  # no spikes
+    # no spikes: steep slivers on the flat floor hold under 0.01 m^2 of its 18 m^2
+    assert mesh.areas[on_floor & (mesh.normals[:, 2] < 0.71)].sum() < 0.01
     whole = reconstruction_error(tank_reconstruction.mesh, tank, n_samples=10_000)
     assert whole.mesh_to_terrain_mean_m < 0.01
 
@@ -218,6 +220,69 @@ def test_tank_dimensions_from_the_cloud(tank_log):
     one = measure_tank(tank_log.points)
     assert list(one.columns) == ["parameter", "unit", "ground_truth", "measured", "error"]
     assert len(one) == 6
+
+
+@pytest.fixture(scope="module")
+def tank_surface(tank):
+    """The true tank sampled like a dense, all-seeing survey: 300 k points, 3 mm of noise."""
+    rng = np.random.default_rng(5)
+    p = sample_surface(tank.mesh, 300_000, rng)
+    return p + rng.normal(0.0, 0.003, p.shape)
+
+
+def _error(table, parameter: str) -> float:
+    return float(table.set_index("parameter").loc[parameter, "error"])
+
+
+def test_measure_tank_recovers_the_gap_error_of_a_registration_offset(tank_surface):
+    # route 2 saw target 1 (and the floor before the gap) 6 cm further along +x than routes 1
+    # and 3 saw target 2; route 3 saw target 2's front wall too, 10 cm further on, and less
+    # (a third of the points): the gap is measured 6 cm short, between the better-seen sheets
+    p = tank_surface.copy()
+    p[p[:, 0] < 6.11, 0] += 0.06
+    wall = (np.abs(p[:, 0] - 6.265) < 0.004) & (p[:, 2] > -4.94) & (np.abs(p[:, 1]) < 1.0)
+    second = p[np.flatnonzero(wall)[::3]] + [0.10, 0.0, 0.0]
+    table = measure_tank(np.concatenate([p, second]))
+    assert _error(table, "gap between target 1 and 2") == pytest.approx(-6.0, abs=1.0)
+    for parameter in ("length of the target (a)", "length of the target (b)"):
+        assert abs(_error(table, parameter)) < 1.0, table
+    assert abs(_error(table, "length of the target (c)")) < 1.0, table
+    assert abs(_error(table, "theta")) < 1.0, table
+    # a registration offset across the routes (y) shows in a, and only there
+    p = tank_surface.copy()
+    p[p[:, 1] < 0.0, 1] -= 0.05
+    table = measure_tank(p)
+    assert _error(table, "length of the target (a)") == pytest.approx(5.0, abs=1.0)
+    assert abs(_error(table, "gap between target 1 and 2")) < 1.0, table
+
+
+def test_measure_tank_is_robust_to_five_percent_outliers(tank_surface):
+    rng = np.random.default_rng(6)
+    n = len(tank_surface) // 19  # 5 % of the cloud: backscatter anywhere in the water column
+    outliers = np.column_stack(
+        [rng.uniform(0.0, 12.0, n), rng.uniform(-3.4, 3.4, n), rng.uniform(-4.95, -2.95, n)]
+    )
+    table = measure_tank(np.concatenate([tank_surface, outliers]))
+    error = table["error"].abs().to_numpy()
+    assert (error[table["unit"] == "cm"] < 1.0).all(), table
+    assert (error[table["unit"] == "deg"] < 0.5).all(), table
+
+
+def test_measure_tank_reports_a_missing_feature_as_nan_with_its_support(tank_surface):
+    p = tank_surface
+    side = (p[:, 1] > 1.0) & (p[:, 2] > -4.93) & (p[:, 0] > 4.99) & (p[:, 0] < 5.96)
+    table = measure_tank(p[~side])  # target 1's +y side wall removed
+    rows = table.set_index("parameter")
+    assert np.isnan(rows.loc["length of the target (a)", "measured"])
+    support = np.asarray(table.attrs["points"])
+    assert support[0] == 0
+    assert (support[1:] >= 20).all()
+    assert np.isfinite(table["measured"].to_numpy()[1:]).all(), table
+
+
+def test_measure_tank_same_seed_same_table(tank_surface):
+    a, b = measure_tank(tank_surface, seed=3), measure_tank(tank_surface, seed=3)
+    np.testing.assert_array_equal(a["measured"].to_numpy(), b["measured"].to_numpy())
 
 
 def test_same_seed_same_mesh(tank_log):
