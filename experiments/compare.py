@@ -106,7 +106,7 @@ def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None
         "# compare: every planner on every terrain",
         "",
         f"Error profile **{profiles}** (`replan.errors`); survey tracks spaced by the footprint "
-        f"criterion [c] credits ({SURVEY}). "
+        f"criterion [c] credits, {SURVEY['survey_overlap']:.0%} overlap. "
         f"Mean ± sd over seeds {', '.join(map(str, seeds))} of the re-observation (one round, "
         "way points checked against the limits). Coverage is the share of faces imaged, on the "
         "believed (reconstructed) mesh and on the ground truth; path cost is length + W·turn "

@@ -683,6 +683,13 @@ def _fly(
         hit = np.flatnonzero(moves <= 0.0)
         if hit.size:
             collision_t, min_clear = float(grid[hit[0]]), 0.0
+            # the flight ends there: so does the navigation's state
+            nav_end = dataclasses.replace(
+                nav_end,
+                time_s=collision_t,
+                position_xy=(float(true[hit[0], 0]), float(true[hit[0], 1])),
+                error=tuple(float(v) for v in error[hit[0]]),
+            )
     stop = np.inf if collision_t is None else collision_t
     rows = ((grid <= stop) & np.isin(grid, traj_t)) | (grid == min(stop, end))
     trajectory = np.column_stack([grid, true])[rows]
