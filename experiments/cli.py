@@ -149,10 +149,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     print("Reproducing the paper's tank experiment (Table VI) ...")
     table, missions = paper_tank.run(seed=args.seed)
-    paper_tank.write(table, missions)
+    # one seed: beside, not over, the experiment's committed three-seed results
+    out = RESULTS / "demo_paper_tank"
+    paper_tank.write(table, missions, out)
     with pd.option_context("display.width", 200, "display.max_columns", 40):
         print(table.to_string(index=False))
-    print(f"\nwrote {paper_tank.OUT}/ (table.csv, table.md, figures)")
+    print(f"\nwrote {out}/ (table.csv, table.md, figures)")
 
     print(
         f"\nEvery planner on tank, one seed, profile {args.profile} (the full comparison: "
