@@ -133,9 +133,7 @@ def legs_clearance(
     if yaws.shape != (len(legs),):
         raise ValueError(f"legs_clearance: {len(legs)} legs need as many yaws; got {yaws.shape}")
     poses, leg_of_move = leg_sequence(start, legs, yaws)
-    # the field's own cap is at least twice the answer's, as every version of the hull query
-    # accepts (a branch and bound over the hull's surface needs that margin)
-    field = ClearanceField(mesh, cap_m=2.0 * cap_m)
+    field = ClearanceField(mesh)
     moves = field.sweep_clearance(hull, poses, step_m=step_m, precision_m=precision_m, cap_m=cap_m)
     out = np.full(len(legs), cap_m)
     np.minimum.at(out, leg_of_move, moves)

@@ -138,12 +138,11 @@ def hull_keeps_clearance(problem: PlanningProblem, poses: np.ndarray) -> np.ndar
     if p.shape[0] == 0:
         return ok
     cap = c + HULL_PRECISION_M
-    point = ClearanceField(problem.mesh, cap_m=cap + hull.reach_m + HULL_PRECISION_M)
-    d = point.distance(p[:, :3])
+    field = ClearanceField(problem.mesh, cap_m=cap + hull.reach_m)
+    d = field.distance(p[:, :3])
     ok[d >= c + hull.reach_m] = True
     band = np.flatnonzero((d < c + hull.reach_m) & (d >= c + _inner_radius_m(hull)))
     if band.size:
-        field = ClearanceField(problem.mesh, cap_m=2.0 * cap)
         clearance = field.hull_clearance(hull, p[band], cap_m=cap)
         ok[band] = (clearance >= c) & (clearance > 0)
     return ok

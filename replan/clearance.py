@@ -20,7 +20,7 @@ import fcl
 import numpy as np
 from scipy.spatial import cKDTree
 
-from replan.geometry import as_poses
+from replan.geometry import as_poses, yaw_rotation
 from replan.mesh import Mesh
 from replan.motion import hover_motion
 from replan.vehicle import Hull
@@ -239,11 +239,10 @@ class ClearanceField:
         grown = fcl.CollisionObject(fcl.Box(*(size + 2.0 * cap)))
         mesh = self._fcl_mesh
         request, overlap = fcl.DistanceRequest(), fcl.CollisionRequest()
-        offset = np.asarray(hull.centre_offset_m)
+        rots = yaw_rotation(p[:, 3])
+        centres = p[:, :3] + rots @ np.asarray(hull.centre_offset_m)
         for i in range(p.shape[0]):
-            c, s = np.cos(p[i, 3]), np.sin(p[i, 3])
-            rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-            where = fcl.Transform(rot, p[i, :3] + rot @ offset)
+            where = fcl.Transform(rots[i], centres[i])
             grown.setTransform(where)
             if not fcl.collide(grown, mesh, overlap, fcl.CollisionResult()):
                 continue

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from replan.geometry import wrap_angle
+from replan.geometry import wrap_angle, yaw_rotation
 from replan.imaging import CLEAR_TANK, DEEP_SEA, Imaging
 
 __all__ = ["ErrorProfile", "PROFILES", "profile", "NavState", "control_error"]
@@ -317,10 +317,8 @@ class NavState:
         walk_sd = np.deg2rad(prof.heading_walk_deg_per_sqrt_h) * np.sqrt(dt / 3600.0)
         heading_walk = self.heading_walk_rad + np.cumsum(rng.normal(0.0, 1.0, m) * walk_sd)
         dpsi = self.heading_bias_rad + heading_walk
-        c, s = np.cos(dpsi), np.sin(dpsi)
-        k = 1.0 + self.scale
-        est_disp = k * np.column_stack(
-            [c * disp[:, 0] - s * disp[:, 1], s * disp[:, 0] + c * disp[:, 1]]
+        est_disp = (1.0 + self.scale) * np.einsum(
+            "nij,nj->ni", yaw_rotation(dpsi)[:, :2, :2], disp
         )
         noise = rng.normal(0.0, 1.0, (m, 2)) * (prof.nav_walk_m_per_sqrt_m * np.sqrt(dist))[:, None]
         err_xy = np.asarray(self.error[:2]) + np.cumsum(est_disp - disp + noise, axis=0)

@@ -13,7 +13,7 @@ import numpy as np
 
 from replan.geometry import as_poses
 
-__all__ = ["Image", "stack_poses", "stack_true_poses", "as_true_images"]
+__all__ = ["Image", "stack_poses", "as_true_images"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,13 +68,6 @@ def stack_poses(images: list[Image]) -> np.ndarray:
     if not images:
         return np.zeros((0, 4))
     return np.stack([im.pose for im in images])
-
-
-def stack_true_poses(images: list[Image]) -> np.ndarray:
-    """(n, 4) float64 true poses of the images, in the order given."""
-    if not images:
-        return np.zeros((0, 4))
-    return np.stack([im.true_pose for im in images])
 
 
 def as_true_images(images: list[Image]) -> list[Image]:

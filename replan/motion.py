@@ -78,31 +78,6 @@ class Motion:
         """(m,) int64: the commanded pose the vehicle is heading for at each time."""
         return self.step[self._locate(time_s)[0]]
 
-    def sample(self, step_m: float, reach_m: float) -> tuple[np.ndarray, np.ndarray]:
-        """Poses along the timeline such that no point within ``reach_m`` of the reference
-        point moves more than ``step_m`` between consecutive samples (turns are sampled at
-        ``step_m / reach_m`` radians), every commanded pose included.
-
-        Returns
-        -------
-        poses : (m, 4) float64
-        step : (m,) int64
-            The commanded pose each sample is heading for (that of the segment it ends).
-        """
-        if not (np.isfinite(step_m) and step_m > 0):
-            raise ValueError(f"step_m={step_m} must be positive")
-        length = np.linalg.norm(self.p1 - self.p0, axis=1)
-        sweep = np.abs(self.dyaw) * max(reach_m, 1e-9)
-        n = np.maximum(np.ceil(np.maximum(length, sweep) / step_m).astype(np.int64), 1)
-        owner = np.repeat(np.arange(len(n)), n)
-        first = np.concatenate([[0], np.cumsum(n)[:-1]])
-        frac = (np.arange(owner.size) - first[owner] + 1) / n[owner]
-        pos = self.p0[owner] + frac[:, None] * (self.p1[owner] - self.p0[owner])
-        yaw = wrap_angle(self.yaw0[owner] + frac * self.dyaw[owner])
-        start = np.r_[self.p0[0], self.yaw0[0]][None, :]
-        poses = np.vstack([start, np.column_stack([pos, yaw])])
-        return poses, np.r_[self.step[0], self.step[owner]].astype(np.int64)
-
     def _locate(self, time_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t = np.clip(np.atleast_1d(np.asarray(time_s, np.float64)), self.t0_s[0], self.t1_s[-1])
         i = np.clip(np.searchsorted(self.t0_s, t, side="right") - 1, 0, len(self.t0_s) - 1)

@@ -21,7 +21,7 @@ from scipy import ndimage
 from replan.clearance import ClearanceField
 from replan.errors import ErrorProfile, NavState, control_error
 from replan.errors import profile as error_profile
-from replan.geometry import as_poses, wrap_angle
+from replan.geometry import as_poses, wrap_angle, yaw_rotation
 from replan.images import Image
 from replan.motion import Motion, hover_motion
 from replan.terrain import Terrain
@@ -662,15 +662,8 @@ def _fly(
     grid = np.unique(np.concatenate([traj_t, image_t, sample_t]))
     est = motion.poses_at(grid)
     est[:, :3] += control_error(prof, rng_control, grid)
-    if prof.navigates_perfectly:
-        error, nav_end = np.zeros((len(grid), 4)), nav
-        if len(grid):
-            nav_end = dataclasses.replace(
-                nav, time_s=float(grid[-1]), position_xy=(float(est[-1, 0]), float(est[-1, 1]))
-            )
-    else:
-        # the error is driven by the true displacement, which the estimate's equals to first order
-        error, nav_end = nav.advance(prof, rng_nav, grid, est[:, :2] - np.asarray(nav.error[:2]))
+    # the error is driven by the true displacement, which the estimate's equals to first order
+    error, nav_end = nav.advance(prof, rng_nav, grid, est[:, :2] - np.asarray(nav.error[:2]))
     true = est - error
     true[:, 3] = wrap_angle(true[:, 3])
 
@@ -871,11 +864,8 @@ def simulate_survey(
 
 def _log_points(points: np.ndarray, true: np.ndarray, logged: np.ndarray) -> np.ndarray:
     """Re-express points measured from the true poses in the frame of the logged estimate."""
-    rel = points - true[:, :3]
-    dyaw = logged[:, 3] - true[:, 3]
-    c, s = np.cos(dyaw), np.sin(dyaw)
-    rot = np.column_stack([c * rel[:, 0] - s * rel[:, 1], s * rel[:, 0] + c * rel[:, 1], rel[:, 2]])
-    return logged[:, :3] + rot
+    rot = yaw_rotation(logged[:, 3] - true[:, 3])
+    return logged[:, :3] + np.einsum("nij,nj->ni", rot, points - true[:, :3])
 
 
 def laser_rays(

@@ -88,30 +88,6 @@ def _hull_points(poses: np.ndarray) -> np.ndarray:
     return poses[:, None, :3] + np.stack([x, y, z], axis=-1)
 
 
-@pytest.mark.parametrize("step_m", [0.05, 0.3])
-def test_sample_covers_every_pose_and_no_hull_point_moves_more_than_step(plan, step_m):
-    seq, _ = leg_sequence(plan.start, plan.legs, plan.poses[:, 3])
-    motion = hover_motion(seq, TRI_TON.speed_mps, TRI_TON.yaw_rate_rps)
-    poses, step = motion.sample(step_m, TRI_TON.hull.reach_m)
-    assert poses.shape == (len(step), 4) and step.dtype == np.int64
-    for k, commanded in enumerate(seq):
-        d = np.linalg.norm(poses[:, :3] - commanded[:3], axis=1)
-        dyaw = np.abs(np.angle(np.exp(1j * (poses[:, 3] - commanded[3]))))
-        assert ((d < 1e-9) & (dyaw < 1e-9)).any(), f"commanded pose {k} not sampled"
-    np.testing.assert_allclose(poses[0], seq[0])
-    np.testing.assert_allclose(poses[-1], seq[-1], atol=1e-12)
-    moved = np.linalg.norm(np.diff(_hull_points(poses), axis=0), axis=2)
-    assert moved.max() <= step_m + 1e-9
-    assert moved.max() > 0.5 * step_m  # and not needlessly fine
-    assert np.all(np.diff(step) >= 0) and step[-1] == len(seq) - 1
-
-
-def test_sample_rejects_a_bad_step(plan):
-    motion = hover_motion(plan.poses, 0.1, 0.1)
-    with pytest.raises(ValueError, match=r"step_m=0.0 must be positive"):
-        motion.sample(0.0, 1.0)
-
-
 def test_rates_are_speed_while_translating_and_yaw_rate_while_turning():
     poses = np.array([[0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, np.pi / 2]])
     motion = hover_motion(poses, TRI_TON.speed_mps, TRI_TON.yaw_rate_rps)

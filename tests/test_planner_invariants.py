@@ -98,7 +98,7 @@ def _hull_by_leg(planner_name: str, scene: str) -> np.ndarray:
     if plan.is_empty:
         return np.zeros(0)
     poses, leg = leg_sequence(plan.start, plan.legs, plan.poses[:, 3])
-    field = ClearanceField(problem.mesh, cap_m=2.0 * RECORD_CAP_M)
+    field = ClearanceField(problem.mesh)
     moves = field.sweep_clearance(
         TRI_TON.hull,
         poses,
@@ -180,7 +180,7 @@ def test_check_hull_keeps_the_clearance_at_every_waypoint(planner_name, scene):
     _known_failure(planner_name, scene, "waypoint_hull")
     problem = _problem(scene)
     plan = _plan(planner_name, scene)
-    field = ClearanceField(problem.mesh, cap_m=2.0 * RECORD_CAP_M)
+    field = ClearanceField(problem.mesh)
     clearance = field.hull_clearance(TRI_TON.hull, plan.poses, cap_m=RECORD_CAP_M)
     close = np.flatnonzero(clearance < problem.clearance_m)
     assert close.size == 0, (
