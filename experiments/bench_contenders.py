@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import platform
-import re
 import time
 
 import pandas as pd
@@ -19,9 +18,6 @@ import planners
 from replan import terrain as terrains
 from replan.mission import MissionConfig, observe_initial, run_mission
 from replan.vehicle import TRI_TON
-
-_STRAIGHT = re.compile(r"transit: (\d+) of (\d+) legs straight")
-_SELECTION = re.compile(r"selection (\w+): (\d+) sets")
 
 
 def bench(terrain_names: list[str], planner_names: list[str], seed: int = 0) -> pd.DataFrame:
@@ -39,22 +35,16 @@ def bench(terrain_names: list[str], planner_names: list[str], seed: int = 0) -> 
             )
             wall_s = time.perf_counter() - clock
             plan, final = mission.plan, mission.table().iloc[-1]
-            notes = " ".join(plan.notes)
-            straight = _STRAIGHT.search(notes)
-            selection = _SELECTION.search(notes)
+            select, transit = plan.stats.get("select", {}), plan.stats.get("transit", {})
             row = {
                 "terrain": terrain_name,
                 "planner": name,
                 "faces": onsite.mesh.n_faces,
                 "uncovered": int(onsite.report.uncovered.size),
                 "status": plan.status,
-                "selection": selection.group(1) if selection else "",
+                "selection": select.get("status", ""),
                 "views": plan.n_waypoints,
-                "straight_legs": (
-                    f"{straight.group(1)}/{straight.group(2)}"
-                    if straight
-                    else f"{plan.n_waypoints}/{plan.n_waypoints}"
-                ),
+                "straight_legs": f"{transit.get('straight', plan.n_waypoints)}/{plan.n_waypoints}",
                 "coverage": round(final.coverage, 3),
                 "coverage_truth": round(final.coverage_truth, 3),
                 "cost_m": round(final.cost, 1),

@@ -22,13 +22,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from planners.ompl_transit import (
-    FreeSpace,
-    TransitParams,
-    plan_leg,
-    transit_cost_matrix,
-    validate_path,
-)
+from planners.free_space import FreeSpace, TransitParams, validate_path
+from planners.ompl_transit import plan_leg
+from planners.roadmap import transit_cost_matrix
 from replan import terrain as terrains
 from replan.vehicle import TANK_LIMITS
 

@@ -4,7 +4,8 @@ square cost matrix, and tours with free-heading nodes (turning cost with heading
 Open paths (the default: start at ``start``, end anywhere) are solved as closed tours with a
 dummy node that every node reaches for free and that leads only to ``start``; costs may be
 asymmetric, so a reversed segment is re-priced in its new direction. This is the one module
-that wraps OR-Tools (imported inside the functions that use it).
+that wraps OR-Tools (imported inside :func:`_solve_routing`, the one function that calls it),
+the joint selection-and-ordering model (:func:`order_views_jointly`) included.
 """
 
 from __future__ import annotations
@@ -14,11 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from replan.geometry import wrap_angle
+from replan.geometry import free_headings, wrap_angle
 
 __all__ = [
     "TourResult",
     "HeadingTourResult",
+    "JointTourResult",
+    "order_views_jointly",
     "order_views",
     "order_views_with_headings",
     "tour_cost",
@@ -358,6 +361,13 @@ def default_ortools_time_limit_s(n_nodes: int, solution_limit: int | None = None
     return min(30.0, 1.0 + n_nodes / 50.0)
 
 
+def _capped(time_limit_s: float | None, budget_s: float | None) -> float | None:
+    """The smaller of a limit and a budget (None: none)."""
+    if budget_s is None:
+        return time_limit_s
+    return budget_s if time_limit_s is None else min(time_limit_s, budget_s)
+
+
 def _scaled_int_costs(c: np.ndarray) -> np.ndarray:
     """(N, N) int64: ``c`` scaled so that its largest entry is ORTOOLS_COST_SCALE."""
     top = float(c.max()) if c.size else 0.0
@@ -373,8 +383,11 @@ def _solve_routing(
     initial: list[int],
     time_limit_s: float,
     solution_limit: int | None = None,
+    *,
+    optional: list[list[int]] = (),
+    at_least_one: list[list[int]] = (),
 ) -> tuple[list[int], str]:
-    """One-vehicle OR-Tools routing with guided local search.
+    """One-vehicle OR-Tools routing with guided local search: the one place OR-Tools is called.
 
     Parameters
     ----------
@@ -384,14 +397,25 @@ def _solve_routing(
         The vehicle's first and last node (equal for a closed tour).
     groups : list of lists of int
         Mandatory disjunctions: exactly one node of each group is visited; nodes in no group
-        (other than start and end) are visited.
+        (other than start and end) are visited unless ``optional`` lists them.
     initial : list of int
         A feasible route (nodes between start and end) to start the search from.
     time_limit_s : float
+    solution_limit : int, optional
+        Stop after this many solutions (deterministic); the time limit stays as a cap.
+    optional : list of lists of int
+        Optional disjunctions: at most one node of each is visited, at no penalty.
+    at_least_one : list of lists of int
+        Side constraints: at least one node of each list is visited (the joint model's
+        coverage constraints).
 
     Returns
     -------
     (nodes visited between start and end in order, status)
+        Status, one of :data:`TOUR_STATUSES`: ``optimal`` if OR-Tools proved it, ``time_limit``
+        if the search ran to its limit, ``heuristic`` if the solution budget stopped it,
+        ``local_optimum`` if it stopped by itself. If the search returns nothing from a
+        feasible start, the start is returned with ``time_limit``.
     """
     from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 
@@ -407,6 +431,11 @@ def _solve_routing(
     for group in groups:
         # no penalty: exactly one (max_cardinality 1) of the group's nodes must be visited
         routing.AddDisjunction([manager.NodeToIndex(i) for i in group])
+    for group in optional:
+        routing.AddDisjunction([manager.NodeToIndex(i) for i in group], 0, 1)
+    solver = routing.solver()
+    for nodes in at_least_one:
+        solver.Add(solver.Sum([routing.ActiveVar(manager.NodeToIndex(i)) for i in nodes]) >= 1)
     params = pywrapcp.DefaultRoutingSearchParameters()
     params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
     params.local_search_metaheuristic = (
@@ -423,6 +452,8 @@ def _solve_routing(
         params.solution_limit = int(solution_limit)
     routing.CloseModelWithParameters(params)
     assignment = routing.ReadAssignmentFromRoutes([[manager.NodeToIndex(i) for i in initial]], True)
+    if assignment is None and (optional or at_least_one):
+        raise ValueError("the starting route does not satisfy the routing model's constraints")
     began = time.perf_counter()
     if assignment is not None:
         solution = routing.SolveFromAssignmentWithParameters(assignment, params)
@@ -431,8 +462,10 @@ def _solve_routing(
     elapsed = time.perf_counter() - began
     status_codes = routing_enums_pb2.RoutingSearchStatus
     code = routing.status()
-    if solution is None:
+    if solution is None and assignment is None:
         raise RuntimeError(f"OR-Tools found no route (status {status_codes.Value.Name(code)})")
+    if solution is None:
+        return [int(i) for i in initial], "time_limit"
     if code == status_codes.ROUTING_OPTIMAL:
         status = "optimal"
     elif elapsed >= 0.9 * time_limit_s:
@@ -551,6 +584,7 @@ def order_views_with_headings(
     time_limit_s: float | None = None,
     distances_m: np.ndarray | None = None,
     solution_limit: int | None = None,
+    budget_s: float | None = None,
 ) -> HeadingTourResult:
     """Order view points whose heading is fixed (forward camera) or free (downward camera).
 
@@ -591,6 +625,9 @@ def order_views_with_headings(
         default straight lines.
     solution_limit : int, optional
         ``ortools``: as for :func:`order_views` (deterministic search budget).
+    budget_s : float, optional
+        At most this long, whatever ``time_limit_s`` or its default say (the planner's
+        remaining budget, :class:`planners.pipeline.Budget`).
 
     Returns
     -------
@@ -640,12 +677,15 @@ def order_views_with_headings(
     if n == 0:
         return HeadingTourResult(np.empty(0, np.int64), np.empty(0), 0.0, "optimal")
     problem = _HeadingProblem(dist, wrap_angle(yaw_in), float(W), float(wrap_angle(pose0[3])), K)
+    if budget_s is not None and not (np.isfinite(budget_s) and budget_s > 0):
+        raise ValueError(f"budget_s must be positive; got {budget_s}")
     order, yaw = problem.nearest_neighbour()
-    order, yaw, status = problem.improve_by_three_opt(order, yaw, return_to_start, time_limit_s)
+    three_opt_limit = _capped(time_limit_s, budget_s)
+    order, yaw, status = problem.improve_by_three_opt(order, yaw, return_to_start, three_opt_limit)
     if method == "ortools":
         # from the 3-opt tour, so never worse than it, whatever budget the search gets
         order, yaw, status = problem.solve_ortools(
-            order, yaw, return_to_start, time_limit_s, solution_limit
+            order, yaw, return_to_start, time_limit_s, solution_limit, budget_s
         )
     return HeadingTourResult(order, yaw, problem.cost(order, yaw, return_to_start), status)
 
@@ -656,7 +696,7 @@ class _HeadingProblem:
     def __init__(self, dist: np.ndarray, yaw: np.ndarray, W: float, start_yaw: float, K: int):  # noqa: N803
         self.dist, self.fixed, self.W, self.start_yaw, self.K = dist, yaw, W, start_yaw, K
         self.free = np.isnan(yaw)
-        self.headings = wrap_angle(2 * np.pi * np.arange(K) / K)
+        self.headings = free_headings(K)
         self.n = yaw.size
 
     def cost(self, order: np.ndarray, yaw: np.ndarray, closed: bool) -> float:
@@ -733,6 +773,7 @@ class _HeadingProblem:
         closed: bool,
         time_limit_s: float | None,
         solution_limit: int | None = None,
+        budget_s: float | None = None,
     ) -> tuple[np.ndarray, np.ndarray, str]:
         # routing node 0 is the start; then each node's copies (one for a fixed heading)
         owner, node_yaw, groups = [-1], [self.start_yaw], []
@@ -759,6 +800,7 @@ class _HeadingProblem:
             int_arc[:n_nodes, :n_nodes] = _scaled_int_costs(arc)
         if time_limit_s is None:
             time_limit_s = default_ortools_time_limit_s(n_nodes, solution_limit)
+        time_limit_s = _capped(time_limit_s, budget_s)
         warm = []
         for i in order:
             candidates = np.flatnonzero(owner_a == i)
@@ -772,3 +814,107 @@ class _HeadingProblem:
         if self.cost(new_order, new_yaw, closed) > self.cost(order, yaw, closed):
             return order, yaw, status
         return new_order, new_yaw, status
+
+
+@dataclass(frozen=True)
+class JointTourResult:
+    """The joint model's answer: the views visited in order, each with its heading.
+
+    Attributes
+    ----------
+    views : (k,) int64
+        Indices into the pool's views, in visiting order.
+    yaw : (k,) float64
+        The heading flown at each visit, radians.
+    status : str
+        One of :data:`TOUR_STATUSES`.
+    """
+
+    views: np.ndarray
+    yaw: np.ndarray
+    status: str
+
+
+def order_views_jointly(
+    positions: np.ndarray,
+    fixed_yaw: np.ndarray,
+    W: float,  # noqa: N803
+    start_pose: np.ndarray,
+    cover_sets: list[list[int]],
+    initial: list[tuple[int, float]],
+    K: int = 8,  # noqa: N803
+    time_limit_s: float = 30.0,
+    solution_limit: int | None = None,
+) -> JointTourResult:
+    """Choose and order views in one routing model: every view is optional (a free-heading one
+    is K heading copies, at most one visited), each of ``cover_sets`` must have a visited view,
+    and guided local search minimises length + W * turning from ``initial``, so the answer is
+    never worse than it.
+
+    Parameters
+    ----------
+    positions : (n, 3) float64
+        The pool's views.
+    fixed_yaw : (n,) float64
+        Heading of each view; NaN where it is free (one of the K headings
+        :func:`replan.geometry.free_headings`).
+    W : float
+    start_pose : (4,) float64
+    cover_sets : list of lists of int
+        Views (indices into ``positions``) of which at least one must be visited, one list
+        per face (faces with the same covering views give one list).
+    initial : list of (view, yaw)
+        A feasible visiting order to start from; a free view's yaw must be one of the headings.
+    K : int
+    time_limit_s : float
+    solution_limit : int, optional
+
+    Returns
+    -------
+    JointTourResult
+    """
+    pos = np.asarray(positions, np.float64).reshape(-1, 3)
+    fixed = np.asarray(fixed_yaw, np.float64)
+    headings = free_headings(K)
+    view, yaw = [], []
+    for v in range(pos.shape[0]):
+        hs = headings if np.isnan(fixed[v]) else [fixed[v]]
+        view += [v] * len(hs)
+        yaw += list(hs)
+    view_a, yaw_a = np.asarray(view, np.int64), np.asarray(yaw, np.float64)
+    # routing nodes: 0 the start, 1 the free end, then one per (view, heading)
+    pose0 = np.asarray(start_pose, np.float64)
+    all_pos = np.vstack([pose0[None, :3], pose0[None, :3], pos[view_a]])
+    yaws = np.concatenate([[pose0[3]], [pose0[3]], yaw_a])
+    cost = np.linalg.norm(all_pos[:, None] - all_pos[None], axis=2)
+    cost += W * np.abs(wrap_angle(yaws[None, :] - yaws[:, None]))
+    cost[:, 1] = 0.0  # the open path ends anywhere
+    nodes_of: dict[int, list[int]] = {}
+    for node, v in enumerate(view_a, start=2):
+        nodes_of.setdefault(int(v), []).append(node)
+
+    def node_of(v: int, y: float) -> int:
+        match = np.flatnonzero((view_a == v) & (np.abs(wrap_angle(yaw_a - y)) < 1e-9))
+        return int(match[0]) + 2
+
+    warm = [node_of(int(v), float(y)) for v, y in initial]
+    route, status = _solve_routing(
+        _scaled_int_costs(cost),
+        0,
+        1,
+        [],
+        warm,
+        time_limit_s,
+        solution_limit,
+        optional=list(nodes_of.values()),
+        at_least_one=[[n for j in members for n in nodes_of[int(j)]] for members in cover_sets],
+    )
+
+    def route_cost(r: list[int]) -> float:
+        stops = [0, *r]
+        return float(sum(cost[a, b] for a, b in zip(stops[:-1], stops[1:], strict=True)))
+
+    if route_cost(route) > route_cost(warm):
+        route = warm  # integer rounding must not make the float cost worse
+    nodes = np.asarray(route, np.int64) - 2
+    return JointTourResult(view_a[nodes], yaw_a[nodes], status)

@@ -306,8 +306,8 @@ def refine_plan(problem: PlanningProblem, plan: Plan, params: RefineParams | Non
     Returns
     -------
     Plan
-        ``params["refine"]`` records the refinement's parameters and ``stage_times_s["refine"]``
-        its wall-clock time.
+        ``params["refine"]`` records the refinement's parameters and ``stats["refine"]`` its
+        wall-clock time, ``solver_status`` and how many views it moved.
     """
     params = params or RefineParams()
     clock = time.perf_counter()
@@ -316,7 +316,7 @@ def refine_plan(problem: PlanningProblem, plan: Plan, params: RefineParams | Non
         return dataclasses.replace(
             plan,
             params=record,
-            stage_times_s=plan.stage_times_s | {"refine": time.perf_counter() - clock},
+            stats=plan.stats | {"refine": {"time_s": time.perf_counter() - clock, "moved": 0}},
             notes=(*plan.notes, "refine: no way points"),
         )
     planned = np.array([leg.shape[0] > 2 for leg in plan.legs])
@@ -345,7 +345,16 @@ def refine_plan(problem: PlanningProblem, plan: Plan, params: RefineParams | Non
         waypoints=result.waypoints,
         legs=legs,
         status=status,
-        stage_times_s=plan.stage_times_s | {"refine": time.perf_counter() - clock},
+        stats=plan.stats
+        | {
+            "refine": {
+                "time_s": time.perf_counter() - clock,
+                "solver_status": result.status,
+                "moved": int(result.moved.sum()),
+                "length_before_m": float(result.length_before_m),
+                "length_after_m": float(result.length_after_m),
+            }
+        },
         notes=(*plan.notes, summary, *(f"refine: {note}" for note in result.notes)),
         min_clearance_m=float(clearance.min()),
     )

@@ -1,7 +1,9 @@
 """The registry of planners: `available()` and `make(name, **params)`.
 
-Planners are registered by import path, so that a heavy solver (OR-Tools, HiGHS, OMPL, cvxpy)
-is imported only when a planner that uses it is made.
+A registered planner is either a :class:`~planners.pipeline.Pipeline` (a composition of stages:
+every planner shipped, in :mod:`planners.catalog`) or a class with a ``Params`` dataclass that
+takes its parameters (any planner written from scratch). Entries are import paths, so that a
+heavy solver is imported only when a planner that uses it is made.
 """
 
 from __future__ import annotations
@@ -14,22 +16,22 @@ from replan.planning import Planner
 __all__ = ["available", "make", "register", "planner_class"]
 
 _PLANNERS: dict[str, str] = {
-    "paper": "planners.paper:PaperPlanner",
-    "greedy+ortools": "planners.composed:GreedyOrtools",
-    "ilp+3opt": "planners.composed:IlpThreeOpt",
-    "ilp+ortools": "planners.composed:IlpOrtools",
-    "ilp+ortools+ompl": "planners.composed:IlpOrtoolsOmpl",
-    "ilp+ortools+ompl+refine": "planners.composed:IlpOrtoolsOmplRefine",
-    "joint": "planners.joint:JointPlanner",
+    "paper": "planners.catalog:PAPER",
+    "greedy+ortools": "planners.catalog:GREEDY_ORTOOLS",
+    "ilp+3opt": "planners.catalog:ILP_3OPT",
+    "ilp+ortools": "planners.catalog:ILP_ORTOOLS",
+    "ilp+ortools+ompl": "planners.catalog:ILP_ORTOOLS_OMPL",
+    "ilp+ortools+ompl+refine": "planners.catalog:ILP_ORTOOLS_OMPL_REFINE",
+    "joint": "planners.catalog:JOINT",
 }
 
 
 def register(name: str, target: str) -> None:
-    """Register a planner class by ``"module:Class"``; the class has a ``Params`` dataclass."""
+    """Register a planner by ``"module:attribute"``: a pipeline, or a class with ``Params``."""
     if name in _PLANNERS:
         raise ValueError(f"a planner called {name!r} is registered already")
     if ":" not in target:
-        raise ValueError(f"target must be 'module:Class'; got {target!r}")
+        raise ValueError(f"target must be 'module:attribute'; got {target!r}")
     _PLANNERS[name] = target
 
 
@@ -38,12 +40,13 @@ def available() -> list[str]:
     return list(_PLANNERS)
 
 
-def planner_class(name: str) -> type:
-    """The class registered as ``name``; ``KeyError`` listing the known names otherwise."""
+def planner_class(name: str):
+    """What is registered as ``name`` (a pipeline with its defaults, or a class); either has
+    ``Params``, the dataclass of its parameters. ``KeyError`` listing the known names otherwise."""
     if name not in _PLANNERS:
         raise KeyError(f"unknown planner {name!r}; known planners: {', '.join(_PLANNERS)}")
-    module, cls = _PLANNERS[name].split(":")
-    return getattr(importlib.import_module(module), cls)
+    module, attribute = _PLANNERS[name].split(":")
+    return getattr(importlib.import_module(module), attribute)
 
 
 def make(name: str, **params) -> Planner:
@@ -53,13 +56,17 @@ def make(name: str, **params) -> Planner:
     ------
     KeyError
         For an unknown planner, or a parameter the planner does not have (lists the valid ones).
+    ValueError
+        For a value its stage rejects.
     """
-    cls = planner_class(name)
-    fields = [f.name for f in dataclasses.fields(cls.Params)]
+    target = planner_class(name)
+    if not isinstance(target, type):
+        return target.with_params(params)
+    fields = [f.name for f in dataclasses.fields(target.Params)]
     unknown = sorted(set(params) - set(fields))
     if unknown:
         raise KeyError(
             f"planner {name!r} has no parameter {', '.join(map(repr, unknown))}; "
             f"its parameters: {', '.join(fields)}"
         )
-    return cls(cls.Params(**params))
+    return target(target.Params(**params))

@@ -8,8 +8,9 @@ way point's yaw at the leg's last vertex before it (:func:`replan.clearance.leg_
 (:meth:`replan.clearance.ClearanceField.sweep_clearance`), the turns included;
 :func:`avoiding_legs` lifts the straight legs that would bring it too close.
 
-The collision-free planner with OMPL lives in :mod:`planners.ompl_transit`; this module needs
-no motion-planning library.
+The collision-free planner lives in :mod:`planners.free_space` (the free space),
+:mod:`planners.ompl_transit` (legs planned with OMPL) and :mod:`planners.roadmap` (all-pairs
+lengths); this module needs no motion-planning library.
 """
 
 from __future__ import annotations

@@ -8,6 +8,7 @@ the downward one does not see the face, else the face cannot be observed. Whethe
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,6 +17,7 @@ import scipy.sparse as sp
 from planners.transit import HULL_PRECISION_M
 from replan.clearance import ClearanceField
 from replan.coverage import visibility
+from replan.geometry import free_headings
 from replan.planning import PlanningProblem
 from replan.vehicle import Camera, Hull
 
@@ -47,8 +49,11 @@ class ViewCandidates:
     unobservable : (u,) int64
         Faces for which no camera gave a usable view point.
     free_heading : (n,) bool or None
-        Candidates whose covered faces hold at any of the ordering's heading copies (their yaw
-        may be chosen by the ordering); None: every heading is fixed.
+        Candidates whose covered faces hold at every heading of ``headings`` (their yaw may be
+        chosen by the ordering); None: every heading is fixed.
+    headings : (K,) float64 or None
+        The headings a free candidate was judged at (:func:`replan.geometry.free_headings`),
+        the set an ordering chooses from; None if no heading is free.
     """
 
     poses: np.ndarray
@@ -57,10 +62,40 @@ class ViewCandidates:
     visibility: sp.csr_matrix
     unobservable: np.ndarray
     free_heading: np.ndarray | None = None
+    headings: np.ndarray | None = None
 
     @property
     def n(self) -> int:
         return int(self.poses.shape[0])
+
+    @property
+    def n_headings(self) -> int:
+        """K, the number of headings a free candidate may take (1 if none is free)."""
+        return 1 if self.headings is None else int(self.headings.size)
+
+    def fixed_yaw(self, rows: np.ndarray) -> np.ndarray:
+        """(k,) float64: the yaw of each of ``rows``, NaN where the heading is free."""
+        yaw = self.poses[rows, 3]
+        if self.free_heading is None:
+            return yaw
+        return np.where(self.free_heading[rows], np.nan, yaw)
+
+    def subset(self, keep: np.ndarray, faces: np.ndarray) -> ViewCandidates:
+        """The candidates where ``keep``; ``unobservable`` becomes the ``faces`` none of them
+        covers."""
+        rows = np.flatnonzero(keep)
+        visibility = self.visibility[rows]
+        covered = np.zeros(self.visibility.shape[1], bool)
+        covered[visibility.indices] = True
+        return dataclasses.replace(
+            self,
+            poses=self.poses[rows],
+            cameras=self.cameras[rows],
+            target_face=self.target_face[rows],
+            visibility=visibility,
+            unobservable=np.setdiff1d(faces, np.flatnonzero(covered)),
+            free_heading=None if self.free_heading is None else self.free_heading[rows],
+        )
 
 
 def centred_view_poses(
@@ -248,8 +283,9 @@ def rich_viewpoints(
     whose hull comes closer than the clearance to the mesh (a downward one at any of the K
     headings below), are dropped, and so are those that cover none of ``faces``.
 
-    A downward camera's heading is free: its candidates are judged at ``n_free_headings``
-    headings 2 pi k / K and keep only the faces covered at every one of them, so an ordering may
+    A downward camera's heading is free: its candidates are judged at the ``n_free_headings``
+    headings of :func:`replan.geometry.free_headings` and keep only the faces covered at every
+    one of them, so an ordering may
     give each the heading that suits the path (``cameras`` marks them; their pose's yaw is
     heading 0) and the faces still hold.
 
@@ -261,8 +297,7 @@ def rich_viewpoints(
     for d in distances_m:
         if not (np.isfinite(d) and 0 < d < problem.criteria.d_max_m):
             raise ValueError(f"distance {d} must be in (0, d_max_m={problem.criteria.d_max_m})")
-    if not (isinstance(n_free_headings, int) and n_free_headings >= 1):
-        raise ValueError(f"n_free_headings must be a positive integer; got {n_free_headings!r}")
+    headings = free_headings(n_free_headings)
     if not (np.isfinite(seed_spacing_m) and seed_spacing_m > 0):
         raise ValueError(f"seed_spacing_m must be positive; got {seed_spacing_m}")
     mesh = problem.mesh
@@ -289,16 +324,16 @@ def rich_viewpoints(
         if camera.looks_down:
             # the ordering may give the view any of the K headings: the hull must keep the
             # clearance at each
-            for k in range(1, n_free_headings):
+            for heading in headings[1:]:
                 turned = cand[ok].copy()
-                turned[:, 3] = 2 * np.pi * k / n_free_headings
+                turned[:, 3] = heading
                 ok[ok] = hull_keeps_clearance(problem, turned)
         cand, tgt = cand[ok], tgt[ok]
         if camera.looks_down:
             vis = None
-            for k in range(n_free_headings):
+            for heading in headings:
                 turned = cand.copy()
-                turned[:, 3] = 2 * np.pi * k / n_free_headings
+                turned[:, 3] = heading
                 v = visibility(mesh, turned, camera, problem.criteria, faces=faces)
                 vis = v if vis is None else vis.multiply(v)
             vis = sp.csr_matrix(vis, dtype=bool)
@@ -320,4 +355,5 @@ def rich_viewpoints(
         visibility=sp.vstack(rows, format="csr").astype(bool),
         unobservable=np.setdiff1d(faces, np.flatnonzero(covered)),
         free_heading=np.concatenate(free),
+        headings=headings,
     )

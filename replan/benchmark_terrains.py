@@ -3,7 +3,8 @@
 Every terrain images the tank's area (x 0-12 m, y -3.4-3.4 m, the vehicle's default limits),
 lies around 5 m deep, has faces no more than 0.2 m along any edge, no degenerate face, normals
 pointing into the water, and parts a downward camera cannot see (vertical walls, steep flanks,
-overhangs). Registered in this order: ``tank``, ``rough``, ``vents``, ``canyon``, ``topobathy``.
+overhangs). Registered (by import path, in :mod:`replan.terrain`) in this order: ``tank``,
+``rough``, ``vents``, ``canyon``, ``topobathy``.
 
 Each is one surface, open only at the rim of the imaging area. Objects standing on a heightmap
 floor (rocks, chimneys) are not left intersecting it: the floor gets a hole under each one and
@@ -22,7 +23,7 @@ import trimesh
 from scipy.interpolate import RectBivariateSpline, RegularGridInterpolator
 
 from replan.mesh import Mesh
-from replan.terrain import Terrain, register
+from replan.terrain import Terrain
 
 __all__ = [
     "TankSpec",
@@ -251,7 +252,6 @@ def _tank_mesh(spec: TankSpec, spacing_m: float = GRID_SPACING_M) -> Mesh:
     return patches.mesh()
 
 
-@register("tank")
 def build_tank(seed: int = 0) -> Terrain:
     """The paper's tank experiment (section VI, Table III), as :class:`TankSpec` describes it.
 
@@ -660,7 +660,6 @@ def _seat(
 # -- rough ----------------------------------------------------------------------------------
 
 
-@register("rough")
 def build_rough(seed: int = 0) -> Terrain:
     """Fractal seafloor with a steep escarpment, boulders and overhanging rocks.
 
@@ -776,7 +775,6 @@ def _chimney(
     return _Standing(vertices, faces, foot)
 
 
-@register("vents")
 def build_vents(seed: int = 0) -> Terrain:
     """A hydrothermal-vent field: chimneys 0.9-2 m tall, some with overhanging flanges.
 
@@ -812,7 +810,6 @@ def build_vents(seed: int = 0) -> Terrain:
 # -- canyon ---------------------------------------------------------------------------------
 
 
-@register("canyon")
 def build_canyon(seed: int = 0) -> Terrain:
     """A plateau about 4.4 m deep cut by a meandering trench with vertical walls and a ledge.
 
@@ -900,7 +897,6 @@ def _topobathy_data() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         )
 
 
-@register("topobathy")
 def build_topobathy(seed: int = 0) -> Terrain:
     """Real topography and bathymetry shipped with matplotlib, a patch scaled to the tank.
 

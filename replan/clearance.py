@@ -3,7 +3,8 @@ clearance records.
 
 A KD-tree over face centres finds the candidate faces; the point-triangle distance is then exact.
 Distances are capped: every answer is min(true distance, ``cap_m``), exactly, which is all a
-clearance check needs and keeps the candidate sets small far from the surface.
+clearance check needs and keeps the candidate sets small far from the surface; an infinite cap
+gives the exact distance (as the reconstruction's accuracy needs).
 
 The hull's clearance (:meth:`ClearanceField.hull_clearance`) is the exact distance between
 its box and the mesh, from the Flexible Collision Library (python-fcl: a bounding-volume
@@ -81,11 +82,19 @@ def _dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 class ClearanceField:
     """Distance queries against one mesh.
 
+    This is the project's one point-to-mesh distance: collision checks and clearance records
+    use it capped, the reconstruction's accuracy (:func:`replan.reconstruct.distance_to_mesh`)
+    uncapped.
+
     Parameters
     ----------
     mesh : Mesh
     cap_m : float
-        Distances above this are reported as ``cap_m``.
+        Distances above this are reported as ``cap_m``; ``inf`` for exact, uncapped point
+        distances (the hull's clearances then need a finite ``cap_m`` of their own).
+    nearest_faces : int, optional
+        Candidate faces per point in the first, k-nearest pass (default
+        :attr:`NEAREST_FACES`); it changes the speed, never the answer.
     """
 
     #: Faces with longer edges are split for the queries only (the surface is the same): one
@@ -94,11 +103,16 @@ class ClearanceField:
     #: Candidate faces per point in the first, k-nearest pass.
     NEAREST_FACES = 16
 
-    def __init__(self, mesh: Mesh, cap_m: float = 1.0):
-        if not (np.isfinite(cap_m) and cap_m > 0):
-            raise ValueError(f"cap_m must be positive and finite; got {cap_m}")
+    def __init__(self, mesh: Mesh, cap_m: float = 1.0, nearest_faces: int | None = None):
+        if not (cap_m > 0 and not np.isnan(cap_m)):
+            raise ValueError(f"cap_m must be positive (inf for no cap); got {cap_m}")
+        if nearest_faces is not None and not (
+            isinstance(nearest_faces, int | np.integer) and nearest_faces >= 1
+        ):
+            raise ValueError(f"nearest_faces={nearest_faces!r} must be an integer >= 1")
         self.mesh = mesh
         self.cap_m = float(cap_m)
+        self.nearest_faces = self.NEAREST_FACES if nearest_faces is None else int(nearest_faces)
 
     @cached_property
     def _query_mesh(self) -> Mesh:
@@ -138,7 +152,7 @@ class ClearanceField:
         n_faces, radius = tris.shape[0], self._radius_m
         # the k nearest centres first: exact when the best face found is no farther than the
         # k-th centre less the radius (no face left out can be nearer), or than the cap
-        k = min(self.NEAREST_FACES, n_faces)
+        k = min(self.nearest_faces, n_faces)
         dk, ik = self._tree.query(p, k=k, distance_upper_bound=self.cap_m + radius)
         dk, ik = dk.reshape(len(p), k), ik.reshape(len(p), k)
         found = ik < n_faces
@@ -228,7 +242,9 @@ class ClearanceField:
         p = as_poses(poses, name="hull poses")
         cap = self.cap_m if cap_m is None else float(cap_m)
         if not (np.isfinite(cap) and cap > 0):
-            raise ValueError(f"cap_m={cap_m} must be positive and finite")
+            raise ValueError(
+                f"cap_m={cap} must be positive and finite (without one, the field's cap is used)"
+            )
         out = np.full(p.shape[0], cap)
         if p.shape[0] == 0:
             return out

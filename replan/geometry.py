@@ -14,6 +14,7 @@ import numpy as np
 
 __all__ = [
     "wrap_angle",
+    "free_headings",
     "yaw_rotation",
     "camera_axes",
     "world_to_camera",
@@ -38,6 +39,21 @@ def wrap_angle(angle_rad: np.ndarray | float) -> np.ndarray | float:
     a = np.asarray(angle_rad, dtype=np.float64)
     wrapped = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
     return float(wrapped) if np.ndim(angle_rad) == 0 else wrapped
+
+
+def free_headings(k: int) -> np.ndarray:
+    """The K headings 2 pi k / K (k = 0..K-1), wrapped to (-pi, pi], that a view whose heading is
+    free (a downward camera's) may be given: the one set that candidates are judged at and that
+    orderings choose from.
+
+    Raises
+    ------
+    ValueError
+        If ``k`` is not an integer >= 1.
+    """
+    if isinstance(k, bool) or not isinstance(k, int | np.integer) or k < 1:
+        raise ValueError(f"the number of free headings must be an integer >= 1; got {k!r}")
+    return wrap_angle(2.0 * np.pi * np.arange(int(k)) / int(k))
 
 
 def as_poses(poses: np.ndarray, name: str = "poses") -> np.ndarray:

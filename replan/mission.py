@@ -79,6 +79,7 @@ class MissionConfig:
         W; None: speed / yaw rate.
     clearance_m : float
     planner_time_limit_s : float
+        The planner's budget (``PlanningProblem.time_limit_s``).
     rounds : int
         How many times ②-③ run.
     waypoint_handling : str
@@ -96,7 +97,7 @@ class MissionConfig:
     criteria: Criteria = field(default_factory=Criteria)
     turn_weight_m_per_rad: float | None = None
     clearance_m: float = 0.3
-    planner_time_limit_s: float = 30.0
+    planner_time_limit_s: float = 300.0
     rounds: int = 1
     waypoint_handling: str = "check"
     plan_on_truth: bool = False

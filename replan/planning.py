@@ -49,7 +49,9 @@ class PlanningProblem:
         every leg and through every pivot turn, as the plan is flown by the motion model of
         :mod:`replan.motion`.
     time_limit_s : float
-        Budget for solver stages that take one.
+        The planner's whole budget, seconds (:class:`planners.pipeline.Budget`): every stage with
+        a limit of its own runs for at most what is left of it. 300 s, the longest limit any
+        registered stage has, so that by default each stage's own limit decides.
     """
 
     mesh: Mesh
@@ -60,7 +62,7 @@ class PlanningProblem:
     turn_weight_m_per_rad: float | None = None
     limits: Limits | None = None
     clearance_m: float = 0.3
-    time_limit_s: float = 30.0
+    time_limit_s: float = 300.0
 
     def __post_init__(self) -> None:
         start = as_poses(self.start, name="start pose")[0]
@@ -159,8 +161,10 @@ class Plan:
         point i, both ends included.
     status : str
         One of :data:`PLAN_STATUSES`.
-    stage_times_s : dict
-        Wall-clock time of each stage.
+    stats : dict
+        Per stage (``group``, ``viewpoints``, ``select``, ``order``, ``refine``, ``transit``, ...):
+        a dict with its wall-clock ``time_s`` and what it reports (``status``, ``bound``,
+        ``gap``, counts); see :class:`planners.pipeline.Recorder`.
     notes : tuple of str
         What the planner wants a reader to know (a fallback it took, a limit it hit).
     min_clearance_m : float
@@ -176,7 +180,7 @@ class Plan:
     waypoints: tuple[Waypoint, ...] = ()
     legs: tuple[np.ndarray, ...] = ()
     status: str = "ok"
-    stage_times_s: dict[str, float] = field(default_factory=dict)
+    stats: dict[str, dict[str, Any]] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
     min_clearance_m: float = float("inf")
 
@@ -211,6 +215,11 @@ class Plan:
         return np.vstack([self.start[:3], *[w.position for w in self.waypoints]])
 
     @property
+    def stage_times_s(self) -> dict[str, float]:
+        """Wall-clock time of each stage, seconds (from :attr:`stats`)."""
+        return {stage: float(entry.get("time_s", 0.0)) for stage, entry in self.stats.items()}
+
+    @property
     def n_waypoints(self) -> int:
         return len(self.waypoints)
 
@@ -237,9 +246,20 @@ class Planner(Protocol):
 
     A planner never scores itself: coverage comes from :mod:`replan.coverage` and cost from
     :func:`replan.cost.plan_cost`, the same for every planner.
+
+    Attributes
+    ----------
+    name : str
+        The name the planner is registered under.
+    Params : type
+        Its parameters' dataclass: ``Params(**values)`` validates them (the registry and the
+        experiment runner check parameters with it before any run).
+    params : Params
+        This planner's parameters.
     """
 
     name: str
+    Params: type
     params: Any
 
     def plan(self, problem: PlanningProblem, seed: int = 0) -> Plan:

@@ -24,11 +24,11 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import Delaunay, QhullError, cKDTree
 
+from replan.clearance import ClearanceField
 from replan.mesh import Mesh
 
 if TYPE_CHECKING:
@@ -726,41 +726,23 @@ def sample_surface(mesh: Mesh, n: int, seed: int | np.random.Generator = 0) -> n
 
 
 def distance_to_mesh(points: np.ndarray, mesh: Mesh, k: int = 16) -> np.ndarray:
-    """Exact distance from each point to the nearest point of a mesh's surface.
-
-    Candidate faces are the ``k`` whose centroids are nearest; a point whose answer could lie on
-    a face outside that set (its ``k``-th centroid is nearer than its best distance plus the
-    largest face's circumradius bound) is retried with twice as many, until none is in doubt.
+    """Exact distance from each point to the nearest point of a mesh's surface: the uncapped
+    :meth:`replan.clearance.ClearanceField.distance`.
 
     Parameters
     ----------
     points : (n, 3) float64
     mesh : Mesh
+    k : int
+        Candidate faces per point in the first pass (nearest centroids); points whose answer
+        could lie on another face are settled exactly by a second pass, so ``k`` changes the
+        speed, never the answer.
 
     Returns
     -------
     (n,) float64
     """
-    p = _as_cloud(points)
-    tree = cKDTree(mesh.centres)
-    # no point of a face lies farther from its centroid than its farthest vertex
-    reach = float(np.linalg.norm(mesh.triangles - mesh.centres[:, None, :], axis=2).max())
-    out = np.full(p.shape[0], np.inf)
-    todo = np.arange(p.shape[0])
-    k = min(k, mesh.n_faces)
-    while todo.size:
-        cd, ci = tree.query(p[todo], k=k, workers=-1)
-        cd, ci = cd.reshape(len(todo), -1), ci.reshape(len(todo), -1)
-        pts = np.repeat(p[todo], ci.shape[1], axis=0)
-        closest = trimesh.triangles.closest_point(mesh.triangles[ci.ravel()], pts)
-        d = np.linalg.norm(closest - pts, axis=1).reshape(ci.shape).min(axis=1)
-        out[todo] = d
-        if k >= mesh.n_faces:
-            break
-        doubt = cd[:, -1] < d + reach
-        todo = todo[doubt]
-        k = min(2 * k, mesh.n_faces)
-    return out
+    return ClearanceField(mesh, cap_m=np.inf, nearest_faces=k).distance(_as_cloud(points))
 
 
 @dataclass(frozen=True)

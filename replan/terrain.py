@@ -1,8 +1,10 @@
 """Ground-truth terrains: the `Terrain` type, builders from files and heightmaps, and the registry
-of named benchmark terrains (defined in :mod:`replan.benchmark_terrains`)."""
+of named benchmark terrains (defined in :mod:`replan.benchmark_terrains`, which imports this
+module; they are registered here by import path, so this module does not import that one)."""
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -168,7 +170,16 @@ def from_file(path: str | Path, name: str | None = None, description: str = "") 
     return Terrain(name or path.stem, mesh, (b[0, 0], b[1, 0], b[0, 1], b[1, 1]), description)
 
 
-_BUILDERS: dict[str, Callable[[int], Terrain]] = {}
+#: name -> ``"module:function"`` of its builder ``builder(seed) -> Terrain`` (imported when the
+#: terrain is first built), or the builder itself. By import path, so that this module does not
+#: import :mod:`replan.benchmark_terrains` (which imports :class:`Terrain` from here).
+_BUILDERS: dict[str, str | Callable[[int], Terrain]] = {
+    "tank": "replan.benchmark_terrains:build_tank",
+    "rough": "replan.benchmark_terrains:build_rough",
+    "vents": "replan.benchmark_terrains:build_vents",
+    "canyon": "replan.benchmark_terrains:build_canyon",
+    "topobathy": "replan.benchmark_terrains:build_topobathy",
+}
 
 
 def register(name: str) -> Callable[[Callable[[int], Terrain]], Callable[[int], Terrain]]:
@@ -183,15 +194,17 @@ def register(name: str) -> Callable[[Callable[[int], Terrain]], Callable[[int], 
     return decorate
 
 
-def _builders() -> dict[str, Callable[[int], Terrain]]:
-    import replan.benchmark_terrains  # noqa: F401  (registers the named terrains)
-
-    return _BUILDERS
+def _builder(name: str) -> Callable[[int], Terrain]:
+    target = _BUILDERS[name]
+    if isinstance(target, str):
+        module, function = target.split(":")
+        target = getattr(importlib.import_module(module), function)
+    return target
 
 
 def available() -> list[str]:
     """Names of the registered benchmark terrains, in registration order."""
-    return list(_builders())
+    return list(_BUILDERS)
 
 
 def load(name: str, seed: int = 0) -> Terrain:
@@ -202,7 +215,6 @@ def load(name: str, seed: int = 0) -> Terrain:
     KeyError
         If ``name`` is not registered (the message lists the known names).
     """
-    builders = _builders()
-    if name not in builders:
-        raise KeyError(f"unknown terrain {name!r}; known terrains: {', '.join(builders)}")
-    return builders[name](int(seed))
+    if name not in _BUILDERS:
+        raise KeyError(f"unknown terrain {name!r}; known terrains: {', '.join(_BUILDERS)}")
+    return _builder(name)(int(seed))

@@ -4,18 +4,16 @@ the all-pairs roadmap matrix, reproducibility and clear errors; the free space k
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import trimesh
 
-from planners.ompl_transit import (
-    FreeSpace,
-    TransitParams,
-    plan_leg,
-    plan_legs,
-    transit_cost_matrix,
-    validate_path,
-)
+from planners.free_space import FreeSpace, TransitParams, validate_path
+from planners.ompl_transit import plan_leg, plan_legs
+from planners.roadmap import transit_cost_matrix
 from replan import terrain
 from replan.clearance import ClearanceField
 from replan.mesh import Mesh
@@ -54,6 +52,14 @@ def space(wall: Mesh) -> FreeSpace:
 def _altitudes(mesh: Mesh, points: np.ndarray) -> np.ndarray:
     down = np.tile([0.0, 0.0, -1.0], (len(points), 1))
     return mesh.first_hit(points, down)[1]
+
+
+def test_free_space_and_roadmap_need_no_ompl():
+    code = (
+        "import sys; import planners.free_space, planners.roadmap; "
+        "assert not [m for m in sys.modules if m.split('.')[0] == 'ompl'], 'ompl imported'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
 
 
 def test_wall_blocks_the_straight_leg_and_the_planned_leg_clears_it(wall, space):

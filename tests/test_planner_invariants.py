@@ -31,7 +31,7 @@ PLANNER_TEST_PARAMS: dict[str, dict] = {
     "ilp+ortools": _FAST,
     "ilp+ortools+ompl": _FAST,
     "ilp+ortools+ompl+refine": _FAST,
-    "joint": {"solution_limit": 20, "candidates": _FAST},
+    "joint": {"joint_solution_limit": 20, **_FAST},
 }
 
 #: Known failures: (planner, scene, check) -> the reason. Empty is the goal. Straight transit

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from collections.abc import Callable
 
 import numpy as np
@@ -26,6 +28,14 @@ Loader = Callable[[str, int], Terrain]
 
 def test_registered_in_documented_order() -> None:
     assert NAMES[:5] == ["tank", "rough", "vents", "canyon", "topobathy"]
+
+
+def test_the_registry_does_not_import_the_benchmark_terrains() -> None:
+    code = (
+        "import sys; from replan import terrain; terrain.available(); "
+        "assert 'replan.benchmark_terrains' not in sys.modules"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -1,0 +1,505 @@
+"""The one planner skeleton: a planner is a named composition of stages.
+
+Every planner runs the same steps on a :class:`~replan.planning.PlanningProblem`::
+
+    group the uncovered faces -> candidates -> selection -> ordering
+        -> claim faces -> [refinement] -> transit -> Plan
+
+Each step is a stage object with one protocol (below); a planner is a :class:`Pipeline` of
+them, registered under a name (:mod:`planners.registry`), as scikit-learn's ``Pipeline`` chains
+estimators and PyVRP plugs operators into its search. A stage is a frozen dataclass: its fields
+are its parameters, so a pipeline's parameters are the union of its stages' (each name owned by
+one stage) and ``planners.make(name, min_cover=6)`` routes a keyword to the stage that owns it.
+
+Two things every stage shares:
+
+- :class:`Budget`: the problem's ``time_limit_s``, started when planning starts. A solver stage
+  runs for at most ``budget.cap(its own limit)``: its own limit, or what is left of the budget if
+  that is less.
+- :class:`Recorder`: times each stage and keeps what it reports (status, bound, gap, counts) as
+  structured statistics, ``Plan.stats[stage]``; ``Plan.stage_times_s`` is derived from them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Protocol
+
+import numpy as np
+
+from planners.grouping import group_faces
+from planners.viewpoints import ViewCandidates
+from replan.planning import Plan, PlanningProblem, Waypoint
+
+__all__ = [
+    "Budget",
+    "Recorder",
+    "Grouping",
+    "Selection",
+    "Tour",
+    "Legs",
+    "Candidates",
+    "Selector",
+    "Ordering",
+    "Transit",
+    "Refinement",
+    "Pipeline",
+    "ROLES",
+]
+
+#: The stage roles of a pipeline, in the order they run.
+ROLES = ("grouping", "candidates", "selection", "ordering", "refinement", "transit")
+
+
+class Budget:
+    """One planning budget: ``time_limit_s`` of wall clock from when it is made.
+
+    A stage with its own limit (a solver's cap, a per-leg limit) runs for ``cap(limit)``: the
+    smaller of that limit and what is left, never less than a millisecond, so a stage that
+    starts after the budget ran out still returns its best (first) answer and says it stopped
+    at the time limit.
+    """
+
+    def __init__(self, time_limit_s: float):
+        if not (np.isfinite(time_limit_s) and time_limit_s > 0):
+            raise ValueError(f"time_limit_s must be positive; got {time_limit_s}")
+        self.time_limit_s = float(time_limit_s)
+        self._deadline = time.perf_counter() + self.time_limit_s
+
+    def remaining_s(self) -> float:
+        """Seconds left, at least 1 ms."""
+        return max(self._deadline - time.perf_counter(), 1e-3)
+
+    def cap(self, limit_s: float | None) -> float:
+        """A stage's time limit: ``limit_s`` (None: no limit of its own) capped by what is left."""
+        left = self.remaining_s()
+        return left if limit_s is None else min(float(limit_s), left)
+
+
+class Recorder:
+    """Times each stage and keeps its statistics and notes for the plan."""
+
+    def __init__(self) -> None:
+        self.stats: dict[str, dict[str, Any]] = {}
+        self.notes: list[str] = []
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[dict[str, Any]]:
+        """Time the block as stage ``name``; the block may add entries (status, counts) to the
+        dictionary it is given. A stage recorded twice accumulates its time."""
+        entry = self.stats.setdefault(name, {"time_s": 0.0})
+        clock = time.perf_counter()
+        try:
+            yield entry
+        finally:
+            entry["time_s"] += time.perf_counter() - clock
+
+    def note(self, text: str) -> None:
+        """Something a reader should know (a limit hit, views dropped)."""
+        self.notes.append(text)
+
+    def status(self) -> str:
+        """The plan's status from its stages': ``failed`` if a stage failed (e.g. a transit leg
+        with no free path), else ``time_limit`` if one stopped at its limit, else ``ok``."""
+        statuses = {entry.get("status") for entry in self.stats.values()}
+        if "failed" in statuses:
+            return "failed"
+        return "time_limit" if "time_limit" in statuses else "ok"
+
+
+# -- what flows between stages ------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Selection:
+    """The candidates a selection kept.
+
+    Attributes
+    ----------
+    groups : list of (k_g,) int64
+        Rows of the candidates chosen, one array per face group when the selection works per
+        group (the paper's screening), else one array.
+    claims : list of lists of (m,) int64, or None
+        Per chosen row (same nesting as ``groups``), the faces it is meant for; None: each way
+        point claims the faces it covers first along the flown order.
+    face_groups : list of (k_g,) int64, or None
+        The face group each entry of ``groups`` was chosen for (None: not per group).
+    """
+
+    groups: list[np.ndarray]
+    claims: list[list[np.ndarray]] | None = None
+    face_groups: list[np.ndarray] | None = None
+
+    @property
+    def rows(self) -> np.ndarray:
+        """(k,) int64: every chosen row, group after group."""
+        if not self.groups:
+            return np.zeros(0, np.int64)
+        return np.concatenate(self.groups).astype(np.int64)
+
+    def only(self, keep: np.ndarray) -> Selection:
+        """The selection restricted to the rows where ``keep`` (aligned with :attr:`rows`)."""
+        keep = np.asarray(keep, bool)
+        out, claims, at = [], [] if self.claims is not None else None, 0
+        for i, g in enumerate(self.groups):
+            k = keep[at : at + g.size]
+            out.append(g[k])
+            if claims is not None:
+                claims.append([c for c, kept in zip(self.claims[i], k, strict=True) if kept])
+            at += g.size
+        return dataclasses.replace(self, groups=out, claims=claims)
+
+
+@dataclass(frozen=True, eq=False)
+class Tour:
+    """An ordering's answer: candidate rows in flying order, the heading flown at each, and,
+    when the ordering kept the selection's claims, the faces each is meant for."""
+
+    rows: np.ndarray
+    yaw: np.ndarray
+    claims: list[np.ndarray] | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Legs:
+    """A transit's answer: one polyline per way point and the hull's swept clearance on each."""
+
+    legs: tuple[np.ndarray, ...]
+    clearance: np.ndarray
+
+
+# -- the stage protocols ------------------------------------------------------------------------
+
+
+class Candidates(Protocol):
+    """Candidate view points for the faces planned for."""
+
+    def candidates(
+        self, problem: PlanningProblem, faces: np.ndarray, record: Recorder
+    ) -> ViewCandidates: ...
+
+
+class Selector(Protocol):
+    """Which candidates to fly to (a set cover, Algorithm 1's screening, ...)."""
+
+    def select(
+        self,
+        problem: PlanningProblem,
+        cands: ViewCandidates,
+        groups: list[np.ndarray],
+        budget: Budget,
+        record: Recorder,
+    ) -> Selection: ...
+
+
+class Ordering(Protocol):
+    """In which order, and at which heading, to fly the selected candidates. ``distances`` is
+    the transit's (k + 1, k + 1) length matrix over the start and ``selection.rows``, or None
+    for straight lines."""
+
+    def order(
+        self,
+        problem: PlanningProblem,
+        cands: ViewCandidates,
+        selection: Selection,
+        distances: np.ndarray | None,
+        budget: Budget,
+        record: Recorder,
+    ) -> Tour: ...
+
+
+class Transit(Protocol):
+    """How the vehicle gets from one way point to the next.
+
+    ``prepare`` builds what the transit needs for a problem (its free space, say) and returns the
+    transit bound to it; ``admissible`` says which poses it can reach at all (candidates
+    elsewhere are left out before selection); ``routes_around`` says whether its legs may leave
+    the straight line, and then ``distances`` gives the transit lengths the ordering prices
+    (infinite: unreachable); ``legs`` plans the legs of the ordered way points.
+    """
+
+    routes_around: bool
+
+    def prepare(self, problem: PlanningProblem) -> Transit: ...
+
+    def admissible(self, poses: np.ndarray) -> np.ndarray: ...
+
+    def distances(
+        self, problem: PlanningProblem, positions: np.ndarray, seed: int, record: Recorder
+    ) -> np.ndarray | None: ...
+
+    def legs(
+        self,
+        problem: PlanningProblem,
+        poses: np.ndarray,
+        seed: int,
+        budget: Budget,
+        record: Recorder,
+    ) -> Legs: ...
+
+
+class Refinement(Protocol):
+    """Moves the ordered way points to shorten the path (each keeps its faces)."""
+
+    def refine(
+        self, problem: PlanningProblem, plan: Plan, transit: Transit, record: Recorder
+    ) -> Plan: ...
+
+
+# -- the grouping stage (every pipeline's first) ---------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Grouping:
+    """The faces planned for: the uncovered ones, in groups of faces sharing an edge or closer
+    than ``group_link_m`` (centre to centre); groups of less than ``min_group_area_m2`` are
+    dropped (the paper's area threshold, Fig. 4 step 1)."""
+
+    group_link_m: float = 0.3
+    min_group_area_m2: float = 0.02
+
+    def __post_init__(self) -> None:
+        for name in ("group_link_m", "min_group_area_m2"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite non-negative number; got {value}")
+
+    def groups(self, problem: PlanningProblem) -> list[np.ndarray]:
+        return group_faces(
+            problem.mesh, problem.uncovered, self.group_link_m, self.min_group_area_m2
+        )
+
+
+# -- the skeleton -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Pipeline:
+    """A planner: a name and its stages (see the module docstring).
+
+    ``transit`` is given unprepared; :meth:`plan` prepares it for each problem.
+    """
+
+    name: str
+    candidates: Any
+    selection: Any
+    ordering: Any
+    transit: Any
+    refinement: Any = None
+    grouping: Grouping = field(default_factory=Grouping)
+
+    #: Stage fields that name what a stage is (its method), set by the pipeline's definition,
+    #: not parameters a user tunes.
+    FIXED: ClassVar[str] = "FIXED"
+
+    def stages(self) -> dict[str, Any]:
+        """The stages by role, in running order (None roles left out)."""
+        out = {role: getattr(self, role) for role in ROLES}
+        return {role: stage for role, stage in out.items() if stage is not None}
+
+    def param_fields(self) -> dict[str, tuple[str, dataclasses.Field]]:
+        """Tunable parameter name -> (the role of the stage that owns it, its field)."""
+        owned: dict[str, tuple[str, dataclasses.Field]] = {}
+        for role, stage in self.stages().items():
+            fixed = getattr(type(stage), self.FIXED, ())
+            for f in dataclasses.fields(stage):
+                if f.name in fixed:
+                    continue
+                if f.name in owned:
+                    raise ValueError(
+                        f"pipeline {self.name!r}: parameter {f.name!r} belongs to both the "
+                        f"{owned[f.name][0]} and the {role} stage"
+                    )
+                owned[f.name] = (role, f)
+        return owned
+
+    def param_values(self) -> dict[str, Any]:
+        """Every tunable parameter with its value, stage by stage."""
+        return {
+            name: getattr(getattr(self, role), name)
+            for name, (role, _) in self.param_fields().items()
+        }
+
+    @property
+    def Params(self) -> type:  # noqa: N802 - the Planner protocol's name
+        """This planner's parameters as one dataclass whose defaults are its current values;
+        ``Params(**values)`` validates them through the stages that own them."""
+        fields = tuple(
+            (name, f.type, value)
+            for (name, (_, f)), value in zip(
+                self.param_fields().items(), self.param_values().values(), strict=True
+            )
+        )
+        return _params_class(self, fields)
+
+    @property
+    def params(self) -> Any:
+        """This planner's parameters (a :attr:`Params`)."""
+        return self.Params(**self.param_values())
+
+    def with_params(self, params: Mapping[str, Any]) -> Pipeline:
+        """The pipeline with some parameters changed (each stage re-validates its own).
+
+        Raises
+        ------
+        KeyError
+            For a parameter no stage has, listing the valid ones.
+        """
+        fields = self.param_fields()
+        unknown = sorted(set(params) - set(fields))
+        if unknown:
+            raise KeyError(
+                f"planner {self.name!r} has no parameter {', '.join(map(repr, unknown))}; "
+                f"its parameters: {', '.join(fields)}"
+            )
+        changes: dict[str, dict[str, Any]] = {}
+        for name, value in params.items():
+            changes.setdefault(fields[name][0], {})[name] = value
+        return dataclasses.replace(
+            self,
+            **{role: dataclasses.replace(getattr(self, role), **c) for role, c in changes.items()},
+        )
+
+    def record(self) -> dict[str, Any]:
+        """What ``Plan.params`` records: each role's stage, then every parameter."""
+        stages = {role: _describe(stage) for role, stage in self.stages().items()}
+        return {"stages": stages} | self.param_values()
+
+    def plan(self, problem: PlanningProblem, seed: int = 0) -> Plan:
+        """Run the stages on ``problem``; same seed, same plan (within the budget)."""
+        budget = Budget(problem.time_limit_s)
+        record = Recorder()
+
+        with record.stage("group") as entry:
+            groups = self.grouping.groups(problem)
+            entry["groups"] = len(groups)
+        faces = np.concatenate(groups) if groups else np.zeros(0, np.int64)
+        if faces.size == 0:
+            return self._empty(problem, record)
+        transit = self.transit.prepare(problem)
+
+        with record.stage("viewpoints") as entry:
+            cands = self.candidates.candidates(problem, faces, record)
+            if cands.n:
+                free = transit.admissible(cands.poses)
+                if not free.all():
+                    record.note(
+                        f"{int((~free).sum())} of {cands.n} candidates left out: the transit "
+                        "cannot reach them (the hull's turning circle there is not free)"
+                    )
+                    cands = cands.subset(free, faces)
+            entry["candidates"] = cands.n
+            entry["unobservable_faces"] = int(cands.unobservable.size)
+        if cands.unobservable.size:
+            record.note(f"{cands.unobservable.size} faces have no usable view point")
+        if cands.n == 0:
+            return self._empty(problem, record)
+
+        with record.stage("select") as entry:
+            selection = self.selection.select(problem, cands, groups, budget, record)
+            entry["selected"] = int(selection.rows.size)
+        if selection.rows.size == 0:
+            return self._empty(problem, record)
+
+        distances = None
+        if transit.routes_around:
+            with record.stage("transit_matrix") as entry:
+                nodes = np.vstack([problem.start[None, :3], cands.poses[selection.rows, :3]])
+                distances = transit.distances(problem, nodes, seed, record)
+                reachable = np.isfinite(distances[0, 1:])
+                entry["unreachable"] = int((~reachable).sum())
+            if not reachable.all():
+                record.note(
+                    f"{int((~reachable).sum())} selected views are unreachable in the free "
+                    "space and are dropped"
+                )
+                keep = np.concatenate([[True], reachable])
+                selection, distances = selection.only(reachable), distances[np.ix_(keep, keep)]
+
+        with record.stage("order") as entry:
+            tour = self.ordering.order(problem, cands, selection, distances, budget, record)
+            entry["waypoints"] = int(tour.rows.size)
+        plan = Plan(
+            self.name,
+            self.record(),
+            problem.start,
+            _waypoints(problem, cands, tour),
+            status=record.status(),
+            stats=record.stats,
+            notes=tuple(record.notes),
+        )
+
+        if self.refinement is not None:
+            with record.stage("refine"):
+                plan = self.refinement.refine(problem, plan, transit, record)
+        with record.stage("transit") as entry:
+            legs = transit.legs(problem, plan.poses, seed, budget, record)
+            close = int((legs.clearance < problem.clearance_m - 1e-9).sum())
+            entry["legs_too_close"] = close
+        if close:
+            record.note(
+                f"{close} legs bring the hull closer than {problem.clearance_m} m to the mesh"
+            )
+        return dataclasses.replace(
+            plan,
+            legs=legs.legs,
+            status=record.status(),
+            stats=record.stats,
+            notes=tuple(record.notes),
+            min_clearance_m=float(legs.clearance.min()) if legs.legs else np.inf,
+        )
+
+    def _empty(self, problem: PlanningProblem, record: Recorder) -> Plan:
+        """Nothing to fly: the plan any stage ends with when its output is empty."""
+        return Plan(
+            self.name,
+            self.record(),
+            problem.start,
+            status="empty",
+            stats=record.stats,
+            notes=tuple(record.notes),
+        )
+
+
+@functools.cache
+def _params_class(pipeline: Pipeline, fields: tuple) -> type:
+    """The dataclass of a pipeline's parameters (one class per pipeline and defaults)."""
+
+    def validate(params) -> None:
+        pipeline.with_params(dataclasses.asdict(params))
+
+    return dataclasses.make_dataclass(
+        f"{pipeline.name}Params",
+        [(name, kind, field(default=value)) for name, kind, value in fields],
+        namespace={"__post_init__": validate},
+        frozen=True,
+    )
+
+
+def _describe(stage: Any) -> str:
+    """A stage's class with its fixed fields: ``SetCover(method='ilp')``."""
+    fixed = getattr(type(stage), Pipeline.FIXED, ())
+    args = ", ".join(f"{name}={getattr(stage, name)!r}" for name in fixed)
+    return f"{type(stage).__name__}({args})"
+
+
+def _waypoints(problem: PlanningProblem, cands: ViewCandidates, tour: Tour) -> tuple:
+    """Way points in flying order; each is meant for the faces the tour claims for it, or
+    (without claims) the faces it covers first along the path."""
+    claimed = np.zeros(problem.mesh.n_faces, bool)
+    out = []
+    for i, (row, yaw) in enumerate(zip(tour.rows, tour.yaw, strict=True)):
+        if tour.claims is not None:
+            mine = tour.claims[i]
+        else:
+            mine = cands.visibility[row].indices
+            mine = mine[~claimed[mine]]
+            claimed[mine] = True
+        x, y, z = cands.poses[row, :3]
+        out.append(Waypoint(x, y, z, yaw, camera=str(cands.cameras[row]), faces=np.sort(mine)))
+    return tuple(out)

@@ -1,0 +1,651 @@
+"""The stages planners are composed of, one small frozen dataclass each (its fields are its
+parameters); the protocols they implement are in :mod:`planners.pipeline`.
+
+- candidates: :class:`PaperCandidates` (eq. 1-5, one per face), :class:`RichCandidates`
+  (several distances and headings per seed face);
+- selection: :class:`Screening` (Algorithm 1, per group), :class:`SetCover` (greedy or HiGHS;
+  maximum coverage under a view budget);
+- ordering: :class:`PaperOrder` (nearest neighbour per group, groups by start point, 3-opt),
+  :class:`HeadingTour` (free headings as copies; OR-Tools or 3-opt), :class:`JointRouting`
+  (selection and order in one routing model);
+- transit: :class:`StraightTransit` (straight legs, lifted where too close),
+  :class:`OmplTransit` (collision-free legs in the free space);
+- refinement: :class:`ConvexRefinement` (cvxpy).
+
+Heavy solvers (OR-Tools, HiGHS, OMPL, cvxpy) are imported by the functions that call them, so a
+planner that does not use one never imports it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from planners.ordering import (
+    nearest_neighbour,
+    order_views,
+    order_views_jointly,
+    order_views_with_headings,
+)
+from planners.pipeline import Budget, Legs, Recorder, Selection, Tour
+from planners.selection import max_coverage, screen_views, set_cover
+from planners.transit import avoiding_legs, legs_clearance
+from planners.viewpoints import ViewCandidates, paper_viewpoints, rich_viewpoints
+from replan.cost import pairwise_cost
+from replan.planning import Plan, PlanningProblem
+
+__all__ = [
+    "PaperCandidates",
+    "RichCandidates",
+    "Screening",
+    "SetCover",
+    "PaperOrder",
+    "HeadingTour",
+    "JointRouting",
+    "StraightTransit",
+    "OmplTransit",
+    "ConvexRefinement",
+]
+
+
+def _positive(owner: object, *names: str) -> None:
+    for name in names:
+        value = getattr(owner, name)
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be positive; got {value}")
+
+
+def _optional_count(name: str, value) -> None:
+    if value is not None and (isinstance(value, bool) or int(value) != value or value < 1):
+        raise ValueError(f"{name} must be None or a positive integer; got {value!r}")
+
+
+def _optional_positive(name: str, value) -> None:
+    if value is not None and not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be None or positive; got {value}")
+
+
+# -- candidates -----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PaperCandidates:
+    """The paper's view points (section IV-B): one per face at distance D with the face at the
+    image centre, downward camera first (:func:`planners.viewpoints.paper_viewpoints`).
+
+    Attributes
+    ----------
+    view_distance_m : float
+        D.
+    enforce_limits : bool
+        Drop view points outside the vehicle's limits or whose hull comes closer than the
+        clearance to the mesh. The paper did not; its way points were clipped when flown.
+    """
+
+    view_distance_m: float = 2.0
+    enforce_limits: bool = True
+
+    def __post_init__(self) -> None:
+        _positive(self, "view_distance_m")
+
+    def candidates(self, problem: PlanningProblem, faces: np.ndarray, record: Recorder):
+        return paper_viewpoints(problem, faces, self.view_distance_m, self.enforce_limits)
+
+
+@dataclass(frozen=True)
+class RichCandidates:
+    """Several flyable view points per seed face (:func:`planners.viewpoints.rich_viewpoints`).
+
+    Attributes
+    ----------
+    view_distances_m : tuple of float
+        Distances D of the candidates from their seed face.
+    heading_offsets_deg : tuple of float
+        Forward-camera candidates face against the face normal turned by each offset.
+    seed_spacing_m : float
+        One seed face per cube of this side among the uncovered faces.
+    n_free_headings : int
+        K: a downward view's heading is one of :func:`replan.geometry.free_headings` (K); its
+        faces hold at all K, and the ordering chooses among the same K.
+    """
+
+    view_distances_m: tuple[float, ...] = (1.5, 2.0, 2.5)
+    heading_offsets_deg: tuple[float, ...] = (-30.0, 0.0, 30.0)
+    seed_spacing_m: float = 0.25
+    n_free_headings: int = 4
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "view_distances_m", tuple(self.view_distances_m))
+        object.__setattr__(self, "heading_offsets_deg", tuple(self.heading_offsets_deg))
+        if not self.view_distances_m:
+            raise ValueError("view_distances_m must list at least one distance")
+        _positive(self, "seed_spacing_m")
+        n = self.n_free_headings
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+            raise ValueError(f"n_free_headings must be a positive integer; got {n!r}")
+
+    def candidates(self, problem: PlanningProblem, faces: np.ndarray, record: Recorder):
+        return rich_viewpoints(
+            problem,
+            faces,
+            self.view_distances_m,
+            self.heading_offsets_deg,
+            self.seed_spacing_m,
+            int(self.n_free_headings),
+        )
+
+
+# -- selection ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Screening:
+    """Algorithm 1 per face group: keep the view covering the most faces while it covers more
+    than M (:func:`planners.selection.screen_views`); each kept view claims the faces it newly
+    covers, in the order kept.
+
+    Attributes
+    ----------
+    min_cover : int
+        M (15 in the paper's tank experiment, 6 in its simulation).
+    """
+
+    min_cover: int = 15
+
+    def __post_init__(self) -> None:
+        m = self.min_cover
+        if isinstance(m, bool) or int(m) != m or m < 0:
+            raise ValueError(f"min_cover must be a non-negative integer; got {self.min_cover!r}")
+
+    def select(
+        self,
+        problem: PlanningProblem,
+        cands: ViewCandidates,
+        groups: list[np.ndarray],
+        budget: Budget,
+        record: Recorder,
+    ) -> Selection:
+        chosen, claims, face_groups = [], [], []
+        for g in groups:
+            rows = np.flatnonzero(np.isin(cands.target_face, g))
+            if rows.size == 0:
+                continue
+            S = cands.visibility[rows][:, g]
+            picked = screen_views(S, self.min_cover)
+            if picked.size == 0:
+                continue
+            left = np.ones(g.size, bool)
+            covered = []
+            for k in picked:
+                cols = S[k].indices
+                covered.append(g[cols[left[cols]]])
+                left[cols] = False
+            chosen.append(rows[picked])
+            claims.append(covered)
+            face_groups.append(g)
+        if not chosen:
+            record.note("no view point covers more than M faces")
+        record.stats["select"] |= {"status": "heuristic", "groups": len(chosen)}
+        return Selection(chosen, claims, face_groups)
+
+
+@dataclass(frozen=True)
+class SetCover:
+    """Cover every coverable face with the fewest views (greedy or HiGHS 0-1 set cover,
+    :func:`planners.selection.set_cover`), or, under a view budget, the most area with at most
+    that many views (:func:`planners.selection.max_coverage`).
+
+    Attributes
+    ----------
+    method : {"ilp", "greedy"}
+        Fixed by the planner's definition.
+    view_budget : int or None
+        None: set cover. An int: maximum coverage with at most this many views.
+    selection_time_limit_s : float
+        The solver's limit (capped by the planning budget).
+    """
+
+    method: str = "ilp"
+    view_budget: int | None = None
+    selection_time_limit_s: float = 30.0
+
+    FIXED: ClassVar[tuple[str, ...]] = ("method",)
+
+    def __post_init__(self) -> None:
+        _optional_count("view_budget", self.view_budget)
+        _positive(self, "selection_time_limit_s")
+
+    def select(
+        self,
+        problem: PlanningProblem,
+        cands: ViewCandidates,
+        groups: list[np.ndarray],
+        budget: Budget,
+        record: Recorder,
+    ) -> Selection:
+        faces = np.concatenate(groups)
+        S = cands.visibility[:, faces]
+        limit = budget.cap(self.selection_time_limit_s)
+        if self.view_budget is None:
+            chosen = set_cover(S, method=self.method, time_limit_s=limit)
+        else:
+            chosen = max_coverage(
+                S,
+                problem.mesh.areas[faces],
+                self.view_budget,
+                method=self.method,
+                time_limit_s=limit,
+            )
+        record.stats["select"] |= {
+            "status": chosen.status,
+            "cost": float(chosen.cost),
+            "bound": float(chosen.bound),
+            "gap": float(chosen.gap),
+            "covered_weight": float(chosen.covered_weight),
+            "uncoverable": int(chosen.uncoverable),
+        }
+        return Selection([chosen.selected])
+
+
+# -- ordering -------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PaperOrder:
+    """The paper's ordering (section IV-D to F): in each group, nearest neighbour on a_ij +
+    W b_ij from the view farthest from the group's centre; groups by nearest neighbour on their
+    start points from the vehicle's position; then the whole path by 3-opt (2-opt/Or-opt above
+    ``max_3opt_waypoints``). Headings are the candidates' own.
+
+    Attributes
+    ----------
+    improve : {"3opt", "none"}
+    max_3opt_waypoints : int
+    """
+
+    improve: str = "3opt"
+    max_3opt_waypoints: int = 150
+
+    def __post_init__(self) -> None:
+        if self.improve not in ("3opt", "none"):
+            raise ValueError(f"improve must be '3opt' or 'none'; got {self.improve!r}")
+        if self.max_3opt_waypoints < 1:
+            raise ValueError(f"max_3opt_waypoints must be >= 1; got {self.max_3opt_waypoints}")
+
+    def order(
+        self,
+        problem: PlanningProblem,
+        cands: ViewCandidates,
+        selection: Selection,
+        distances: np.ndarray | None,
+        budget: Budget,
+        record: Recorder,
+    ) -> Tour:
+        W = problem.W  # noqa: N806 - the paper's name
+        face_groups = selection.face_groups or [np.concatenate(selection.groups)]
+        claims = selection.claims or [[None] * g.size for g in selection.groups]
+        sequences = []
+        for rows, covered, g in zip(selection.groups, claims, face_groups, strict=True):
+            poses = cands.poses[rows]
+            centre = np.average(problem.mesh.centres[g], axis=0, weights=problem.mesh.areas[g])
+            first = int(np.argmax(np.linalg.norm(poses[:, :3] - centre, axis=1)))
+            local = nearest_neighbour(pairwise_cost(poses, W), first)
+            sequences.append([(int(rows[i]), covered[i]) for i in local])
+        ordered = []
+        here = problem.start[:3]
+        remaining = list(range(len(sequences)))
+        while remaining:
+            starts = np.array([cands.poses[sequences[s][0][0], :3] for s in remaining])
+            nxt = remaining.pop(int(np.argmin(np.linalg.norm(starts - here, axis=1))))
+            ordered += sequences[nxt]
+            here = cands.poses[ordered[-1][0], :3]
+        status = "heuristic"
+        if self.improve == "3opt" and len(ordered) > 1:
+            nodes = np.vstack([problem.start, cands.poses[[r for r, _ in ordered]]])
+            method = "3opt" if len(ordered) <= self.max_3opt_waypoints else "2opt"
+            if method == "2opt":
+                record.note(
+                    f"{len(ordered)} way points > {self.max_3opt_waypoints}: 2-opt/Or-opt "
+                    "instead of 3-opt"
+                )
+            tour = order_views(
+                pairwise_cost(nodes, W),
+                start=0,
+                method=method,
+                initial=np.arange(len(nodes)),
+                time_limit_s=budget.cap(None),
+            )
+            status = tour.status
+            if status == "time_limit":
+                record.note(f"{method} stopped at the time limit")
+            ordered = [ordered[i - 1] for i in tour.order[1:]]
+        record.stats["order"] |= {"status": status}
+        rows = np.array([r for r, _ in ordered], np.int64)
+        claimed = [c for _, c in ordered] if selection.claims is not None else None
+        return Tour(rows, cands.poses[rows, 3], claimed)
+
+
+@dataclass(frozen=True)
+class HeadingTour:
+    """Order the selected views with exact turning cost, a free-heading view taking one of the
+    candidates' K headings (:func:`planners.ordering.order_views_with_headings`).
+
+    Attributes
+    ----------
+    method : {"ortools", "3opt"}
+        Fixed by the planner's definition.
+    ordering_time_limit_s : float or None
+        The search's limit; None: OR-Tools' default for the instance (capped by the budget).
+    ordering_solution_limit : int or None
+        OR-Tools' guided local search stops after this many solutions: a deterministic budget
+        (same seed, same plan on any machine) unless the time limit, a cap, comes first.
+        None: search until the time limit (not reproducible).
+    """
+
+    method: str = "ortools"
+    ordering_time_limit_s: float | None = None
+    ordering_solution_limit: int | None = 50
+
+    FIXED: ClassVar[tuple[str, ...]] = ("method",)
+
+    def __post_init__(self) -> None:
+        _optional_positive("ordering_time_limit_s", self.ordering_time_limit_s)
+        _optional_count("ordering_solution_limit", self.ordering_solution_limit)
+
+    def tour(self, problem, cands, rows, distances, budget):
+        """The heading tour over ``rows`` (a :class:`~planners.ordering.HeadingTourResult`)."""
+        return order_views_with_headings(
+            cands.poses[rows, :3],
+            cands.fixed_yaw(rows),
+            problem.W,
+            problem.start,
+            K=cands.n_headings,
+            method=self.method,
+            time_limit_s=self.ordering_time_limit_s,
+            distances_m=distances,
+            solution_limit=self.ordering_solution_limit,
+            budget_s=budget.remaining_s(),
+        )
+
+    def order(
+        self,
+        problem: PlanningProblem,
+        cands: ViewCandidates,
+        selection: Selection,
+        distances: np.ndarray | None,
+        budget: Budget,
+        record: Recorder,
+    ) -> Tour:
+        rows = selection.rows
+        tour = self.tour(problem, cands, rows, distances, budget)
+        record.stats["order"] |= {"status": tour.status, "cost": float(tour.cost)}
+        if tour.status == "time_limit":
+            record.note("ordering stopped at its time limit (guided local search runs to it)")
+        return Tour(rows[tour.order], tour.yaw[tour.order])
+
+
+@dataclass(frozen=True)
+class JointRouting:
+    """Selection and ordering in one OR-Tools routing model (:func:`planners.ordering.
+    order_views_jointly`), started from the selection ordered by ``start``: every candidate of
+    a pool (the selection's and the ``pool_size`` covering the most faces) is an optional node,
+    every face must be covered by a visited one, and guided local search minimises length +
+    W * turning, dropping, adding and swapping views, so it is never worse than its start.
+
+    Attributes
+    ----------
+    pool_size : int
+    joint_time_limit_s : float
+        The joint search's limit (capped by the budget; a cap when a solution limit is set).
+    joint_solution_limit : int or None
+        Stop after this many solutions: deterministic; None: search until the time limit.
+    ordering_time_limit_s, ordering_solution_limit
+        The starting tour's, as :class:`HeadingTour` with OR-Tools.
+    """
+
+    pool_size: int = 150
+    joint_time_limit_s: float = 300.0
+    joint_solution_limit: int | None = 30
+    ordering_time_limit_s: float | None = None
+    ordering_solution_limit: int | None = 50
+
+    def __post_init__(self) -> None:
+        # the starting tour's stage validates its own parameters
+        object.__setattr__(
+            self,
+            "_start",
+            HeadingTour("ortools", self.ordering_time_limit_s, self.ordering_solution_limit),
+        )
+        p = self.pool_size
+        if isinstance(p, bool) or int(p) != p or p < 0:
+            raise ValueError(f"pool_size must be a non-negative integer; got {p!r}")
+        _optional_count("joint_solution_limit", self.joint_solution_limit)
+        _positive(self, "joint_time_limit_s")
+
+    def order(
+        self,
+        problem: PlanningProblem,
+        cands: ViewCandidates,
+        selection: Selection,
+        distances: np.ndarray | None,
+        budget: Budget,
+        record: Recorder,
+    ) -> Tour:
+        if distances is not None:
+            raise ValueError("JointRouting prices straight legs; it cannot use a transit matrix")
+        selected = selection.rows
+        first = self._start.tour(problem, cands, selected, None, budget)
+        faces = np.unique(cands.visibility.indices)
+        S = cands.visibility[:, faces].tocsr()
+        by_cover = np.argsort(-np.diff(S.indptr), kind="stable")
+        pool = np.unique(np.concatenate([selected, by_cover[: self.pool_size]]))
+        # faces with the same covering set give the same constraint
+        sub = S[pool].tocsc()
+        sets = {tuple(sub.indices[sub.indptr[j] : sub.indptr[j + 1]]) for j in range(sub.shape[1])}
+        cover_sets = [list(s) for s in sets if s]
+        position = {int(v): i for i, v in enumerate(pool)}
+        initial = [
+            (position[int(v)], float(y))
+            for v, y in zip(selected[first.order], first.yaw[first.order], strict=True)
+        ]
+        joint = order_views_jointly(
+            cands.poses[pool, :3],
+            cands.fixed_yaw(pool),
+            problem.W,
+            problem.start,
+            cover_sets,
+            initial,
+            K=cands.n_headings,
+            time_limit_s=budget.cap(self.joint_time_limit_s),
+            solution_limit=self.joint_solution_limit,
+        )
+        record.stats["order"] |= {
+            "status": joint.status,
+            "start_status": first.status,
+            "pool": int(pool.size),
+            "constraints": len(cover_sets),
+            "started_from": int(selected.size),
+        }
+        return Tour(pool[joint.views], joint.yaw)
+
+
+# -- transit ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StraightTransit:
+    """Straight legs, each lifted over the believed mesh where the hull would come closer than
+    the clearance (:func:`planners.transit.avoiding_legs`).
+
+    Attributes
+    ----------
+    leg_check_step_m : float
+        First spacing of the hull's placements in the legs' clearance check.
+    """
+
+    leg_check_step_m: float = 0.05
+
+    routes_around: ClassVar[bool] = False
+
+    def __post_init__(self) -> None:
+        _positive(self, "leg_check_step_m")
+
+    def prepare(self, problem: PlanningProblem) -> StraightTransit:
+        return self
+
+    def admissible(self, poses: np.ndarray) -> np.ndarray:
+        return np.ones(np.asarray(poses).shape[0], bool)
+
+    def distances(self, problem, positions, seed, record) -> None:
+        return None
+
+    def legs(self, problem, poses, seed, budget, record) -> Legs:
+        legs, clearance = avoiding_legs(problem, poses, self.leg_check_step_m)
+        return Legs(legs, clearance)
+
+
+@dataclass(frozen=True)
+class OmplTransit:
+    """Collision-free legs planned with OMPL in the free space of the hull's turning cylinder
+    (:mod:`planners.ompl_transit`); orderings use the transit lengths (:func:`planners.roadmap.
+    transit_cost_matrix`), and candidates where the cylinder is not free are left out.
+
+    Attributes
+    ----------
+    leg_check_step_m : float
+        First spacing of the hull's placements in the legs' clearance record.
+    transit_time_limit_s : float
+        OMPL's limit per leg that must be re-planned (capped by the budget).
+    """
+
+    leg_check_step_m: float = 0.05
+    transit_time_limit_s: float = 1.0
+
+    routes_around: ClassVar[bool] = True
+
+    def __post_init__(self) -> None:
+        _positive(self, "leg_check_step_m", "transit_time_limit_s")
+
+    def prepare(self, problem: PlanningProblem) -> _PreparedOmpl:
+        from planners.free_space import FreeSpace
+
+        params = self._params(problem, self.transit_time_limit_s)
+        space = FreeSpace.for_params(problem.mesh, problem.limits, params, problem.vehicle.hull)
+        return _PreparedOmpl(self, space)
+
+    def _params(self, problem: PlanningProblem, time_limit_s: float):
+        from planners.free_space import TransitParams
+
+        return TransitParams(clearance_m=problem.clearance_m, time_limit_s=time_limit_s)
+
+
+@dataclass(frozen=True, eq=False)
+class _PreparedOmpl:
+    """:class:`OmplTransit` bound to one problem's free space."""
+
+    stage: OmplTransit
+    space: object
+
+    routes_around: ClassVar[bool] = True
+
+    def admissible(self, poses: np.ndarray) -> np.ndarray:
+        return self.space.valid(np.asarray(poses)[:, :3])
+
+    def distances(self, problem, positions, seed, record) -> np.ndarray:
+        from planners.roadmap import transit_cost_matrix
+
+        params = self.stage._params(problem, self.stage.transit_time_limit_s)
+        return transit_cost_matrix(self.space, positions, params, seed=seed).length
+
+    def legs(self, problem, poses, seed, budget, record) -> Legs:
+        from planners.ompl_transit import plan_legs
+
+        if poses.shape[0] == 0:
+            return Legs((), np.zeros(0))
+        params = self.stage._params(problem, budget.cap(self.stage.transit_time_limit_s))
+        results = plan_legs(self.space, problem.start[:3], poses[:, :3], params, seed)
+        legs = tuple(r.path for r in results)
+        bad = [i for i, r in enumerate(results) if not r.ok]
+        straight = sum(r.status == "straight" for r in results)
+        record.stats["transit"] |= {
+            "straight": straight,
+            "planned": len(results) - straight - len(bad),
+            "failed": len(bad),
+        }
+        if bad:
+            record.note(f"transit failed on legs {bad}: flown straight, not collision-free")
+            record.stats["transit"]["status"] = "failed"
+        clearance = legs_clearance(
+            problem.mesh,
+            legs,
+            self.stage.leg_check_step_m,
+            start=problem.start,
+            yaws=poses[:, 3],
+            hull=problem.vehicle.hull,
+            resolve_m=problem.clearance_m,
+        )
+        return Legs(legs, clearance)
+
+
+# -- refinement ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ConvexRefinement:
+    """Move each view point, within a trust region and keeping its faces, to shorten the path
+    (:func:`planners.refine.refine_plan`, cvxpy); a view moved to where the transit cannot reach
+    is put back.
+
+    Attributes
+    ----------
+    refine_trust_region_m : float
+        How far refinement may move a view point.
+    """
+
+    refine_trust_region_m: float = 0.5
+
+    def __post_init__(self) -> None:
+        _positive(self, "refine_trust_region_m")
+
+    def refine(self, problem: PlanningProblem, plan: Plan, transit, record: Recorder) -> Plan:
+        from planners.refine import RefineParams, refine_plan
+
+        refined = refine_plan(
+            problem, plan, RefineParams(trust_region_m=self.refine_trust_region_m)
+        )
+        record.stats["refine"] |= {
+            k: v for k, v in refined.stats.get("refine", {}).items() if k != "time_s"
+        }
+        for note in refined.notes[len(plan.notes) :]:
+            record.note(note)
+        return _put_back_unreachable(refined, plan, transit, record)
+
+
+def _put_back_unreachable(refined: Plan, given: Plan, transit, record: Recorder) -> Plan:
+    """``refined`` with every way point that refinement moved to where ``transit`` cannot reach
+    (refinement checks the hull at the view's heading only; OMPL transit needs the whole
+    turning circle free) put back where ``given`` had it."""
+    moved = np.array(
+        [
+            not np.array_equal(a.position, b.position)
+            for a, b in zip(refined.waypoints, given.waypoints, strict=True)
+        ],
+        bool,
+    )
+    if not moved.any():
+        return refined
+    bad = np.zeros(moved.size, bool)
+    bad[moved] = ~transit.admissible(refined.poses[moved])
+    if not bad.any():
+        return refined
+    record.note(
+        f"refine: {int(bad.sum())} moved views put back: the hull's turning circle is not "
+        "free where they were moved"
+    )
+    waypoints = tuple(
+        g if b else r for r, g, b in zip(refined.waypoints, given.waypoints, bad, strict=True)
+    )
+    return dataclasses.replace(refined, waypoints=waypoints, legs=())
