@@ -1,5 +1,5 @@
 """The `replan` command: list and draw terrains, simulate a survey, run a mission, run an
-experiment, the demo."""
+experiment or a benchmark, the demo."""
 
 from __future__ import annotations
 
@@ -21,6 +21,19 @@ EXPERIMENTS: dict[str, str] = {
     "sweep_turn_weight": "experiments.sweep_turn_weight:main",
     "scaling": "experiments.scaling:main",
     "error_sources": "experiments.error_sources:main",
+}
+
+#: ``replan bench NAME``: name -> ``"module:function"`` of each ``experiments/bench_NAME.py``,
+#: imported only when run; each takes the remaining arguments (``main(argv) -> int``).
+BENCHES: dict[str, str] = {
+    "contenders": "experiments.bench_contenders:main",
+    "coverage": "experiments.bench_coverage:main",
+    "planning": "experiments.bench_planning:main",
+    "refine": "experiments.bench_refine:main",
+    "solvers": "experiments.bench_solvers:main",
+    "survey": "experiments.bench_survey:main",
+    "transit": "experiments.bench_transit:main",
+    "world": "experiments.bench_world:main",
 }
 
 
@@ -144,7 +157,8 @@ def _params(pairs: list[str]) -> dict:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     import planners
-    from experiments import compare, paper_tank, runner
+    from experiments import analysis, compare, paper_tank, runner
+    from experiments.config import ExperimentConfig, PlannerSpec
     from replan.mission import MissionConfig
 
     print("Reproducing the paper's tank experiment (Table VI) ...")
@@ -160,21 +174,43 @@ def cmd_demo(args: argparse.Namespace) -> int:
         f"\nEvery planner on tank, one seed, profile {args.profile} (the full comparison: "
         "replan experiment compare) ..."
     )
-    config = runner.ExperimentConfig(
+    config = ExperimentConfig(
         name="demo_compare",
         terrains=("tank",),
-        planners=tuple(runner.PlannerSpec(name) for name in planners.available()),
+        planners=tuple(PlannerSpec(name) for name in planners.available()),
         seeds=(args.seed,),
         mission=MissionConfig(profile=args.profile, **compare.SURVEY),
     )
     rows = runner.run(config, progress=True)
-    short = runner.format_table(
-        runner.experiment_table(rows, list(compare.METRICS)), list(compare.METRICS), compare.METRICS
+    metrics = list(compare.METRICS)
+    short = analysis.format_table(
+        analysis.experiment_table(rows, metrics), metrics, compare.METRICS
     )
     with pd.option_context("display.width", 200, "display.max_columns", 40):
         print(short.rename(columns=compare.HEADERS).to_string(index=False))
     print(f"\nwrote {RESULTS}/demo_compare/runs.csv")
     return 0
+
+
+def _resolve(registry: dict[str, str], kind: str, name: str):
+    """The function registered as ``name`` in ``registry`` (of ``kind``s), imported now.
+
+    Raises
+    ------
+    KeyError
+        If ``name`` is not registered (lists the registered ones), or its module is missing.
+    """
+    import importlib
+
+    if name not in registry:
+        raise KeyError(f"unknown {kind} {name!r}; known {kind}s: {', '.join(registry)}")
+    module, function = registry[name].split(":")
+    try:
+        return getattr(importlib.import_module(module), function)
+    except ModuleNotFoundError as exc:
+        if exc.name != module:  # a missing dependency of the module, not the module itself
+            raise
+        raise KeyError(f"{kind} {name!r} is registered but {module} does not exist") from exc
 
 
 def experiment_main(name: str):
@@ -185,21 +221,54 @@ def experiment_main(name: str):
     KeyError
         If ``name`` is not registered (lists the registered ones).
     """
-    import importlib
+    return _resolve(EXPERIMENTS, "experiment", name)
 
-    if name not in EXPERIMENTS:
-        raise KeyError(f"unknown experiment {name!r}; known experiments: {', '.join(EXPERIMENTS)}")
-    module, function = EXPERIMENTS[name].split(":")
-    try:
-        return getattr(importlib.import_module(module), function)
-    except ModuleNotFoundError as exc:
-        if exc.name != module:  # a missing dependency of the module, not the module itself
-            raise
-        raise KeyError(f"experiment {name!r} is registered but {module} does not exist") from exc
+
+def bench_main(name: str):
+    """The ``main(argv)`` of the benchmark registered as ``name`` (see :data:`BENCHES`).
+
+    Raises
+    ------
+    KeyError
+        If ``name`` is not registered (lists the registered ones).
+    """
+    return _resolve(BENCHES, "benchmark", name)
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
     return int(experiment_main(args.name)(args.args) or 0)
+
+
+def bench_list() -> str:
+    """One line per registered benchmark: its name and the start of its module's docstring
+    (read from the source, without importing the module)."""
+    import ast
+    import importlib.util
+    import textwrap
+
+    width = max(map(len, BENCHES))
+    lines = []
+    for name, target in BENCHES.items():
+        spec = importlib.util.find_spec(target.split(":")[0])
+        source = Path(spec.origin).read_text() if spec and spec.origin else ""
+        doc = (ast.get_docstring(ast.parse(source)) or "") if source else ""
+        summary = textwrap.shorten(doc.split("\n\n")[0], width=96 - width, placeholder=" ...")
+        lines.append(f"  {name:<{width}}  {summary}".rstrip())
+    return "\n".join(lines)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    if args.name is None:
+        print("benchmarks (replan bench NAME [--help | ARGS...]):")
+        print(bench_list())
+        return 0
+    bench = bench_main(args.name)
+    # the scripts' parsers take their prog from argv[0]: show them as run, not as `replan`
+    argv0, sys.argv[0] = sys.argv[0], f"replan bench {args.name}"
+    try:
+        return int(bench(args.args) or 0)
+    finally:
+        sys.argv[0] = argv0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -241,6 +310,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", metavar="NAME", help=", ".join(EXPERIMENTS))
     p.add_argument("args", nargs=argparse.REMAINDER, help="the experiment's own arguments")
     p.set_defaults(func=cmd_experiment)
+
+    p = sub.add_parser(
+        "bench",
+        help="run a benchmark script (experiments/bench_*.py)",
+        description="Run a benchmark; arguments after NAME go to it "
+        "(`replan bench NAME --help`). Without NAME: list the benchmarks.",
+    )
+    p.add_argument("name", metavar="NAME", nargs="?", help=", ".join(BENCHES))
+    p.add_argument("args", nargs=argparse.REMAINDER, help="the benchmark's own arguments")
+    p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("demo", help="the main job: reproduce the paper's tank experiment")
     p.add_argument("--seed", type=int, default=0)

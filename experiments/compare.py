@@ -13,15 +13,14 @@ Run: ``replan experiment compare [--quick] [--force] [--dask-local N | --schedul
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from experiments import runner
-from experiments.runner import ExperimentConfig, PlannerSpec
+from experiments import analysis, runner
+from experiments.config import ExperimentConfig, PlannerSpec
 
 NAME = "compare"
 SEEDS = (0, 1, 2, 3, 4)
@@ -74,7 +73,7 @@ def config(quick: bool = False, profile: str = "sea") -> ExperimentConfig:
 def summary(rows: pd.DataFrame) -> pd.DataFrame:
     """Mean and sd per (terrain, planner) of the final phase, with ``pareto``: whether the
     planner's mean (path cost, truth coverage) is on its terrain's front."""
-    table = runner.experiment_table(rows, metrics=list(METRICS))
+    table = analysis.experiment_table(rows, metrics=list(METRICS))
     # terrains and planners in registry order, whatever order the runs finished in
     import planners
     from replan import terrain as terrains
@@ -90,21 +89,19 @@ def summary(rows: pd.DataFrame) -> pd.DataFrame:
     # a planner whose hull hit the seabed in any run is not a candidate for the front
     safe = table[table["collisions"] == 0]
     for _, group in safe.groupby("terrain", sort=False):
-        on = runner.pareto_front(group, x="cost_mean", y="coverage_truth_mean")
+        on = analysis.pareto_front(group, x="cost_mean", y="coverage_truth_mean")
         table.loc[group.index[on], "pareto"] = True
     return table
 
 
 def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None) -> str:
     """``table.md``: how it was run, then one row per terrain and planner."""
-    text = runner.format_table(table, list(METRICS), METRICS)
+    text = analysis.format_table(table, list(METRICS), METRICS)
     text["pareto"] = np.where(table["pareto"], "●", "")
     text = text.rename(columns=HEADERS)
     seeds = sorted(rows["seed"].unique())
     profiles = ", ".join(sorted(rows["profile"].dropna().astype(str).unique()))
-    lines = [
-        "# compare: every planner on every terrain",
-        "",
+    intro = (
         f"Error profile **{profiles}** (`replan.errors`); survey tracks spaced by the footprint "
         f"criterion [c] credits, {SURVEY['survey_overlap']:.0%} overlap. "
         f"Mean ± sd over seeds {', '.join(map(str, seeds))} of the re-observation (one round, "
@@ -116,13 +113,10 @@ def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None
         "counts runs whose hull touched the true seabed (the flight stopped there). ● marks the "
         "planners without a collision whose mean (path cost, truth coverage) no other such "
         "planner's mean dominates on that terrain. `failed` counts runs that raised (left out "
-        "of the means).",
-        "",
-        runner.provenance(rows, wall_s),
-        "",
-        runner.markdown(text),
-    ]
-    return "\n".join(lines)
+        "of the means)."
+    )
+    title = "compare: every planner on every terrain"
+    return analysis.results_page(title, intro, rows, wall_s, text)
 
 
 def save_pareto_figure(rows: pd.DataFrame, table: pd.DataFrame, path: Path) -> None:
@@ -132,7 +126,7 @@ def save_pareto_figure(rows: pd.DataFrame, table: pd.DataFrame, path: Path) -> N
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
-    last = runner.final_phase(rows)
+    last = analysis.final_phase(rows)
     last = last[last["status"] != "failed"]
     initial = rows[rows["phase"] == "initial"]
     terrains = list(dict.fromkeys(table["terrain"]))
@@ -220,27 +214,25 @@ def write(
     return table
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="replan experiment compare", description=__doc__.splitlines()[0]
-    )
-    parser.add_argument("--quick", action="store_true", help="2 terrains × 2 seeds")
-    runner.add_profile_argument(parser)
-    runner.add_executor_arguments(parser)
-    args = parser.parse_args(argv)
-    cfg = config(args.quick, args.profile)
-    rows, wall_s = runner.run_from_args(cfg, args)
-    folder = args.out / NAME
-    table = write(rows, folder, args.quick, wall_s)
-    text = runner.format_table(table, list(METRICS), METRICS).rename(columns=HEADERS)
+def report(rows: pd.DataFrame, folder: Path, quick: bool, wall_s: float) -> list[str]:
+    """Write the table and the figure, print the table; return the names of the files."""
+    table = write(rows, folder, quick, wall_s)
+    text = analysis.format_table(table, list(METRICS), METRICS).rename(columns=HEADERS)
     with pd.option_context("display.width", 220, "display.max_columns", 20):
         print(text.to_string(index=False))
-    suffix = "_quick" if args.quick else ""
-    print(
-        f"\n{len(cfg.runs())} runs in {wall_s:.0f} s; wrote {folder}/runs.csv, "
-        f"table{suffix}.md, pareto{suffix}.png"
+    suffix = "_quick" if quick else ""
+    return [f"table{suffix}.md", f"pareto{suffix}.png"]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return runner.experiment_command(
+        argv,
+        name=NAME,
+        description=__doc__.splitlines()[0],
+        quick_help="2 terrains × 2 seeds",
+        config=lambda args: config(args.quick, args.profile),
+        report=report,
     )
-    return 0
 
 
 if __name__ == "__main__":

@@ -16,8 +16,8 @@ from collections.abc import Sequence
 
 import pandas as pd
 
-from experiments import runner
-from experiments.runner import ExperimentConfig, PlannerSpec
+from experiments import analysis, runner
+from experiments.config import ExperimentConfig, PlannerSpec
 from replan.errors import IDEAL, SEA, ErrorProfile
 from replan.mission import MissionConfig
 
@@ -64,7 +64,7 @@ def config(quick: bool = False) -> ExperimentConfig:
 
 def table(rows: pd.DataFrame) -> pd.DataFrame:
     """One row per (terrain, profile, planner): coverage believed and truth, collisions."""
-    summary = runner.experiment_table(
+    summary = analysis.experiment_table(
         rows, ["coverage", "coverage_truth", "cost"], by=("terrain", "profile", "planner")
     )
     wide = summary.pivot_table(
@@ -88,19 +88,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     result = table(rows)
     folder = args.out / NAME
     suffix = "_quick" if args.quick else ""
-    text = [
-        "# error_sources: what each error of the world does to coverage",
-        "",
+    intro = (
         "Each source of the `sea` profile alone over the `ideal` world (x1: the sea's "
         "magnitude, x2: twice it); survey tracks spaced by criterion [c]'s footprint; mean "
         "over seeds of the re-observation's coverage of the believed mesh and of the truth, and "
-        "the runs whose hull touched the seabed.",
-        "",
-        runner.provenance(rows, wall_s),
-        "",
-        runner.markdown(result.round(3)),
-    ]
-    (folder / f"table{suffix}.md").write_text("\n".join(text))
+        "the runs whose hull touched the seabed."
+    )
+    title = "error_sources: what each error of the world does to coverage"
+    page = analysis.results_page(title, intro, rows, wall_s, result.round(3))
+    (folder / f"table{suffix}.md").write_text(page)
     with pd.option_context("display.width", 220, "display.max_columns", 20):
         print(result.round(3).to_string(index=False))
     print(f"\nwrote {folder}/runs.csv and table{suffix}.md")

@@ -64,10 +64,8 @@ PLANNERS: dict[str, dict] = {"paper": {"min_cover": 6}, "ilp+ortools": {}}
 #: Map each planner's stage names onto the stages compared across planners.
 STAGE_OF = {
     "viewpoints": "viewpoints",
-    "screen": "selection",
     "select": "selection",
     "order": "ordering",
-    "improve": "ordering",
 }
 #: Times under this are dominated by timer and scheduler noise and are not fitted.
 MIN_FIT_TIME_S = 2e-3

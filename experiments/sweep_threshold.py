@@ -20,7 +20,6 @@ Run: ``replan experiment sweep_threshold [--quick] [--force] [--dask-local N]``.
 
 from __future__ import annotations
 
-import argparse
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -28,8 +27,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from experiments import runner
-from experiments.runner import ExperimentConfig, PlannerSpec
+from experiments import analysis, runner
+from experiments.config import ExperimentConfig, PlannerSpec
 from replan.mission import MissionConfig
 
 NAME = "sweep_threshold"
@@ -104,13 +103,13 @@ def curves(rows: pd.DataFrame) -> pd.DataFrame:
     Returns
     -------
     DataFrame
-        :func:`experiments.runner.experiment_table` columns for :data:`METRICS`, plus
+        :func:`experiments.analysis.experiment_table` columns for :data:`METRICS`, plus
         ``setting`` (see :func:`swept_value`), ``value`` (the number; inf for set cover, so
         sorting by it puts set cover last), ``survey_coverage_truth`` (the coverage after
         the survey, on the truth) and ``pareto`` (the setting's mean (cost, truth coverage)
         is undominated among all settings of all planners on that terrain).
     """
-    table = runner.experiment_table(
+    table = analysis.experiment_table(
         rows, metrics=list(METRICS), by=("terrain", "planner", "planner_name", "params")
     )
     table.insert(2, "setting", swept_value(table))
@@ -119,7 +118,7 @@ def curves(rows: pd.DataFrame) -> pd.DataFrame:
     table["survey_coverage_truth"] = table["terrain"].map(initial)
     table["pareto"] = False
     for _, group in table.groupby("terrain", sort=False):
-        on = runner.pareto_front(group, x="cost_mean", y="coverage_truth_mean")
+        on = analysis.pareto_front(group, x="cost_mean", y="coverage_truth_mean")
         table.loc[group.index[on], "pareto"] = True
     order = {t: k for k, t in enumerate(dict.fromkeys(table["terrain"]))}
     return (
@@ -241,53 +240,43 @@ def findings(table: pd.DataFrame) -> list[str]:
 
 def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None) -> str:
     """``table.md``: how it was run, the findings, one row per (terrain, planner, setting)."""
-    text = runner.format_table(table, list(METRICS), METRICS)
+    text = analysis.format_table(table, list(METRICS), METRICS)
     text = text.drop(columns=["planner_name", "params", "value", "survey_coverage_truth"])
     text["pareto"] = np.where(table["pareto"], "●", "")
     seeds = sorted(rows["seed"].unique())
-    lines = [
-        "# sweep_threshold: coverage against path cost as M and the view budget vary",
-        "",
+    intro = (
         f"Mean ± sd over seeds {', '.join(map(str, seeds))} of the re-observation (one round, "
         "way points checked against the limits, as in `compare`). `paper` M=m: Algorithm 1 "
         "keeps a view point only while it covers more than m faces. `ilp+ortools` B=b: at most "
         "b views, the most area (maximum coverage); B=all: set cover. ● marks the settings no "
-        "other setting on that terrain dominates in (path cost, truth coverage).",
-        "",
-        runner.provenance(rows, wall_s),
-        "",
-        *findings(table),
-        "",
-        runner.markdown(text),
-    ]
-    return "\n".join(lines)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="replan experiment sweep_threshold", description=__doc__.splitlines()[0]
+        "other setting on that terrain dominates in (path cost, truth coverage)."
     )
-    parser.add_argument("--quick", action="store_true", help="tank, one seed, fewer values")
-    parser.add_argument("--seeds", type=int, nargs="+", help=f"seeds (default {SEEDS})")
-    runner.add_profile_argument(parser, PROFILE)
-    runner.add_executor_arguments(parser)
-    args = parser.parse_args(argv)
-    cfg = config(args.quick, args.seeds, args.profile)
-    rows, wall_s = runner.run_from_args(cfg, args)
-    folder = args.out / NAME
+    title = "sweep_threshold: coverage against path cost as M and the view budget vary"
+    return analysis.results_page(title, intro, rows, wall_s, text, findings(table))
+
+
+def report(rows: pd.DataFrame, folder: Path, quick: bool, wall_s: float) -> list[str]:
+    """Write the table and the figure, print the findings; return the names of the files."""
     table = curves(rows)
-    suffix = "_quick" if args.quick else ""
+    suffix = "_quick" if quick else ""
     (folder / f"table{suffix}.md").write_text(table_markdown(rows, table, wall_s))
     save_curves_figure(table, folder / f"curves{suffix}.png")
     print("\n".join(findings(table)))
-    failed = rows.loc[rows["status"] == "failed", ["terrain", "planner", "params", "error"]]
-    if len(failed):
-        print(f"\n{len(failed)} failed runs:\n{failed.to_string(index=False)}")
-    print(
-        f"\n{len(cfg.runs())} runs in {wall_s:.0f} s; wrote {folder}/runs.csv, "
-        f"table{suffix}.md, curves{suffix}.png"
+    return [f"table{suffix}.md", f"curves{suffix}.png"]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return runner.experiment_command(
+        argv,
+        name=NAME,
+        description=__doc__.splitlines()[0],
+        quick_help="tank, one seed, fewer values",
+        config=lambda args: config(args.quick, args.seeds, args.profile),
+        report=report,
+        seeds=SEEDS,
+        profile=PROFILE,
+        failed_columns=("terrain", "planner", "params", "error"),
     )
-    return 0
 
 
 if __name__ == "__main__":

@@ -17,7 +17,6 @@ Run: ``replan experiment sweep_turn_weight [--quick] [--force] [--dask-local N]`
 
 from __future__ import annotations
 
-import argparse
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -25,8 +24,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from experiments import runner
-from experiments.runner import ExperimentConfig, PlannerSpec
+from experiments import analysis, runner
+from experiments.config import ExperimentConfig, PlannerSpec
 from replan.mission import MissionConfig
 from replan.vehicle import TRI_TON
 
@@ -97,10 +96,10 @@ def tradeoff(rows: pd.DataFrame) -> pd.DataFrame:
     Returns
     -------
     DataFrame
-        :func:`experiments.runner.experiment_table` columns for :data:`METRICS`, with ``W``
+        :func:`experiments.analysis.experiment_table` columns for :data:`METRICS`, with ``W``
         and ``turn_deg_mean`` (the mean turning in degrees) added.
     """
-    table = runner.experiment_table(
+    table = analysis.experiment_table(
         rows, metrics=list(METRICS), by=("terrain", "planner", "mission_params")
     )
     table.insert(2, "W", turn_weight(table))
@@ -214,52 +213,42 @@ def findings(table: pd.DataFrame) -> list[str]:
 
 def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None) -> str:
     """``table.md``: how it was run, the findings, one row per (terrain, planner, W)."""
-    text = runner.format_table(table, list(METRICS), METRICS)
+    text = analysis.format_table(table, list(METRICS), METRICS)
     text = text.drop(columns=["mission_params"])
     text["W"] = [_w_label(w) for w in table["W"]]
     seeds = sorted(rows["seed"].unique())
-    lines = [
-        "# sweep_turn_weight: path length against turning as W varies",
-        "",
+    intro = (
         f"Mean ± sd over seeds {', '.join(map(str, seeds))} of the re-observation (one round, "
         "way points checked against the limits, as in `compare`). W is the ordering's weight on "
         f"turning, metres per radian; W = {W_DEFAULT:.3f} (speed / yaw rate) is the default, at "
-        "which the cost is the duration in metres of surge. Turning in radians.",
-        "",
-        runner.provenance(rows, wall_s),
-        "",
-        *findings(table),
-        "",
-        runner.markdown(text),
-    ]
-    return "\n".join(lines)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="replan experiment sweep_turn_weight", description=__doc__.splitlines()[0]
+        "which the cost is the duration in metres of surge. Turning in radians."
     )
-    parser.add_argument("--quick", action="store_true", help="tank, one seed, three weights")
-    parser.add_argument("--seeds", type=int, nargs="+", help=f"seeds (default {SEEDS})")
-    runner.add_profile_argument(parser, PROFILE)
-    runner.add_executor_arguments(parser)
-    args = parser.parse_args(argv)
-    cfg = config(args.quick, args.seeds, args.profile)
-    rows, wall_s = runner.run_from_args(cfg, args)
-    folder = args.out / NAME
+    title = "sweep_turn_weight: path length against turning as W varies"
+    return analysis.results_page(title, intro, rows, wall_s, text, findings(table))
+
+
+def report(rows: pd.DataFrame, folder: Path, quick: bool, wall_s: float) -> list[str]:
+    """Write the table and the figure, print the findings; return the names of the files."""
     table = tradeoff(rows)
-    suffix = "_quick" if args.quick else ""
+    suffix = "_quick" if quick else ""
     (folder / f"table{suffix}.md").write_text(table_markdown(rows, table, wall_s))
     save_tradeoff_figure(table, folder / f"tradeoff{suffix}.png")
     print("\n".join(findings(table)))
-    failed = rows.loc[rows["status"] == "failed", ["terrain", "planner", "mission_params", "error"]]
-    if len(failed):
-        print(f"\n{len(failed)} failed runs:\n{failed.to_string(index=False)}")
-    print(
-        f"\n{len(cfg.runs())} runs in {wall_s:.0f} s; wrote {folder}/runs.csv, "
-        f"table{suffix}.md, tradeoff{suffix}.png"
+    return [f"table{suffix}.md", f"tradeoff{suffix}.png"]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return runner.experiment_command(
+        argv,
+        name=NAME,
+        description=__doc__.splitlines()[0],
+        quick_help="tank, one seed, three weights",
+        config=lambda args: config(args.quick, args.seeds, args.profile),
+        report=report,
+        seeds=SEEDS,
+        profile=PROFILE,
+        failed_columns=("terrain", "planner", "mission_params", "error"),
     )
-    return 0
 
 
 if __name__ == "__main__":

@@ -323,18 +323,11 @@ class FreeSpace:
         return np.all((p >= self.bounds[0]) & (p <= self.bounds[1]), axis=1)
 
     def _altitude_ok(self, p: np.ndarray) -> np.ndarray:
-        face, alt = self._altitude(p)
+        face, alt = self.mesh.below(p)
         ok = face >= 0
         # The first surface below is the underside of a face: the point is inside an object.
         ok[ok] = self.mesh.normals[face[ok], 2] >= 0.0
-        ok &= alt <= self.limits.altitude_max_m
-        if self.altitude_mode == "window":
-            ok &= alt >= self.limits.altitude_min_m
-        return ok
-
-    def _altitude(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        down = np.broadcast_to(np.array([0.0, 0.0, -1.0]), p.shape)
-        return self.mesh.first_hit(p, down)
+        return ok & self.limits.admits(p, alt, floor=self.altitude_mode == "window")
 
     def explain(self, point: np.ndarray) -> str:
         """Why a point is not free, or ``""`` if it is.
@@ -351,7 +344,7 @@ class FreeSpace:
             reasons.append(f"x={x:.3f} m outside [{lim.x_min_m}, {lim.x_max_m}]")
         if not lim.y_min_m <= y <= lim.y_max_m:
             reasons.append(f"y={y:.3f} m outside [{lim.y_min_m}, {lim.y_max_m}]")
-        face, alt = self._altitude(p)
+        face, alt = self.mesh.below(p)
         if face[0] < 0:
             reasons.append("no surface beneath it (outside the mesh, or below it)")
         elif self.mesh.normals[face[0], 2] < 0:

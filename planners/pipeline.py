@@ -305,7 +305,9 @@ class Pipeline:
     def param_fields(self) -> dict[str, tuple[str, dataclasses.Field]]:
         """Tunable parameter name -> (the role of the stage that owns it, its field)."""
         owned: dict[str, tuple[str, dataclasses.Field]] = {}
-        for role, stage in self.stages().items():
+        stages = self.stages()
+        stages["grouping"] = stages.pop("grouping")  # listed last: rarely tuned
+        for role, stage in stages.items():
             fixed = getattr(type(stage), self.FIXED, ())
             for f in dataclasses.fields(stage):
                 if f.name in fixed:

@@ -187,13 +187,12 @@ def avoiding_legs(
     )
     yaws_before = np.r_[problem.start[3], p[:-1, 3]]
     ceiling = problem.limits.altitude_max_m
-    down = np.array([0.0, 0.0, -1.0])
     for i in np.flatnonzero(clearance < c):
         a, b = legs[i][0], legs[i][-1]
         for lift in LIFTS_M:
             z = max(a[2], b[2]) + lift
             top = np.array([[a[0], a[1], z], [b[0], b[1], z]])
-            _, altitude = problem.mesh.first_hit(top, np.tile(down, (2, 1)))
+            _, altitude = problem.mesh.below(top)
             if not np.all(altitude <= ceiling):
                 break
             leg = np.vstack([a, top, b])

@@ -133,8 +133,9 @@ def centred_view_poses(
 
 
 def feasible_poses(problem: PlanningProblem, poses: np.ndarray) -> np.ndarray:
-    """(n,) bool: inside the horizontal limits, within the altitude window over the believed mesh,
-    and the vehicle's hull at the pose (at its yaw) at least the clearance away from the mesh.
+    """(n,) bool: where the limits admit the pose over the believed mesh
+    (:meth:`replan.vehicle.Limits.admits`, the one rule), with the vehicle's hull at the pose (at
+    its yaw) at least the clearance away from the mesh.
 
     The hull is checked at the pose's own heading only: the turn into it, from whatever heading
     the vehicle arrives with, belongs to the leg that ends there (:func:`planners.transit.
@@ -143,14 +144,7 @@ def feasible_poses(problem: PlanningProblem, poses: np.ndarray) -> np.ndarray:
     (:func:`rich_viewpoints`).
     """
     p = np.asarray(poses, np.float64).reshape(-1, 4)
-    lim = problem.limits
-    ok = (p[:, 0] >= lim.x_min_m) & (p[:, 0] <= lim.x_max_m)
-    ok &= (p[:, 1] >= lim.y_min_m) & (p[:, 1] <= lim.y_max_m)
-    if not ok.any():
-        return ok
-    down = np.tile([0.0, 0.0, -1.0], (p.shape[0], 1))
-    _, altitude = problem.mesh.first_hit(p[:, :3], down)
-    ok &= (altitude >= lim.altitude_min_m) & (altitude <= lim.altitude_max_m)
+    ok = problem.limits.admits(p, problem.mesh.below(p[:, :3])[1])
     if ok.any():
         ok[ok] = hull_keeps_clearance(problem, p[ok])
     return ok

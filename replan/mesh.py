@@ -193,6 +193,13 @@ class Mesh:
     def _origin(self) -> np.ndarray:
         return self.bounds.mean(axis=0)
 
+    def below(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The first face straight below each point and its distance, the altitude a DVL
+        measures: ``first_hit`` of rays cast along -z (face -1 and inf where nothing lies
+        beneath)."""
+        p = np.asarray(points, np.float64).reshape(-1, 3)
+        return self.first_hit(p, np.broadcast_to(np.array([0.0, 0.0, -1.0]), p.shape))
+
     def first_hit(
         self, origins: np.ndarray, directions: np.ndarray, max_dist_m: np.ndarray | float = np.inf
     ) -> tuple[np.ndarray, np.ndarray]:

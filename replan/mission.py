@@ -405,8 +405,7 @@ def reobserve(
     if plan.is_empty:
         return Reobservation(plan, [], plan.start, t0_s, float("inf"), nav=nav)
     if handling == "check" and believed is not None:
-        down = np.tile([0.0, 0.0, -1.0], (plan.n_waypoints, 1))
-        bad = vehicle.limits.violations(plan.poses, believed.first_hit(plan.poses[:, :3], down)[1])
+        bad = vehicle.limits.violations(plan.poses, believed.below(plan.poses[:, :3])[1])
         if bad:
             raise ValueError(
                 f"plan of {plan.planner!r} breaks the limits over the believed mesh: "

@@ -77,8 +77,7 @@ class Terrain:
         xy = np.asarray(xy, np.float64).reshape(-1, 2)
         top = self.mesh.bounds[1, 2] + 1.0
         origins = np.column_stack([xy, np.full(len(xy), top)])
-        down = np.tile([0.0, 0.0, -1.0], (len(xy), 1))
-        _, dist = self.mesh.first_hit(origins, down)
+        _, dist = self.mesh.below(origins)
         return np.where(np.isfinite(dist), top - dist, np.nan)
 
     def altitude(self, positions: np.ndarray) -> np.ndarray:
@@ -92,9 +91,7 @@ class Terrain:
         -------
         (n,) float64, inf where nothing lies beneath.
         """
-        p = np.asarray(positions, np.float64).reshape(-1, 3)
-        down = np.tile([0.0, 0.0, -1.0], (len(p), 1))
-        return self.mesh.first_hit(p, down)[1]
+        return self.mesh.below(positions)[1]
 
 
 def heightmap_mesh(

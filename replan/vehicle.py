@@ -6,8 +6,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from replan.geometry import as_poses
-
 __all__ = ["Camera", "Laser", "Hull", "Limits", "Vehicle", "TRI_TON", "TRI_TON_HULL", "TANK_LIMITS"]
 
 
@@ -176,6 +174,47 @@ class Limits:
         if self.altitude_min_m < 0:
             raise ValueError(f"limits: altitude_min_m={self.altitude_min_m} must be >= 0")
 
+    def _checks(self, poses: np.ndarray, altitude_m: np.ndarray, floor: bool = True):
+        """(name, (n,) bool broken, value per pose, bound) for each limit; the one rule for
+        where a pose may be (within 1e-9 m). ``poses`` (n, 4) or positions (n, 3)."""
+        p = np.asarray(poses, np.float64)
+        if p.ndim != 2 or p.shape[1] not in (3, 4) or not np.isfinite(p).all():
+            raise ValueError(f"poses must be finite, of shape (n, 3) or (n, 4); got {p.shape}")
+        alt = np.asarray(altitude_m, np.float64).reshape(-1)
+        if alt.shape != (p.shape[0],):
+            raise ValueError(f"altitude_m must have one value per pose; got shape {alt.shape}")
+        tol = 1e-9
+        with np.errstate(invalid="ignore"):
+            checks = [
+                ("x", "<", p[:, 0] < self.x_min_m - tol, p[:, 0], "x_min_m", self.x_min_m),
+                ("x", ">", p[:, 0] > self.x_max_m + tol, p[:, 0], "x_max_m", self.x_max_m),
+                ("y", "<", p[:, 1] < self.y_min_m - tol, p[:, 1], "y_min_m", self.y_min_m),
+                ("y", ">", p[:, 1] > self.y_max_m + tol, p[:, 1], "y_max_m", self.y_max_m),
+                (
+                    "altitude",
+                    ">",
+                    ~(alt <= self.altitude_max_m + tol),
+                    alt,
+                    "altitude_max_m",
+                    self.altitude_max_m,
+                ),
+            ]
+            if floor:
+                low = alt < self.altitude_min_m - tol
+                checks.append(("altitude", "<", low, alt, "altitude_min_m", self.altitude_min_m))
+        return checks
+
+    def admits(self, poses: np.ndarray, altitude_m: np.ndarray, floor: bool = True) -> np.ndarray:
+        """(n,) bool: each pose inside the horizontal box with its altitude (straight down to the
+        surface beneath, :meth:`replan.mesh.Mesh.below`; inf or NaN where there is none) inside
+        the window; ``floor=False`` keeps only the window's ceiling. The one rule for where the
+        vehicle may be; :meth:`violations` describes the poses it rejects."""
+        checks = self._checks(poses, altitude_m, floor)
+        broken = np.zeros(np.shape(poses)[0], bool)
+        for check in checks:
+            broken |= check[2]
+        return ~broken
+
     def violations(self, poses: np.ndarray, altitude_m: np.ndarray) -> list[str]:
         """Describe each pose that breaks a limit, e.g. ``"way point 3: x=12.4 > x_max_m=12"``.
 
@@ -183,28 +222,15 @@ class Limits:
         ----------
         poses : (n, 4) float64
         altitude_m : (n,) float64
-            Height of each pose above the terrain beneath it.
+            Height of each pose above the terrain beneath it; inf where nothing lies beneath
+            (too high).
         """
-        p = as_poses(poses)
-        alt = np.asarray(altitude_m, np.float64)
+        checks = self._checks(poses, altitude_m)
         out: list[str] = []
-        tol = 1e-9
-        for i in range(p.shape[0]):
-            checks = (
-                (p[i, 0] < self.x_min_m - tol, f"x={p[i, 0]:.3f} < x_min_m={self.x_min_m}"),
-                (p[i, 0] > self.x_max_m + tol, f"x={p[i, 0]:.3f} > x_max_m={self.x_max_m}"),
-                (p[i, 1] < self.y_min_m - tol, f"y={p[i, 1]:.3f} < y_min_m={self.y_min_m}"),
-                (p[i, 1] > self.y_max_m + tol, f"y={p[i, 1]:.3f} > y_max_m={self.y_max_m}"),
-                (
-                    alt[i] < self.altitude_min_m - tol,
-                    f"altitude={alt[i]:.3f} < altitude_min_m={self.altitude_min_m}",
-                ),
-                (
-                    alt[i] > self.altitude_max_m + tol,
-                    f"altitude={alt[i]:.3f} > altitude_max_m={self.altitude_max_m}",
-                ),
-            )
-            out += [f"way point {i}: {msg}" for bad, msg in checks if bad]
+        for i in range(np.shape(poses)[0]):
+            for what, sign, broken, value, bound_name, bound in checks:
+                if broken[i]:
+                    out.append(f"way point {i}: {what}={value[i]:.3f} {sign} {bound_name}={bound}")
         return out
 
 

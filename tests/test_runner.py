@@ -11,8 +11,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from experiments import runner
-from experiments.runner import ExperimentConfig, PlannerSpec
+from experiments import analysis, runner, store, worker
+from experiments.config import ExperimentConfig, PlannerSpec
 from planners import registry
 from replan.mission import MissionConfig
 from replan.planning import PlanningProblem
@@ -34,13 +34,13 @@ def serial_rows(tmp_path_factory) -> tuple[pd.DataFrame, Path]:
 def _count_runs(monkeypatch) -> list:
     """Replace the worker function by one that records each run it is given."""
     executed = []
-    real = runner.execute_run
+    real = worker.execute_run
 
     def counting(spec, context):
         executed.append(spec)
         return real(spec, context)
 
-    monkeypatch.setattr(runner, "execute_run", counting)
+    monkeypatch.setattr(worker, "execute_run", counting)
     return executed
 
 
@@ -100,7 +100,7 @@ def test_runs_share_a_survey_only_where_it_is_the_same():
         ),
         (
             ExperimentConfig("x", ("tank",), (PlannerSpec("paper", grid={"mincover": [6]}),)),
-            "its parameters: min_cover, view_distance_m",
+            "its parameters: view_distance_m, enforce_limits, min_cover",
         ),
         (
             ExperimentConfig("x", ("tank",), ("paper",), mission_grid={"turn_weight": [1.0]}),
@@ -142,20 +142,20 @@ def test_one_row_per_phase_and_run_with_metadata(serial_rows):
     assert rows["run_id"].nunique() == 2
     assert set(rows["status"]) <= {"ok", "optimal"} and set(rows["error"]) == {""}
     assert (rows["experiment"] == "tiny").all() and (rows["planner"] == "paper").all()
-    assert (rows["format_version"] == runner.FORMAT_VERSION).all()
+    assert (rows["format_version"] == store.FORMAT_VERSION).all()
     for column in ("version_numpy", "version_ortools", "host", "python", "git_revision"):
         assert column in rows
     assert (rows["version_numpy"] == np.__version__).all()
     again = rows[rows["phase"] == "reobservation"]
     assert (again["waypoints"] > 0).all() and (again["coverage_truth"] > 0.9).all()
     # every stage of the calculation and of the plan is timed, on the re-observation rows
-    for stage in ("reconstruct", "evaluate", "plan", "viewpoints", "screen", "improve"):
+    for stage in ("reconstruct", "evaluate", "plan", "viewpoints", "select", "order", "transit"):
         assert again[f"calc_{stage}_s"].gt(0).all()
         assert rows.loc[rows["phase"] == "initial", f"calc_{stage}_s"].isna().all()
     # both runs share one survey: the initial phase is identical
-    first = rows[rows["phase"] == "initial"].drop(columns=runner.timing_columns(rows.columns))
+    first = rows[rows["phase"] == "initial"].drop(columns=analysis.timing_columns(rows.columns))
     assert first.drop(columns=["run_id", "params", "params_all"]).nunique().max() == 1
-    on_disk = runner.load_runs(out / "tiny")
+    on_disk = store.load_runs(out / "tiny")
     assert len(on_disk) == 4 and set(on_disk["run_id"]) == set(rows["run_id"])
 
 
@@ -169,7 +169,7 @@ def test_rerun_skips_done_runs_and_force_runs_them_again(serial_rows, tmp_path, 
     assert executed == []
     pd.testing.assert_frame_equal(again, rows)
     # rows of older code are reused, but not silently
-    runner.load_runs(folder).assign(git_revision="0ld").to_csv(folder / "runs.csv", index=False)
+    store.load_runs(folder).assign(git_revision="0ld").to_csv(folder / "runs.csv", index=False)
     with pytest.warns(UserWarning, match=r"2 runs are reused .* another git revision \(0ld;"):
         runner.run(TINY, executor="serial", out_dir=tmp_path, progress=False)
     assert executed == []
@@ -182,12 +182,12 @@ def test_rerun_skips_done_runs_and_force_runs_them_again(serial_rows, tmp_path, 
     assert len(grown) == 6 and grown["run_id"].nunique() == 3
 
     executed.clear()
-    before = runner.load_runs(folder).set_index(["run_id", "phase"])["started_at"]
+    before = store.load_runs(folder).set_index(["run_id", "phase"])["started_at"]
     only = dataclasses.replace(TINY, planners=(PlannerSpec("paper", grid={"min_cover": [30]}),))
     runner.run(only, executor="serial", out_dir=tmp_path, force=True, progress=False)
     assert [dict(s.params) for s in executed] == [{"min_cover": 30}]
     # the forced run replaced its rows; the other runs' rows are kept as they were
-    after = runner.load_runs(folder).set_index(["run_id", "phase"])["started_at"]
+    after = store.load_runs(folder).set_index(["run_id", "phase"])["started_at"]
     assert len(after) == 6 and after.index.is_unique
     assert after.drop(index=executed[0].run_id).equals(before.drop(index=executed[0].run_id))
 
@@ -224,7 +224,7 @@ def test_a_failing_run_is_a_row_with_its_error(tmp_path, monkeypatch):
     assert failed["error"].item() == "RuntimeError: boom"
     assert np.isnan(failed["coverage"].item())
     assert len(rows[rows["planner"] == "paper"]) == 2
-    table = runner.experiment_table(rows, metrics=["coverage"])
+    table = analysis.experiment_table(rows, metrics=["coverage"])
     assert table.set_index("planner").loc["failing", ["runs", "failed"]].tolist() == [1, 1]
     assert np.isnan(table.set_index("planner").loc["failing", "coverage_mean"])
 
@@ -252,7 +252,7 @@ def test_dask_local_cluster_gives_the_serial_rows(serial_rows, tmp_path):
         distributed.Client(cluster) as client,
     ):
         dask_rows = runner.run(TINY, executor=client, out_dir=tmp_path, progress=False)
-    timing = runner.timing_columns(rows.columns)
+    timing = analysis.timing_columns(rows.columns)
     assert "calc_time_s" in timing and "calc_plan_s" in timing and "wall_s" in timing
     pd.testing.assert_frame_equal(dask_rows.drop(columns=timing), rows.drop(columns=timing))
 
@@ -267,9 +267,9 @@ def test_pareto_front_is_exact_on_a_hand_made_frame():
             "coverage_truth": [0.5, 0.9, 0.9, 0.9, 0.4, 1.0, 1.0, 0.1],
         }
     )
-    mask = runner.pareto_front(df)
+    mask = analysis.pareto_front(df)
     assert mask.tolist() == [True, True, True, False, False, True, False, True]
-    assert runner.pareto_front(df.iloc[:0]).tolist() == []
+    assert analysis.pareto_front(df.iloc[:0]).tolist() == []
 
 
 def test_pareto_front_agrees_with_brute_force():
@@ -279,7 +279,7 @@ def test_pareto_front_agrees_with_brute_force():
     dominated = [
         bool(np.any((x <= x[i]) & (y >= y[i]) & ((x < x[i]) | (y > y[i])))) for i in range(len(df))
     ]
-    assert runner.pareto_front(df, x="a", y="b").tolist() == [not d for d in dominated]
+    assert analysis.pareto_front(df, x="a", y="b").tolist() == [not d for d in dominated]
 
 
 def test_experiment_table_means_and_sds_of_the_final_phase():
@@ -296,16 +296,16 @@ def test_experiment_table_means_and_sds_of_the_final_phase():
             "cost": [0.0, 10.0, 0.0, 14.0, 0.0, 7.0],
         }
     )
-    table = runner.experiment_table(rows, metrics=["cost"])
+    table = analysis.experiment_table(rows, metrics=["cost"])
     assert table["planner"].tolist() == ["p", "q"]
     assert table["cost_mean"].tolist() == [12.0, 7.0]
     assert table["cost_sd"].iloc[0] == pytest.approx(np.sqrt(8.0)) and np.isnan(table["cost_sd"][1])
-    text = runner.format_table(table, ["cost"], 1)
+    text = analysis.format_table(table, ["cost"], 1)
     assert text["cost"].tolist() == ["12.0 ± 2.8", "7.0"]
     rows.loc[rows["run_id"] == "b", "params"] = '{"m":1}'
     with pytest.raises(ValueError, match="mixes 2 values of 'params'"):
-        runner.experiment_table(rows, metrics=["cost"])
-    assert len(runner.experiment_table(rows, ["cost"], by=("terrain", "planner", "params"))) == 3
+        analysis.experiment_table(rows, metrics=["cost"])
+    assert len(analysis.experiment_table(rows, ["cost"], by=("terrain", "planner", "params"))) == 3
 
 
 def test_experiment_registry_resolves_lazily_and_names_the_known_ones():

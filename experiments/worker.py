@@ -1,0 +1,136 @@
+"""The worker: one run of an experiment (:func:`execute_run`) into its rows, with the per-process
+caches of terrains and surveys that runs on one worker share."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import platform
+import socket
+import time
+from collections import OrderedDict
+from collections.abc import Mapping
+from datetime import UTC, datetime
+from typing import Any
+
+from experiments.config import RunSpec, canonical_json
+from experiments.store import FORMAT_VERSION, VERSIONED
+
+__all__ = ["execute_run", "lost_worker_rows"]
+
+#: Per-process caches of terrains and surveys, kept across runs and calls (a pool's or a Dask
+#: worker's process lives across runs); small, since a survey holds a mesh and its images.
+_TERRAINS: OrderedDict = OrderedDict()
+_SURVEYS: OrderedDict = OrderedDict()
+_CACHE_SIZE = 2
+
+
+def _cached(cache: OrderedDict, key: Any, build) -> Any:
+    if key in cache:
+        cache.move_to_end(key)
+        return cache[key]
+    value = build()
+    cache[key] = value
+    while len(cache) > _CACHE_SIZE:
+        cache.popitem(last=False)
+    return value
+
+
+def _versions() -> dict[str, str]:
+    out = {}
+    for package in VERSIONED:
+        try:
+            out[f"version_{package}"] = importlib.metadata.version(package)
+        except importlib.metadata.PackageNotFoundError:
+            out[f"version_{package}"] = ""
+    return out
+
+
+def execute_run(spec: RunSpec, context: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """Run one mission and return its rows (one per phase, or one ``failed`` row).
+
+    Top-level so that process pools and Dask workers can pickle it. ``context`` holds the
+    metadata fixed by the submitting process (experiment name, git revision).
+    """
+    import planners
+    from replan import terrain as terrains
+    from replan.mission import observe_initial, run_mission
+    from replan.vehicle import TRI_TON
+
+    base = _identity(spec, context)
+    meta = {
+        "format_version": FORMAT_VERSION,
+        "git_revision": context.get("git_revision", ""),
+        "host": socket.gethostname(),
+        "python": platform.python_version(),
+        "started_at": datetime.now(UTC).isoformat(timespec="seconds"),
+    } | _versions()
+    clock = time.perf_counter()
+    try:
+        terrain = _cached(
+            _TERRAINS, (spec.terrain, spec.seed), lambda: terrains.load(spec.terrain, spec.seed)
+        )
+        onsite = _cached(
+            _SURVEYS,
+            spec.survey_key,
+            lambda: observe_initial(terrain, TRI_TON, spec.mission, spec.seed),
+        )
+        planner = planners.make(spec.planner, **dict(spec.params))
+        mission = run_mission(terrain, planner, TRI_TON, spec.mission, spec.seed, onsite=onsite)
+        table = mission.table()
+    except Exception as exc:  # a failing run is a row, and the experiment goes on
+        row = base | {
+            "phase": "",
+            "status": "failed",
+            "error": f"{type(exc).__name__}: {exc}",
+            "notes": "",
+            "params_all": "",
+            "wall_s": time.perf_counter() - clock,
+        }
+        return [row | meta]
+    wall_s = time.perf_counter() - clock
+    rows = []
+    for k, record in enumerate(table.to_dict("records")):
+        record = {key: value for key, value in record.items() if key not in base}
+        row = base | record
+        if k == 0:
+            notes, params_all = "", ""
+        else:
+            r = mission.rounds[k - 1]
+            for stage, seconds in r.calc_stage_times_s.items():
+                row[f"calc_{stage}_s"] = seconds
+            for stage, seconds in r.plan.stage_times_s.items():
+                name = f"calc_{stage}_s"
+                row[name if name not in row else f"calc_plan_{stage}_s"] = seconds
+            notes, params_all = "; ".join(r.plan.notes), canonical_json(r.plan.params)
+        rows.append(row | {"error": "", "notes": notes, "params_all": params_all})
+    return [row | {"wall_s": wall_s} | meta for row in rows]
+
+
+def _identity(spec: RunSpec, context: Mapping[str, Any]) -> dict[str, Any]:
+    """The columns that say which run a row belongs to."""
+    return {
+        "run_id": spec.run_id,
+        "experiment": context["experiment"],
+        "terrain": spec.terrain,
+        "planner": spec.label,
+        "planner_name": spec.planner,
+        "params": canonical_json(dict(spec.params)),
+        "mission_params": canonical_json(dict(spec.mission_params)),
+        "seed": spec.seed,
+    }
+
+
+def lost_worker_rows(spec: RunSpec, exc: BaseException, context: Mapping[str, Any]) -> list[dict]:
+    """The ``failed`` row of a run whose worker raised or was lost before returning rows."""
+    return [
+        _identity(spec, context)
+        | {
+            "phase": "",
+            "status": "failed",
+            "error": f"worker lost: {type(exc).__name__}: {exc}",
+            "notes": "",
+            "params_all": "",
+            "format_version": FORMAT_VERSION,
+            "git_revision": context.get("git_revision", ""),
+        }
+    ]

@@ -1,0 +1,196 @@
+"""Each stage protocol's own checks (planners.pipeline), run on every stage in its list: a new
+stage is checked by adding it to the list of its role.
+
+- a selection covers what it claims: valid distinct rows; with claims, each claimed face is
+  covered by its row; a set cover covers every face some candidate covers;
+- an ordering returns the selected rows once each (or, for one that also selects, rows that
+  still cover every face the selection covered), fixed headings kept and free ones from the
+  candidates' heading set;
+- a transit's legs join the start and the way points in order, and keep the hull at the
+  clearance from the believed mesh wherever the transit says the leg is free.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+
+import numpy as np
+import pytest
+
+import planners
+from planners.pipeline import Budget, Pipeline, Recorder, Selection
+from planners.stages import (
+    HeadingTour,
+    JointRouting,
+    OmplTransit,
+    PaperCandidates,
+    PaperOrder,
+    RichCandidates,
+    Screening,
+    SetCover,
+    StraightTransit,
+)
+from replan.mission import MissionConfig, observe_initial
+from replan.planning import PlanningProblem
+from replan.terrain import load
+from replan.vehicle import TRI_TON
+
+CANDIDATES = {"paper": PaperCandidates(), "rich": RichCandidates()}
+SELECTORS = {
+    "screening": Screening(min_cover=6),
+    "greedy": SetCover("greedy"),
+    "ilp": SetCover("ilp", selection_time_limit_s=5.0),
+    "ilp-budget": SetCover("ilp", view_budget=5, selection_time_limit_s=5.0),
+}
+#: Orderings and the candidates they take (a heading tour needs the rich ones' free headings).
+ORDERINGS = {
+    "paper": (PaperOrder(), "paper"),
+    "heading-3opt": (HeadingTour("3opt"), "rich"),
+    "heading-ortools": (HeadingTour("ortools", ordering_solution_limit=20), "rich"),
+    "joint": (JointRouting(joint_solution_limit=10, ordering_solution_limit=20), "rich"),
+}
+#: Orderings that may change which views are flown (they select as well).
+SELECTING_ORDERINGS = {"joint"}
+TRANSITS = {"straight": StraightTransit(), "ompl": OmplTransit()}
+
+
+@cache
+def _problem() -> PlanningProblem:
+    terrain = load("tank", seed=0)
+    config = MissionConfig(planner_time_limit_s=60.0)
+    onsite = observe_initial(terrain, TRI_TON, config, seed=0)
+    return PlanningProblem(
+        mesh=onsite.mesh,
+        report=onsite.report,
+        vehicle=TRI_TON,
+        start=onsite.start,
+        criteria=config.criteria,
+        time_limit_s=config.planner_time_limit_s,
+    )
+
+
+@cache
+def _groups():
+    return planners.planner_class("paper").grouping.groups(_problem())
+
+
+@cache
+def _candidates(kind: str):
+    faces = np.concatenate(_groups())
+    return CANDIDATES[kind].candidates(_problem(), faces, Recorder())
+
+
+def _recorder(*stages: str) -> Recorder:
+    record = Recorder()
+    for stage in stages:
+        record.stats[stage] = {"time_s": 0.0}
+    return record
+
+
+@cache
+def _selection(selector: str, kind: str) -> Selection:
+    budget = Budget(_problem().time_limit_s)
+    return SELECTORS[selector].select(
+        _problem(), _candidates(kind), _groups(), budget, _recorder("select")
+    )
+
+
+@pytest.mark.parametrize("selector", SELECTORS)
+def test_selection_rows_are_distinct_candidates_and_claims_are_covered(selector):
+    cands = _candidates("paper")
+    selection = _selection(selector, "paper")
+    rows = selection.rows
+    assert rows.size > 0
+    assert np.unique(rows).size == rows.size
+    assert rows.min() >= 0 and rows.max() < cands.n
+    if selection.claims is not None:
+        for group, claims in zip(selection.groups, selection.claims, strict=True):
+            for row, faces in zip(group, claims, strict=True):
+                assert np.isin(faces, cands.visibility[row].indices).all()
+
+
+@pytest.mark.parametrize("selector", ["greedy", "ilp"])
+def test_set_cover_covers_every_face_a_candidate_covers(selector):
+    cands = _candidates("paper")
+    rows = _selection(selector, "paper").rows
+    coverable = np.unique(cands.visibility.indices)
+    covered = np.unique(cands.visibility[rows].indices)
+    assert np.array_equal(covered, coverable)
+
+
+def test_a_view_budget_bounds_the_selection():
+    assert _selection("ilp-budget", "paper").rows.size <= SELECTORS["ilp-budget"].view_budget
+
+
+@pytest.mark.parametrize("ordering", ORDERINGS)
+def test_ordering_flies_the_selection_with_valid_headings(ordering):
+    stage, kind = ORDERINGS[ordering]
+    cands = _candidates(kind)
+    selection = _selection("ilp", kind)
+    budget = Budget(_problem().time_limit_s)
+    tour = stage.order(_problem(), cands, selection, None, budget, _recorder("order"))
+    assert tour.rows.shape == tour.yaw.shape
+    if ordering in SELECTING_ORDERINGS:
+        assert np.unique(tour.rows).size == tour.rows.size
+        before = np.unique(cands.visibility[selection.rows].indices)
+        after = np.unique(cands.visibility[tour.rows].indices)
+        assert np.isin(before, after).all()
+    else:
+        assert sorted(tour.rows.tolist()) == sorted(selection.rows.tolist())
+    free = cands.free_heading[tour.rows] if cands.free_heading is not None else None
+    fixed = ~free if free is not None else np.ones(tour.rows.size, bool)
+    assert np.allclose(tour.yaw[fixed], cands.poses[tour.rows[fixed], 3])
+    if free is not None and free.any():
+        gap = np.abs(np.angle(np.exp(1j * (tour.yaw[free][:, None] - cands.headings[None]))))
+        assert gap.min(axis=1).max() < 1e-9
+
+
+@pytest.mark.parametrize("transit", TRANSITS)
+def test_transit_legs_join_the_way_points_and_keep_the_clearance(transit):
+    problem = _problem()
+    cands = _candidates("rich")
+    rows = _selection("ilp", "rich").rows[:6]
+    poses = cands.poses[rows]
+    prepared = TRANSITS[transit].prepare(problem)
+    poses = poses[prepared.admissible(poses)]
+    assert poses.shape[0] >= 3
+    record = _recorder("transit")
+    legs = prepared.legs(problem, poses, 0, Budget(problem.time_limit_s), record)
+    assert len(legs.legs) == poses.shape[0] == legs.clearance.shape[0]
+    ends = np.vstack([problem.start[:3], poses[:, :3]])
+    for i, leg in enumerate(legs.legs):
+        assert np.allclose(leg[0], ends[i]) and np.allclose(leg[-1], ends[i + 1])
+    if record.stats["transit"].get("status") != "failed":
+        assert (legs.clearance >= problem.clearance_m - 1e-9).all()
+
+
+def test_every_registered_pipeline_uses_only_listed_stages():
+    """A stage added to a planner but to none of the lists above would go unchecked."""
+    listed = {type(s) for s in [*CANDIDATES.values(), *SELECTORS.values(), *TRANSITS.values()]}
+    listed |= {type(s) for s, _ in ORDERINGS.values()}
+    for name in planners.available():
+        planner = planners.planner_class(name)
+        if isinstance(planner, Pipeline):
+            for role, stage in planner.stages().items():
+                if role not in ("grouping", "refinement"):
+                    assert type(stage) in listed, f"{name}: {role} {type(stage).__name__}"
+
+
+def test_make_routes_each_parameter_to_the_stage_that_owns_it():
+    planner = planners.make("ilp+ortools", view_budget=7, ordering_solution_limit=3)
+    assert planner.selection.view_budget == 7
+    assert planner.ordering.ordering_solution_limit == 3
+    assert planner.params.view_budget == 7
+    with pytest.raises(KeyError, match="no parameter 'method'"):
+        planners.make("ilp+ortools", method="greedy")
+    with pytest.raises(ValueError, match="view_budget must be None or a positive integer"):
+        planners.make("ilp+ortools", view_budget=0)
+
+
+def test_budget_caps_every_stage_limit():
+    budget = Budget(0.5)
+    assert budget.cap(10.0) <= 0.5
+    assert budget.cap(0.1) == pytest.approx(0.1)
+    assert 0 < budget.cap(None) <= 0.5
+    with pytest.raises(ValueError, match="time_limit_s must be positive"):
+        Budget(0.0)
