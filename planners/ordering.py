@@ -450,7 +450,12 @@ def _solve_routing(
         ):
             raise ValueError(f"solution_limit must be a positive integer; got {solution_limit!r}")
         params.solution_limit = int(solution_limit)
-    routing.CloseModelWithParameters(params)
+    # reading the starting route checks it against the model within the close's time limit:
+    # give that check time of its own, so a tiny search limit still starts from the route
+    closing = pywrapcp.DefaultRoutingSearchParameters()
+    closing.CopyFrom(params)
+    closing.time_limit.FromMilliseconds(max(10_000, int(round(time_limit_s * 1000))))
+    routing.CloseModelWithParameters(closing)
     assignment = routing.ReadAssignmentFromRoutes([[manager.NodeToIndex(i) for i in initial]], True)
     if assignment is None and (optional or at_least_one):
         raise ValueError("the starting route does not satisfy the routing model's constraints")

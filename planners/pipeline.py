@@ -34,6 +34,7 @@ import numpy as np
 
 from planners.grouping import group_faces
 from planners.viewpoints import ViewCandidates
+from replan.clearance import ClearanceField
 from replan.planning import Plan, PlanningProblem, Waypoint
 
 __all__ = [
@@ -105,11 +106,14 @@ class Recorder:
 
     def status(self) -> str:
         """The plan's status from its stages': ``failed`` if a stage failed (e.g. a transit leg
-        with no free path), else ``time_limit`` if one stopped at its limit, else ``ok``."""
+        with no free path), else ``infeasible`` if one found its constraints broken (a leg
+        through the believed mesh), else ``time_limit`` if one stopped at its limit, else
+        ``ok``."""
         statuses = {entry.get("status") for entry in self.stats.values()}
-        if "failed" in statuses:
-            return "failed"
-        return "time_limit" if "time_limit" in statuses else "ok"
+        for status in ("failed", "infeasible", "time_limit"):
+            if status in statuses:
+                return status
+        return "ok"
 
 
 # -- what flows between stages ------------------------------------------------------------------
@@ -376,6 +380,13 @@ class Pipeline:
         """Run the stages on ``problem``; same seed, same plan (within the budget)."""
         budget = Budget(problem.time_limit_s)
         record = Recorder()
+        with record.stage("start") as entry:
+            trouble = _start_trouble(problem)
+            if trouble:
+                entry["status"] = "infeasible"
+        if trouble:
+            record.note(trouble)
+            return self._empty(problem, record, "infeasible")
 
         with record.stage("group") as entry:
             groups = self.grouping.groups(problem)
@@ -395,12 +406,14 @@ class Pipeline:
                         "cannot reach them (the hull's turning circle there is not free)"
                     )
                     cands = cands.subset(free, faces)
+                    entry["left_out"] = int((~free).sum())
             entry["candidates"] = cands.n
             entry["unobservable_faces"] = int(cands.unobservable.size)
         if cands.unobservable.size:
             record.note(f"{cands.unobservable.size} faces have no usable view point")
         if cands.n == 0:
-            return self._empty(problem, record)
+            # candidates there were, but the transit reaches none: faces remain, no plan
+            return self._empty(problem, record, "infeasible" if entry.get("left_out") else "empty")
 
         with record.stage("select") as entry:
             selection = self.selection.select(problem, cands, groups, budget, record)
@@ -422,6 +435,9 @@ class Pipeline:
                 )
                 keep = np.concatenate([[True], reachable])
                 selection, distances = selection.only(reachable), distances[np.ix_(keep, keep)]
+            if selection.rows.size == 0:
+                entry["status"] = "infeasible"
+                return self._empty(problem, record, "infeasible")
 
         with record.stage("order") as entry:
             tour = self.ordering.order(problem, cands, selection, distances, budget, record)
@@ -443,6 +459,10 @@ class Pipeline:
             legs = transit.legs(problem, plan.poses, seed, budget, record)
             close = int((legs.clearance < problem.clearance_m - 1e-9).sum())
             entry["legs_too_close"] = close
+            through = np.flatnonzero(legs.clearance <= 0)
+            if through.size:
+                entry["status"] = "infeasible"
+                record.note(f"legs {through.tolist()} pass through the believed mesh")
         if close:
             record.note(
                 f"{close} legs bring the hull closer than {problem.clearance_m} m to the mesh"
@@ -456,13 +476,15 @@ class Pipeline:
             min_clearance_m=float(legs.clearance.min()) if legs.legs else np.inf,
         )
 
-    def _empty(self, problem: PlanningProblem, record: Recorder) -> Plan:
-        """Nothing to fly: the plan any stage ends with when its output is empty."""
+    def _empty(self, problem: PlanningProblem, record: Recorder, status: str = "empty") -> Plan:
+        """Nothing to fly: the plan any stage ends with when its output is empty; ``empty``
+        when there is nothing (worth, by the planner's rule) planning for, ``infeasible`` when
+        faces remain that no admissible plan reaches."""
         return Plan(
             self.name,
             self.record(),
             problem.start,
-            status="empty",
+            status=status,
             stats=record.stats,
             notes=tuple(record.notes),
         )
@@ -481,6 +503,18 @@ def _params_class(pipeline: Pipeline, fields: tuple) -> type:
         namespace={"__post_init__": validate},
         frozen=True,
     )
+
+
+def _start_trouble(problem: PlanningProblem) -> str:
+    """Why the vehicle cannot start where the problem says it is, or ``""``: its reference point
+    beneath the believed surface, or its hull touching it."""
+    start = problem.start[None]
+    if problem.mesh.beneath_surface(start[:, :3])[0]:
+        return f"the start {np.round(problem.start, 3).tolist()} lies beneath the believed mesh"
+    field = ClearanceField(problem.mesh, cap_m=0.05 + problem.vehicle.hull.reach_m)
+    if field.hull_clearance(problem.vehicle.hull, start, cap_m=0.05)[0] <= 0:
+        return f"the hull at the start {np.round(problem.start, 3).tolist()} touches the mesh"
+    return ""
 
 
 def _describe(stage: Any) -> str:

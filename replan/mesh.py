@@ -200,6 +200,16 @@ class Mesh:
         p = np.asarray(points, np.float64).reshape(-1, 3)
         return self.first_hit(p, np.broadcast_to(np.array([0.0, 0.0, -1.0]), p.shape))
 
+    def beneath_surface(self, points: np.ndarray) -> np.ndarray:
+        """(n,) bool: each point lies under the surface, inside the terrain: the first face
+        straight above it is seen from its back (its normal points up, away from the point).
+        Under an overhang the roof is seen from its front, so a cave is not "beneath"."""
+        p = np.asarray(points, np.float64).reshape(-1, 3)
+        face, _ = self.first_hit(p, np.broadcast_to(np.array([0.0, 0.0, 1.0]), p.shape))
+        inside = face >= 0
+        inside[inside] = self.normals[face[inside], 2] > 0
+        return inside
+
     def first_hit(
         self, origins: np.ndarray, directions: np.ndarray, max_dist_m: np.ndarray | float = np.inf
     ) -> tuple[np.ndarray, np.ndarray]:

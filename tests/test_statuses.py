@@ -1,0 +1,58 @@
+"""Honest plan statuses: a start inside the terrain, a leg through the believed mesh, faces left
+that nothing can reach, and a solver stopped early are never reported as ``ok``."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import planners
+from planners.pipeline import Legs, Pipeline
+from planners.stages import StraightTransit
+from test_stages import _problem
+
+
+def _inside_start():
+    problem = _problem()
+    x, y = problem.start[:2]
+    surface = problem.mesh.below(np.array([[x, y, 100.0]]))[1][0]
+    z = 100.0 - surface - 0.5  # half a metre beneath the believed surface
+    return dataclasses.replace(problem, start=np.array([x, y, z, problem.start[3]]))
+
+
+@pytest.mark.parametrize("name", planners.available())
+def test_a_start_beneath_the_seabed_is_infeasible_for_every_planner(name):
+    plan = planners.make(name).plan(_inside_start())
+    assert plan.status == "infeasible"
+    assert plan.is_empty
+    assert any("beneath the believed mesh" in note for note in plan.notes)
+
+
+@dataclasses.dataclass(frozen=True)
+class _ThroughTheMesh(StraightTransit):
+    """Straight transit that reports its first leg through the mesh (clearance -0.1 m)."""
+
+    def legs(self, problem, poses, seed, budget, record):
+        legs = super().legs(problem, poses, seed, budget, record)
+        clearance = legs.clearance.copy()
+        clearance[0] = -0.1
+        return Legs(legs.legs, clearance)
+
+
+def test_a_leg_through_the_believed_mesh_makes_the_plan_infeasible():
+    paper = planners.planner_class("paper")
+    bad = dataclasses.replace(paper, transit=_ThroughTheMesh()).with_params({"min_cover": 6})
+    plan = bad.plan(_problem())
+    assert isinstance(bad, Pipeline)
+    assert plan.status == "infeasible" and not plan.is_empty
+    assert any("legs [0] pass through the believed mesh" in note for note in plan.notes)
+
+
+def test_joint_stopped_by_a_tiny_budget_reports_time_limit():
+    problem = dataclasses.replace(_problem(), time_limit_s=0.001)
+    plan = planners.make("joint", joint_solution_limit=5).plan(problem)
+    assert plan.status == "time_limit"
+    assert plan.stats["order"]["status"] == "time_limit"
+    assert not plan.is_empty
