@@ -11,6 +11,8 @@ from pathlib import Path
 import pandas as pd
 
 RESULTS = Path("results")
+#: The demo's outputs: computed on this machine, outside the tracked tree (.gitignore).
+DEMO_OUT = Path("demo")
 
 #: ``replan experiment NAME``: name -> ``"module:function"``, imported only when run. Each
 #: function takes the remaining command-line arguments (``main(argv) -> int``).
@@ -161,10 +163,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from experiments.config import ExperimentConfig, PlannerSpec
     from replan.mission import MissionConfig
 
-    print("Reproducing the paper's tank experiment (Table VI) ...")
+    root = Path(args.out)
+    print(f"Reproducing the paper's tank experiment (Table VI), computed now into {root}/ ...")
     table, missions = paper_tank.run(seed=args.seed)
     # one seed: beside, not over, the experiment's committed three-seed results
-    out = RESULTS / "demo_paper_tank"
+    out = root / "demo_paper_tank"
     paper_tank.write(table, missions, out)
     with pd.option_context("display.width", 200, "display.max_columns", 40):
         print(table.to_string(index=False))
@@ -181,14 +184,17 @@ def cmd_demo(args: argparse.Namespace) -> int:
         seeds=(args.seed,),
         mission=MissionConfig(profile=args.profile, **compare.SURVEY),
     )
-    rows = runner.run(config, progress=True)
+    rows = runner.run(config, out_dir=root, progress=True)
     metrics = list(compare.METRICS)
     short = analysis.format_table(
         analysis.experiment_table(rows, metrics), metrics, compare.METRICS
     )
     with pd.option_context("display.width", 200, "display.max_columns", 40):
         print(short.rename(columns=compare.HEADERS).to_string(index=False))
-    print(f"\nwrote {RESULTS}/demo_compare/runs.csv")
+    print(
+        f"\nwrote {root}/demo_compare/runs.csv (a later demo reuses these runs; delete {root}/ "
+        "to compute them again)"
+    )
     return 0
 
 
@@ -324,6 +330,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="the main job: reproduce the paper's tank experiment")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--profile", default="sea", help="error profile of the short comparison")
+    p.add_argument(
+        "--out",
+        default=str(DEMO_OUT),
+        help=f"where the demo writes (default {DEMO_OUT}/, untracked; --out results to write "
+        "beside the committed results)",
+    )
     p.set_defaults(func=cmd_demo)
     return parser
 
