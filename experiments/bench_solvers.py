@@ -201,9 +201,11 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print("no TSPLIB instances found")
     if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
+        from replan.atomic import atomic_write
+
         for name, table in tables.items():
-            table.to_csv(args.out / f"{name}.csv", index=False)
+            with atomic_write(args.out / f"{name}.csv") as tmp:
+                table.to_csv(tmp, index=False)
     return 0
 
 

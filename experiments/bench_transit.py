@@ -130,8 +130,10 @@ def main(argv: list[str] | None = None) -> int:
         if row.get("notes"):
             print(f"{row['terrain']}: {row['notes']}")
     if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
-        table.to_csv(args.out / "transit.csv", index=False)
+        from replan.atomic import atomic_write
+
+        with atomic_write(args.out / "transit.csv") as tmp:
+            table.to_csv(tmp, index=False)
     return 0
 
 

@@ -31,6 +31,7 @@ BENCHES: dict[str, str] = {
     "contenders": "experiments.bench_contenders:main",
     "coverage": "experiments.bench_coverage:main",
     "planning": "experiments.bench_planning:main",
+    "plans": "experiments.bench_plans:main",
     "refine": "experiments.bench_refine:main",
     "solvers": "experiments.bench_solvers:main",
     "survey": "experiments.bench_survey:main",
@@ -75,11 +76,23 @@ def cmd_show(args: argparse.Namespace) -> int:
     from replan.plot import save_terrain_figure
 
     t = terrains.load(args.terrain, seed=args.seed)
-    out = Path(args.out) if args.out else RESULTS / "terrains" / f"{t.name}.png"
+    default = RESULTS / "terrains" / f"{t.name}.png"
+    out = _png_path(args.out, default.name) if args.out else default
     out.parent.mkdir(parents=True, exist_ok=True)
     save_terrain_figure(t, out)
     print(f"wrote {out}")
     return 0
+
+
+def _png_path(given: str, name: str) -> Path:
+    """``--out``: a folder (an existing one, or one written with a trailing slash) gets the
+    file ``name`` inside it; anything else is the file's path."""
+    import os
+
+    out = Path(given)
+    if given.endswith(("/", os.sep)) or out.is_dir():
+        return out / name
+    return out
 
 
 def cmd_survey(args: argparse.Namespace) -> int:
@@ -125,7 +138,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
     from replan import terrain as terrains
     from replan.mission import MissionConfig, run_mission
 
-    planner = planners.make(args.planner, **_params(args.param))
+    planner = planners.make(args.planner, **_params(args.param, args.planner))
     config = MissionConfig(
         rounds=args.rounds,
         waypoint_handling=args.waypoints,
@@ -141,19 +154,57 @@ def cmd_mission(args: argparse.Namespace) -> int:
     return 0
 
 
-def _params(pairs: list[str]) -> dict:
-    """Parse ``name=value`` planner parameters, values as Python literals where they parse."""
-    import ast
+def _params(pairs: list[str], planner: str) -> dict:
+    """Parse ``name=value`` parameters of ``planner``, each value by its parameter's declared
+    constraint (:mod:`replan.validation`: ``false``/``no``/``0``/``off`` are False, a number
+    that does not parse is an error naming the parameter).
 
+    Raises
+    ------
+    KeyError
+        For a parameter the planner does not have (lists its parameters).
+    ValueError
+        For a pair without ``=`` or a value its parameter's declaration rejects.
+    """
+    import planners
+    from replan.validation import parse
+
+    target = planners.planner_class(planner)
+    owner = f"planner {planner!r}"
+    known = _param_constraints(target)
     out = {}
     for pair in pairs or []:
         if "=" not in pair:
             raise ValueError(f"planner parameters are name=value; got {pair!r}")
-        name, value = pair.split("=", 1)
-        try:
-            out[name] = ast.literal_eval(value)
-        except (ValueError, SyntaxError):
-            out[name] = value
+        name, value = (part.strip() for part in pair.split("=", 1))
+        if name not in known:
+            raise KeyError(
+                f"planner {planner!r} has no parameter {name!r}; its parameters: {', '.join(known)}"
+            )
+        out[name] = parse(name, value, known[name], owner)
+    return out
+
+
+def _param_constraints(target) -> dict:
+    """Parameter name -> its declared constraint, for a registered planner: a pipeline's from
+    the stage that owns it, a planner class's from its ``Params`` (declared, or else from the
+    type of the field's default: bool, int, float or str)."""
+    import dataclasses
+
+    from replan import validation as v
+
+    if hasattr(target, "param_fields"):  # a Pipeline
+        stages = target.stages()
+        return {
+            name: v.declared(stages[role])[name]
+            for name, (role, _) in target.param_fields().items()
+        }
+    declared = v.declared(target.Params)
+    by_type = {bool: v.Boolean(), int: v.Integer(), float: v.Real(), str: v.Text()}
+    out = {}
+    for f in dataclasses.fields(target.Params):
+        default = None if f.default is dataclasses.MISSING else f.default
+        out[f.name] = declared.get(f.name) or by_type.get(type(default), v.Text(none=True))
     return out
 
 
@@ -348,6 +399,20 @@ def main(argv: list[str] | None = None) -> int:
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"replan: error: {message}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a folder that cannot be written, a file that cannot be read
+        print(f"replan: error: {_os_message(exc)}", file=sys.stderr)
+        return 1
+
+
+def _os_message(exc: OSError) -> str:
+    """One line naming the path and the reason: ``cannot write results/x.png: Permission
+    denied``."""
+    if exc.filename is None:
+        return str(exc)
+    if isinstance(exc, FileExistsError) and Path(exc.filename).is_file():
+        return f"cannot use {exc.filename} as a folder: it is a file"
+    path = exc.filename if exc.filename2 is None else f"{exc.filename} -> {exc.filename2}"
+    return f"cannot use {path}: {exc.strerror or exc}"
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ import pandas as pd
 
 from experiments import analysis, runner
 from experiments.config import ExperimentConfig, PlannerSpec
+from experiments.store import quick_name, save_figure, write_text
 
 NAME = "compare"
 SEEDS = (0, 1, 2, 3, 4)
@@ -199,8 +200,7 @@ def save_pareto_figure(rows: pd.DataFrame, table: pd.DataFrame, path: Path) -> N
         frameon=False,
     )
     fig.suptitle("coverage against path cost; black-edged: on the Pareto front of the means")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
 
 
 def write(
@@ -208,9 +208,8 @@ def write(
 ) -> pd.DataFrame:
     """Write the table and the figure; return the summary table."""
     table = summary(rows)
-    suffix = "_quick" if quick else ""
-    (folder / f"table{suffix}.md").write_text(table_markdown(rows, table, wall_s))
-    save_pareto_figure(rows, table, folder / f"pareto{suffix}.png")
+    write_text(folder / quick_name("table.md", quick), table_markdown(rows, table, wall_s))
+    save_pareto_figure(rows, table, folder / quick_name("pareto.png", quick))
     return table
 
 
@@ -220,8 +219,7 @@ def report(rows: pd.DataFrame, folder: Path, quick: bool, wall_s: float) -> list
     text = analysis.format_table(table, list(METRICS), METRICS).rename(columns=HEADERS)
     with pd.option_context("display.width", 220, "display.max_columns", 20):
         print(text.to_string(index=False))
-    suffix = "_quick" if quick else ""
-    return [f"table{suffix}.md", f"pareto{suffix}.png"]
+    return [quick_name("table.md", quick), quick_name("pareto.png", quick)]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -12,12 +12,14 @@ Run: ``replan experiment error_sources [--quick] [--force] [--dask-local N]``.
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Sequence
 
 import pandas as pd
 
 from experiments import analysis, runner
 from experiments.config import ExperimentConfig, PlannerSpec
+from experiments.store import quick_name, write_text
 from replan.errors import IDEAL, SEA, ErrorProfile
 from replan.mission import MissionConfig
 
@@ -84,10 +86,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="tank, one seed")
     runner.add_executor_arguments(parser)
     args = parser.parse_args(argv)
-    rows, wall_s = runner.run_from_args(config(args.quick), args)
+    try:
+        rows, wall_s = runner.run_from_args(config(args.quick), args)
+    except runner.Interrupted as stop:
+        print(f"\n{stop}", file=sys.stderr)
+        return 130
     result = table(rows)
     folder = args.out / NAME
-    suffix = "_quick" if args.quick else ""
+    name = quick_name("table.md", args.quick)
     intro = (
         "Each source of the `sea` profile alone over the `ideal` world (x1: the sea's "
         "magnitude, x2: twice it); survey tracks spaced by criterion [c]'s footprint; mean "
@@ -96,11 +102,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     title = "error_sources: what each error of the world does to coverage"
     page = analysis.results_page(title, intro, rows, wall_s, result.round(3))
-    (folder / f"table{suffix}.md").write_text(page)
+    write_text(folder / name, page)
     with pd.option_context("display.width", 220, "display.max_columns", 20):
         print(result.round(3).to_string(index=False))
-    print(f"\nwrote {folder}/runs.csv and table{suffix}.md")
-    return 0
+    n_failed = runner.report_failures(rows, ("terrain", "profile", "planner", "seed", "error"))
+    print(f"\nwrote {folder}/runs.csv and {name}")
+    return 1 if n_failed else 0
 
 
 if __name__ == "__main__":

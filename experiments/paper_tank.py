@@ -38,7 +38,9 @@ import pandas as pd
 
 import planners
 from replan import terrain as terrains
+from replan.atomic import atomic_write, write_text
 from replan.coverage import visibility
+from replan.errors import profile as error_profile
 from replan.mission import (
     MissionConfig,
     MissionResult,
@@ -282,6 +284,48 @@ def diagnostics(missions: dict[str, MissionResult]) -> dict[str, float]:
     return out
 
 
+#: The two counterfactual worlds of :func:`counterfactuals`: (label, survey pattern, profile
+#: changes). ``strips``: the survey spaced by what criterion [c] credits, so no floor strip is
+#: left between the routes; ``smooth``: the laser ranges and depths without noise (a perfectly
+#: smooth floor, as a smoothing denoiser would leave it).
+COUNTERFACTUALS = (
+    ("strips", "credited", {}),
+    ("smooth", "paper", {"range_sigma_m": 0.0, "depth_sigma_m": 0.0}),
+)
+
+
+def counterfactuals(seed: int) -> dict[str, float]:
+    """The original variant (M = 15, tight denoising) in two worlds kinder than the paper's,
+    to measure what the floor strips and the floor's roughness do to the plan: per world, the
+    plan's way points and forward ones, the uncovered floor after the survey, the mean flat and
+    steep face areas, and the re-observation's coverage."""
+    tank = terrains.load("tank", seed=seed)
+    out: dict[str, float] = {}
+    for label, pattern, changes in COUNTERFACTUALS:
+        config = MissionConfig(
+            reconstruct=ReconstructParams(noise=TIGHT_NOISE, **PAPER_MESH),
+            profile=error_profile(PROFILE).replace(**changes),
+            survey_pattern=pattern,
+            waypoint_handling="ignore_limits",
+        )
+        planner = planners.make(
+            "paper", min_cover=15, enforce_limits=False, view_distance_m=VIEW_DISTANCE_M
+        )
+        mission = run_mission(tank, planner, TRI_TON, config, seed=seed)
+        mesh, plan = mission.mesh, mission.plan
+        steep = mesh.normals[:, 2] < config.judging.s_min
+        uncovered = ~mission.initial.covered
+        out |= {
+            f"{label}_waypoints": plan.n_waypoints,
+            f"{label}_forward": sum(w.camera == "forward" for w in plan.waypoints),
+            f"{label}_uncovered_flat": float(mesh.areas[uncovered & ~steep].sum() / mesh.area),
+            f"{label}_face_flat_m2": float(mesh.areas[~steep].mean()),
+            f"{label}_face_steep_m2": float(mesh.areas[steep].mean()),
+            f"{label}_coverage": float(mission.rounds[0].report.ratio),
+        }
+    return out
+
+
 def run_seeds(
     seeds: tuple[int, ...] = SEEDS,
 ) -> tuple[pd.DataFrame, dict[str, MissionResult], pd.DataFrame, pd.DataFrame]:
@@ -293,7 +337,7 @@ def run_seeds(
         table, missions = run(seed)
         tables.append(table)
         tanks.append(measure_tables(missions, seed))
-        diags.append({"seed": seed} | diagnostics(missions))
+        diags.append({"seed": seed} | diagnostics(missions) | counterfactuals(seed))
         first = missions if first is None else first
     return (
         pd.concat(tables, ignore_index=True),
@@ -320,11 +364,10 @@ def write(
         tanks = measure_tables(missions, seed)
     if diags is None:
         diags = pd.DataFrame([{"seed": seed} | diagnostics(missions)])
-    out.mkdir(parents=True, exist_ok=True)
-    table.to_csv(out / "table.csv", index=False)
-    tanks.to_csv(out / "tank_tables.csv", index=False)
-    diags.to_csv(out / "diagnostics.csv", index=False)
-    (out / "table.md").write_text(report(table, tanks, diags))
+    for name, frame in (("table", table), ("tank_tables", tanks), ("diagnostics", diags)):
+        with atomic_write(out / f"{name}.csv") as tmp:
+            frame.to_csv(tmp, index=False)
+    write_text(out / "table.md", report(table, tanks, diags))
     first = missions["original/re-observation"]
     save_coverage_figure(
         first.mesh,
@@ -535,11 +578,21 @@ def _differences(table: pd.DataFrame, tanks: pd.DataFrame, diags: pd.DataFrame) 
         "staying at 0.67-0.66 from survey to re-observation, say that its floor views fell "
         "under M = 15 while its wall views did not: its floor faces were several times larger "
         "than its wall faces, or its uncovered floor was elsewhere (e.g. outside the mesh). "
-        "Neither is in the text. Our denoising (replan/reconstruct.py `remove_noise`) removes "
-        "outliers but does not smooth, so the depth noise (1 cm a sample) leaves the floor "
-        "rough; if the paper's [4] ('Sun's method') is Sun et al.'s feature-preserving mesh "
-        "denoising, its floor was smooth and QEM would collapse it further (a hypothesis, "
-        "outside this experiment: replan/reconstruct.py).",
+        "Neither is in the text. Two kinder worlds measure both (`counterfactuals`, same seeds, "
+        "M = 15): with the routes spaced by what [c] credits (5 tracks, no floor strips) the "
+        f"uncovered floor falls to {_mean(d, 'strips_uncovered_flat'):.3f} and the plan to "
+        f"{_mean(d, 'strips_waypoints'):.1f} way points, {_mean(d, 'strips_forward'):.1f} "
+        f"forward (coverage {_mean(d, 'strips_coverage'):.3f}): the strips are where our "
+        "downward way points come from, but forward views stay as few as with the strips. "
+        "With the floor perfectly smooth (no range or depth "
+        "noise, as a smoothing denoiser such as Sun et al.'s would leave it) QEM still does not "
+        f"collapse the floor: flat faces {_mean(d, 'smooth_face_flat_m2'):.3f} against steep "
+        f"{_mean(d, 'smooth_face_steep_m2'):.3f} m^2 (the 2.5-D Delaunay mesh keeps its "
+        "borders and holes finely divided), "
+        f"{_mean(d, 'smooth_waypoints'):.1f} way points, {_mean(d, 'smooth_forward'):.1f} "
+        "forward. So neither the survey's strips nor the floor's roughness alone gives the "
+        "paper's all-forward plan; the scene (target sizes and the meshed area, Figs. 7-9) is "
+        "the part of the paper this reproduction cannot recover from the text.",
         "",
         "**Re-observation (clipped) equals simulation.** Ours "
         f"{cov('original', 're-observation'):.3f} and {cov('original', 'simulation'):.3f} "

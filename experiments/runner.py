@@ -4,7 +4,10 @@ run on a process pool or a Dask cluster, into tidy rows in ``results/NAME/runs.c
 One run is one mission (:func:`replan.mission.run_mission`) of one planner with one parameter
 combination on one terrain with one seed; it gives one row per phase. A run that fails gives one
 row with ``status == "failed"`` and the error, never no row. Re-running an experiment skips the
-runs whose ``run_id`` is in ``runs.csv`` already (resume), unless ``force``.
+runs whose ``run_id`` is in ``runs.csv`` already, complete (resume), unless ``force``. Rows are
+merged into the file under a lock and written atomically, so that concurrent runs into one
+folder, a Ctrl-C, a killed worker or a crash lose no finished run (:mod:`experiments.store`);
+a run whose worker died is retried on a new pool (:mod:`experiments.executors`).
 
 Process pools use the ``spawn`` start method: a script that calls :func:`run` must guard its
 entry point with ``if __name__ == "__main__":``.
@@ -31,15 +34,19 @@ import numpy as np
 import pandas as pd
 
 from experiments.config import ExperimentConfig
-from experiments.executors import owned_executor, submit_all
-from experiments.store import git_revision, load_runs, ordered_columns, write_runs
+from experiments.executors import execute, interrupt_once_then_stop
+from experiments.store import commit_runs, git_revision, load_runs
 from experiments.worker import lost_worker_rows
+from replan.validation import Integer, arg_type
 
 __all__ = [
+    "Interrupted",
     "add_executor_arguments",
     "add_profile_argument",
     "executor_from_args",
     "experiment_command",
+    "failed_runs",
+    "report_failures",
     "run",
     "run_from_args",
 ]
@@ -68,6 +75,57 @@ def _warn_if_other_revision(existing: pd.DataFrame, reused: set[str], revision: 
     )
 
 
+class Interrupted(KeyboardInterrupt):
+    """:func:`run` stopped by a Ctrl-C: the runs finished before it are saved.
+
+    Attributes
+    ----------
+    folder : Path
+        The results folder.
+    saved : int
+        Runs finished (and saved) before the interruption.
+    remaining : int
+        Runs of the experiment not done.
+    """
+
+    def __init__(self, folder: Path, saved: int, remaining: int):
+        self.folder, self.saved, self.remaining = folder, saved, remaining
+        done = (
+            f"the {saved} runs finished before it are saved in {folder}/runs.csv"
+            if saved
+            else "no run had finished"
+        )
+        super().__init__(
+            f"interrupted: {done}; {remaining} runs are not done (run the same command again "
+            "to resume)"
+        )
+
+
+class _Saver:
+    """Rows waiting to go into the store: merged in as each run finishes (so that even a
+    SIGKILL of this process loses no finished run), unless merging takes long (over half a
+    second: a big file), then for at most a tenth of the time; and at the end."""
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+        self.rows: list[dict] = []
+        self.lost: list[dict] = []
+        self.last = -np.inf
+        self.took_s = 0.0
+
+    def maybe_flush(self) -> None:
+        if self.took_s < 0.5 or time.monotonic() - self.last >= 10.0 * self.took_s:
+            self.flush()
+
+    def flush(self) -> None:
+        clock = time.monotonic()
+        if self.rows or self.lost:
+            commit_runs(self.folder, self.rows, if_absent=self.lost)
+            self.rows, self.lost = [], []  # only once they are in
+            self.took_s = time.monotonic() - clock
+        self.last = time.monotonic()
+
+
 def run(
     config: ExperimentConfig,
     executor: Any = None,
@@ -75,15 +133,22 @@ def run(
     out_dir: Path = Path("results"),
     progress: bool = True,
     retry_failed: bool = False,
+    retries: int = 2,
 ) -> pd.DataFrame:
     """Run an experiment (the runs not done yet) and return all its rows.
+
+    Rows are merged into ``out_dir/NAME/runs.csv`` as runs finish (every few seconds, and at
+    the end), under the folder's lock: runs of other processes into the same folder are kept
+    (:func:`experiments.store.commit_runs`). A run's old rows are replaced only once its new
+    ones are in, so an interrupted ``force`` loses nothing.
 
     Parameters
     ----------
     config : ExperimentConfig
     executor : None, "serial", int, concurrent.futures.Executor or distributed.Client
         None: a process pool with one process per core; an int: a process pool of that size;
-        "serial": in this process. An executor or Client given is not shut down.
+        "serial": in this process. An executor or Client given is not shut down (nor are the
+        runs of its dead workers retried).
     force : bool
         Run every run again (their old rows are replaced).
     out_dir : Path
@@ -92,19 +157,27 @@ def run(
         Show a progress bar over runs.
     retry_failed : bool
         Also run again the runs whose stored row says ``failed``.
+    retries : int
+        On a pool made here: how many more times a run whose worker died is tried (see
+        :mod:`experiments.executors`); then it is a ``failed`` row ("worker lost"), or, if it
+        has a result already (``force``), that result is kept and the run is listed in
+        ``attrs["lost_runs"]`` of the frame returned.
 
     Returns
     -------
     DataFrame
         The experiment's rows, in the order of :meth:`ExperimentConfig.runs` and then phase,
         read back from ``runs.csv`` (so fresh and resumed rows have the same types). Rows of
-        other runs in the file are kept in it but not returned.
+        other runs in the file are kept in it but not returned; nor are incomplete runs'.
 
     Raises
     ------
     KeyError, ValueError
         See :meth:`ExperimentConfig.validate`; ValueError also when the results folder was
         written by an incompatible runner.
+    Interrupted
+        On a Ctrl-C (a KeyboardInterrupt): the pool is stopped at once, the finished runs'
+        rows are saved first. A second Ctrl-C while that happens ends the process at once.
     """
     from tqdm.auto import tqdm
 
@@ -124,17 +197,11 @@ def run(
     todo = [s for s in specs if s.run_id not in done]
     context = {"experiment": config.name, "git_revision": git_revision()}
     _warn_if_other_revision(existing, done & set(ids), context["git_revision"])
-    redo = {s.run_id for s in todo}
-    kept = existing[~existing["run_id"].isin(redo)] if len(existing) else existing
 
-    new_rows: list[dict] = []
-    last_write = time.monotonic()
-
-    def flush() -> None:
-        parts = [f for f in (kept, pd.DataFrame(new_rows)) if len(f)]
-        frame = pd.concat(parts, ignore_index=True)
-        write_runs(ordered_columns(frame), folder)
-
+    saver = _Saver(folder)
+    finished: set[str] = set()
+    lost: list[str] = []
+    interrupted = False
     bar = tqdm(
         total=len(specs),
         initial=len(specs) - len(todo),
@@ -142,34 +209,55 @@ def run(
         unit="run",
         disable=not progress,
     )
-    try:
-        if todo:
-            with owned_executor(executor, len(todo)) as ex:
-                for done_specs, result in submit_all(ex, todo, context):
-                    if isinstance(result, BaseException):
-                        result = [
-                            r for s in done_specs for r in lost_worker_rows(s, result, context)
-                        ]
-                    new_rows.extend(result)
-                    bar.update(len(done_specs))
-                    if time.monotonic() - last_write > 5.0:
-                        flush()
-                        last_write = time.monotonic()
-    finally:
-        bar.close()
-        if new_rows:
-            flush()
-    frame = load_runs(folder)
+    # a first Ctrl-C stops cleanly (the finished runs saved), a second one at once
+    with interrupt_once_then_stop():
+        try:
+            if todo:
+                with contextlib.closing(execute(executor, todo, context, retries)) as results:
+                    for spec, result in results:
+                        if isinstance(result, BaseException):
+                            saver.lost.extend(lost_worker_rows(spec, result, context))
+                            lost.append(spec.run_id)
+                        else:
+                            saver.rows.extend(result)
+                        finished.add(spec.run_id)
+                        bar.update(1)
+                        saver.maybe_flush()
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            bar.close()
+            saver.flush()
+    if interrupted:
+        raise Interrupted(folder, len(finished), len(todo) - len(finished))
+    frame = load_runs(folder, warn=False)
     if not len(frame):
         return frame
     frame = frame[frame["run_id"].isin(set(ids))]
     order = {run_id: k for k, run_id in enumerate(ids)}
     frame = frame.assign(_order=frame["run_id"].map(order), _row=np.arange(len(frame)))
-    return (
+    frame = (
         frame.sort_values(["_order", "_row"])
         .drop(columns=["_order", "_row"])
         .reset_index(drop=True)
     )
+    kept = set(frame.loc[frame["status"] != "failed", "run_id"])
+    frame.attrs["lost_runs"] = tuple(r for r in lost if r in kept)
+    return frame
+
+
+def failed_runs(rows: pd.DataFrame) -> pd.DataFrame:
+    """The ``failed`` rows of ``rows``, and the last row of each run in its ``lost_runs``
+    (whose worker died this time; its older result kept), its error saying so."""
+    if not len(rows) or "status" not in rows:
+        return rows.iloc[:0]
+    failed = rows[rows["status"] == "failed"]
+    lost = rows.attrs.get("lost_runs", ())
+    if lost:
+        kept = rows[rows["run_id"].isin(set(lost))].groupby("run_id", sort=False).tail(1)
+        kept = kept.assign(error="worker lost this time; its older result is kept")
+        failed = pd.concat([failed, kept])
+    return failed
 
 
 # ----------------------------------------------------------------------------- command line
@@ -187,6 +275,10 @@ def add_profile_argument(parser: argparse.ArgumentParser, default: str = "sea") 
     )
 
 
+#: ``--workers`` and ``--dask-local``: at least one process, at most a large cluster's worth.
+WORKERS = Integer(1, 4096)
+
+
 def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
     """Add ``--force``, ``--retry-failed``, ``--workers``, ``--serial``, ``--dask-local`` and
     ``--scheduler`` and ``--out`` to an experiment's parser."""
@@ -194,10 +286,18 @@ def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--retry-failed", action="store_true", help="run failed runs again")
     parser.add_argument("--out", type=Path, default=Path("results"), help="results root")
     group = parser.add_mutually_exclusive_group()
-    group.add_argument("--workers", type=int, metavar="N", help="process pool of N (all cores)")
+    group.add_argument(
+        "--workers",
+        type=arg_type(WORKERS, "workers"),
+        metavar="N",
+        help=f"process pool of N, {WORKERS.describe()} (all cores)",
+    )
     group.add_argument("--serial", action="store_true", help="run in this process")
     group.add_argument(
-        "--dask-local", type=int, metavar="N", help="a Dask LocalCluster of N single-thread workers"
+        "--dask-local",
+        type=arg_type(WORKERS, "dask_local"),
+        metavar="N",
+        help=f"a Dask LocalCluster of N single-thread workers, {WORKERS.describe()}",
     )
     group.add_argument("--scheduler", metavar="URL", help="a Dask scheduler, tcp://host:8786")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -244,6 +344,20 @@ def run_from_args(config: ExperimentConfig, args: argparse.Namespace) -> tuple[p
     return rows, time.perf_counter() - clock
 
 
+#: Columns that list a failed run when an experiment names none.
+FAILED_COLUMNS = ("terrain", "planner", "params", "mission_params", "seed", "error")
+
+
+def report_failures(rows: pd.DataFrame, columns: Sequence[str] = ()) -> int:
+    """Print the failed runs of ``rows`` (:func:`failed_runs`; their ``columns``, by default
+    those of :data:`FAILED_COLUMNS` present); return how many there are."""
+    failed = failed_runs(rows)
+    if len(failed):
+        shown = [c for c in (columns or FAILED_COLUMNS) if c in failed.columns]
+        print(f"\n{len(failed)} failed runs:\n{failed[shown].to_string(index=False)}")
+    return len(failed)
+
+
 def experiment_command(
     argv: Sequence[str] | None,
     *,
@@ -261,9 +375,17 @@ def experiment_command(
     The options are ``--quick``, ``--seeds`` (when ``seeds``, the default ones, is given),
     ``--profile`` (default ``profile``) and those of :func:`add_executor_arguments`. The
     experiment ``config(args)`` is run by :func:`run_from_args`, then
-    ``report(rows, folder, quick, wall_s)`` writes its outputs into ``folder`` (``--out/NAME``),
-    prints what it found and returns the names of the files it wrote. The failed runs are
-    printed (their ``failed_columns``, when given), and a last line says what was written.
+    ``report(rows, folder, quick, wall_s)`` writes its outputs into ``folder`` (``--out/NAME``;
+    with ``quick``, under names of their own: :func:`experiments.store.quick_name`), prints
+    what it found and returns the names of the files it wrote. The failed runs are printed
+    (their ``failed_columns``, or :data:`FAILED_COLUMNS`), and a last line says what was
+    written.
+
+    Returns
+    -------
+    int
+        0; 1 if any run failed (they are listed); 130 when interrupted (Ctrl-C: the runs
+        finished are saved, and nothing is reported).
     """
     parser = argparse.ArgumentParser(prog=f"replan experiment {name}", description=description)
     parser.add_argument("--quick", action="store_true", help=quick_help)
@@ -273,17 +395,18 @@ def experiment_command(
     add_executor_arguments(parser)
     args = parser.parse_args(argv)
     cfg = config(args)
-    rows, wall_s = run_from_args(cfg, args)
+    try:
+        rows, wall_s = run_from_args(cfg, args)
+    except Interrupted as stop:
+        print(f"\n{stop}", file=sys.stderr)
+        return 130
     folder = args.out / name
     written = report(rows, folder, args.quick, wall_s)
-    if failed_columns:
-        failed = rows.loc[rows["status"] == "failed", list(failed_columns)]
-        if len(failed):
-            print(f"\n{len(failed)} failed runs:\n{failed.to_string(index=False)}")
+    n_failed = report_failures(rows, failed_columns)
     print(
         f"\n{len(cfg.runs())} runs in {wall_s:.0f} s; wrote {folder}/runs.csv, {', '.join(written)}"
     )
-    return 0
+    return 1 if n_failed else 0
 
 
 if __name__ == "__main__":  # pragma: no cover

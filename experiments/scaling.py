@@ -38,6 +38,7 @@ import pandas as pd
 from scipy.interpolate import RectBivariateSpline
 
 import planners
+from experiments import store
 from replan.benchmark_terrains import TANK_BOUNDS_XY_M, _fbm
 from replan.coverage import Criteria, evaluate
 from replan.planning import PlanningProblem
@@ -51,12 +52,19 @@ from replan.reconstruct import (
 )
 from replan.survey import lawnmower, simulate_survey
 from replan.terrain import Terrain, heightmap_mesh
+from replan.validation import Integer, Real, arg_type
 from replan.vehicle import TRI_TON
 
 OUT = Path("results") / "scaling"
 #: Target face counts of the default run and of ``--quick``.
 SIZES = (1_000, 2_000, 5_000, 10_000, 20_000, 50_000, 100_000, 200_000)
 QUICK_SIZES = (1_000, 3_000, 10_000)
+#: ``--sizes``: a heightmap of fewer faces has no interior to survey; memory and time grow with
+#: the faces (the reconstruction's cloud is sampled densely enough to build that many), so
+#: sizes are capped at a few times the default run's largest.
+SIZE_RANGE = Integer(100, 500_000)
+#: ``--planner-budget-s``: positive, at most a day.
+BUDGET_RANGE_S = Real(0.0, 86_400.0, closed="right")
 #: Planners timed, with their parameters. M = 6 (the paper's simulation value) rather than 15:
 #: with M = 15 no view point of the coarsest meshes covers enough of the few, large uncovered
 #: faces, and the plan is empty, so selection and ordering would go untimed there.
@@ -405,7 +413,7 @@ def save_figure(table: pd.DataFrame, fits: pd.DataFrame, path: Path) -> Path:
     fig.suptitle("time per stage against mesh size (dashed: least-squares power law)", fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    store.save_figure(fig, path, dpi=110)
     return path
 
 
@@ -442,11 +450,16 @@ def exponents_markdown(fits: pd.DataFrame, table: pd.DataFrame, header: str) -> 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="three small sizes (under a minute)")
-    parser.add_argument("--sizes", type=int, nargs="+", help="target face counts")
+    parser.add_argument(
+        "--sizes",
+        type=arg_type(SIZE_RANGE, "sizes"),
+        nargs="+",
+        help=f"target face counts, each {SIZE_RANGE.describe()}",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--planner-budget-s",
-        type=float,
+        type=arg_type(BUDGET_RANGE_S, "planner_budget_s"),
         default=120.0,
         help="a planner slower than this at one size is not run at larger sizes",
     )
@@ -455,6 +468,7 @@ def main(argv: list[str] | None = None) -> int:
         "--replot", action="store_true", help="fit and plot OUT/scaling.csv again, run nothing"
     )
     args = parser.parse_args(argv)
+    args.out = store.quick_folder(args.out, args.quick)  # a quick run never over the full one
     sizes = args.sizes or (QUICK_SIZES if args.quick else SIZES)
     host = f"{platform.node()} ({platform.machine()}, python {platform.python_version()})"
     clock = time.perf_counter()
@@ -468,7 +482,8 @@ def main(argv: list[str] | None = None) -> int:
     fits = exponents(table)
     args.out.mkdir(parents=True, exist_ok=True)
     if not args.replot:
-        table.to_csv(args.out / "scaling.csv", index=False)
+        with store.atomic_write(args.out / "scaling.csv") as tmp:
+            table.to_csv(tmp, index=False)
     save_figure(table, fits, args.out / "scaling.png")
     previous = args.out / "exponents.md"
     ran = f"run in {wall_s:.0f} s"
@@ -485,7 +500,7 @@ def main(argv: list[str] | None = None) -> int:
             f"planners {', '.join(f'{k} {v}' for k, v in PLANNERS.items())}; {ran}."
         )
     )
-    (args.out / "exponents.md").write_text(exponents_markdown(fits, table, header))
+    store.write_text(args.out / "exponents.md", exponents_markdown(fits, table, header))
     print("\nfitted exponents, t = a F^k:")
     print(
         fits[["component", "stage", "exponent", "exponent_large", "points_fitted", "time_max_s"]]

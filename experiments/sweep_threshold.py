@@ -29,6 +29,7 @@ import pandas as pd
 
 from experiments import analysis, runner
 from experiments.config import ExperimentConfig, PlannerSpec
+from experiments.store import quick_name, save_figure, write_text
 from replan.mission import MissionConfig
 
 NAME = "sweep_threshold"
@@ -214,8 +215,7 @@ def save_curves_figure(table: pd.DataFrame, path: Path, title: str = "") -> Path
         "circled: on the terrain's Pareto front (truth coverage)",
         fontsize=10,
     )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     return path
 
 
@@ -258,11 +258,11 @@ def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None
 def report(rows: pd.DataFrame, folder: Path, quick: bool, wall_s: float) -> list[str]:
     """Write the table and the figure, print the findings; return the names of the files."""
     table = curves(rows)
-    suffix = "_quick" if quick else ""
-    (folder / f"table{suffix}.md").write_text(table_markdown(rows, table, wall_s))
-    save_curves_figure(table, folder / f"curves{suffix}.png")
+    names = [quick_name("table.md", quick), quick_name("curves.png", quick)]
+    write_text(folder / names[0], table_markdown(rows, table, wall_s))
+    save_curves_figure(table, folder / names[1])
     print("\n".join(findings(table)))
-    return [f"table{suffix}.md", f"curves{suffix}.png"]
+    return names
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -26,6 +26,7 @@ import pandas as pd
 
 from experiments import analysis, runner
 from experiments.config import ExperimentConfig, PlannerSpec
+from experiments.store import quick_name, save_figure, write_text
 from replan.mission import MissionConfig
 from replan.vehicle import TRI_TON
 
@@ -187,8 +188,7 @@ def save_tradeoff_figure(table: pd.DataFrame, path: Path) -> Path:
         "duration and cost against W (bottom)",
         fontsize=10,
     )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=115)
+    save_figure(fig, path, dpi=115)
     return path
 
 
@@ -230,11 +230,11 @@ def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None
 def report(rows: pd.DataFrame, folder: Path, quick: bool, wall_s: float) -> list[str]:
     """Write the table and the figure, print the findings; return the names of the files."""
     table = tradeoff(rows)
-    suffix = "_quick" if quick else ""
-    (folder / f"table{suffix}.md").write_text(table_markdown(rows, table, wall_s))
-    save_tradeoff_figure(table, folder / f"tradeoff{suffix}.png")
+    names = [quick_name("table.md", quick), quick_name("tradeoff.png", quick)]
+    write_text(folder / names[0], table_markdown(rows, table, wall_s))
+    save_tradeoff_figure(table, folder / names[1])
     print("\n".join(findings(table)))
-    return [f"table{suffix}.md", f"tradeoff{suffix}.png"]
+    return names
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -85,6 +85,7 @@ def execute_run(spec: RunSpec, context: Mapping[str, Any]) -> list[dict[str, Any
             "notes": "",
             "params_all": "",
             "wall_s": time.perf_counter() - clock,
+            "run_rows": 1,
         }
         return [row | meta]
     wall_s = time.perf_counter() - clock
@@ -103,7 +104,8 @@ def execute_run(spec: RunSpec, context: Mapping[str, Any]) -> list[dict[str, Any
                 row[name if name not in row else f"calc_plan_{stage}_s"] = seconds
             notes, params_all = "; ".join(r.plan.notes), canonical_json(r.plan.params)
         rows.append(row | {"error": "", "notes": notes, "params_all": params_all})
-    return [row | {"wall_s": wall_s} | meta for row in rows]
+    # how many rows the run wrote: a file holding fewer of them holds an incomplete run
+    return [row | {"wall_s": wall_s, "run_rows": len(rows)} | meta for row in rows]
 
 
 def _identity(spec: RunSpec, context: Mapping[str, Any]) -> dict[str, Any]:
@@ -130,6 +132,7 @@ def lost_worker_rows(spec: RunSpec, exc: BaseException, context: Mapping[str, An
             "error": f"worker lost: {type(exc).__name__}: {exc}",
             "notes": "",
             "params_all": "",
+            "run_rows": 1,
             "format_version": FORMAT_VERSION,
             "git_revision": context.get("git_revision", ""),
         }

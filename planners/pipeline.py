@@ -268,10 +268,11 @@ class Grouping:
     min_group_area_m2: float = 0.02
 
     def __post_init__(self) -> None:
-        for name in ("group_link_m", "min_group_area_m2"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite non-negative number; got {value}")
+        # declared beside group_faces (planners.grouping.GROUPING_CONSTRAINTS)
+        from planners.grouping import GROUPING_CONSTRAINTS
+        from replan.validation import validate
+
+        validate(self, GROUPING_CONSTRAINTS)
 
     def groups(self, problem: PlanningProblem) -> list[np.ndarray]:
         return group_faces(

@@ -19,6 +19,7 @@ planner that does not use one never imports it.
 from __future__ import annotations
 
 import dataclasses
+import time
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -36,6 +37,7 @@ from planners.transit import avoiding_legs, legs_clearance
 from planners.viewpoints import ViewCandidates, paper_viewpoints, rich_viewpoints
 from replan.cost import pairwise_cost
 from replan.planning import Plan, PlanningProblem
+from replan.validation import Boolean, Integer, Options, ParameterError, Real, RealTuple, validate
 
 __all__ = [
     "PaperCandidates",
@@ -51,21 +53,53 @@ __all__ = [
 ]
 
 
-def _positive(owner: object, *names: str) -> None:
-    for name in names:
-        value = getattr(owner, name)
-        if not (np.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be positive; got {value}")
+# -- the parameters' declarations (replan.validation), one per parameter -------------------------
+#: A stage's own time limit: positive, at most a day (the planning budget caps it anyway).
+TIME_LIMIT_S = Real(0.0, 86_400.0, closed="right")
+OPTIONAL_TIME_LIMIT_S = Real(0.0, 86_400.0, closed="right", none=True)
+#: A solver's solution count limit.
+SOLUTION_LIMIT = Integer(1, 1_000_000, none=True)
+#: How far from its face a view point may be, metres (and below the criteria's d_max_m, checked
+#: when the problem is known: :func:`_within_reach`).
+VIEW_DISTANCE_M = Real(0.0, 100.0, closed="neither")
+#: The clearance check's first spacing: below 1 mm the hull's placements per leg (and memory)
+#: grow without bound (1e-9 asked for 426 GiB).
+LEG_CHECK_STEP_M = Real(1e-3, 10.0)
+#: JointRouting's pool: the routing model holds a node per view and free heading, and their
+#: pairwise costs (about 40 bytes per pair while they are built), so its memory grows with the
+#: square of the pool: at most this many views, and :data:`MAX_JOINT_NODES` nodes.
+MAX_POOL_SIZE = 2_000
+#: At most this many routing nodes (about 1 GB of pairwise costs); a larger pool is trimmed.
+MAX_JOINT_NODES = 5_000
 
 
-def _optional_count(name: str, value) -> None:
-    if value is not None and (isinstance(value, bool) or int(value) != value or value < 1):
-        raise ValueError(f"{name} must be None or a positive integer; got {value!r}")
+def _deadline(problem: PlanningProblem, record: Recorder) -> float:
+    """The ``time.perf_counter()`` time the planning budget ends, for a stage that has no
+    :class:`~planners.pipeline.Budget` of its own (what the stages before it took is spent)."""
+    spent = sum(entry.get("time_s", 0.0) for entry in record.stats.values())
+    return time.perf_counter() + max(problem.time_limit_s - spent, 1e-3)
 
 
-def _optional_positive(name: str, value) -> None:
-    if value is not None and not (np.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be None or positive; got {value}")
+def _noted_if_stopped(cands: ViewCandidates, record: Recorder, what: str) -> ViewCandidates:
+    """Note (and give the stage the status ``time_limit``) when the candidates stopped at the
+    planning budget: their cost grows with the faces each view sees, so a fine mesh stops."""
+    if cands.stopped:
+        record.note(f"view points stopped at the planning budget: {what}")
+        record.stats.setdefault("viewpoints", {})["status"] = "time_limit"
+    return cands
+
+
+def _within_reach(owner: object, name: str, distances, criteria) -> None:
+    """View distances must be below the criteria's d_max_m: no face is covered from farther."""
+    d_max = float(criteria.d_max_m)
+    far = [float(d) for d in np.atleast_1d(distances) if d >= d_max]
+    if far:
+        raise ParameterError(
+            name,
+            getattr(owner, name),
+            f"below the criteria's d_max_m={d_max:g} (no face is covered from farther)",
+            type(owner).__name__,
+        )
 
 
 # -- candidates -----------------------------------------------------------------------------------
@@ -88,11 +122,23 @@ class PaperCandidates:
     view_distance_m: float = 2.0
     enforce_limits: bool = True
 
+    _constraints: ClassVar = {"view_distance_m": VIEW_DISTANCE_M, "enforce_limits": Boolean()}
+
     def __post_init__(self) -> None:
-        _positive(self, "view_distance_m")
+        validate(self)
+
+    def check_reach(self, criteria) -> None:
+        """``ParameterError`` unless D is below the criteria's d_max_m (a mission asks before
+        its survey)."""
+        _within_reach(self, "view_distance_m", self.view_distance_m, criteria)
 
     def candidates(self, problem: PlanningProblem, faces: np.ndarray, record: Recorder):
-        return paper_viewpoints(problem, faces, self.view_distance_m, self.enforce_limits)
+        self.check_reach(problem.criteria)
+        deadline = _deadline(problem, record)
+        cands = paper_viewpoints(
+            problem, faces, self.view_distance_m, self.enforce_limits, deadline=deadline
+        )
+        return _noted_if_stopped(cands, record, "the faces not yet examined got none")
 
 
 @dataclass(frozen=True)
@@ -117,25 +163,35 @@ class RichCandidates:
     seed_spacing_m: float = 0.25
     n_free_headings: int = 4
 
+    _constraints: ClassVar = {
+        # each distance gives a candidate per seed face and offset: a few, not hundreds
+        "view_distances_m": RealTuple(VIEW_DISTANCE_M, 1, 16),
+        "heading_offsets_deg": RealTuple(Real(-180.0, 180.0), 1, 36),
+        # one seed per cube of this side: below 1 cm every face is a seed anyway
+        "seed_spacing_m": Real(0.01, 100.0),
+        # the orderings hold K copies of each free view
+        "n_free_headings": Integer(1, 16),
+    }
+
     def __post_init__(self) -> None:
-        object.__setattr__(self, "view_distances_m", tuple(self.view_distances_m))
-        object.__setattr__(self, "heading_offsets_deg", tuple(self.heading_offsets_deg))
-        if not self.view_distances_m:
-            raise ValueError("view_distances_m must list at least one distance")
-        _positive(self, "seed_spacing_m")
-        n = self.n_free_headings
-        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
-            raise ValueError(f"n_free_headings must be a positive integer; got {n!r}")
+        validate(self)
+
+    def check_reach(self, criteria) -> None:
+        """``ParameterError`` unless every distance is below the criteria's d_max_m."""
+        _within_reach(self, "view_distances_m", self.view_distances_m, criteria)
 
     def candidates(self, problem: PlanningProblem, faces: np.ndarray, record: Recorder):
-        return rich_viewpoints(
+        self.check_reach(problem.criteria)
+        cands = rich_viewpoints(
             problem,
             faces,
             self.view_distances_m,
             self.heading_offsets_deg,
             self.seed_spacing_m,
             int(self.n_free_headings),
+            deadline=_deadline(problem, record),
         )
+        return _noted_if_stopped(cands, record, "the candidates not yet judged were dropped")
 
 
 # -- selection ------------------------------------------------------------------------------------
@@ -155,10 +211,10 @@ class Screening:
 
     min_cover: int = 15
 
+    _constraints: ClassVar = {"min_cover": Integer(0, 100_000)}
+
     def __post_init__(self) -> None:
-        m = self.min_cover
-        if isinstance(m, bool) or int(m) != m or m < 0:
-            raise ValueError(f"min_cover must be a non-negative integer; got {self.min_cover!r}")
+        validate(self)
 
     def select(
         self,
@@ -213,10 +269,14 @@ class SetCover:
     selection_time_limit_s: float = 30.0
 
     FIXED: ClassVar[tuple[str, ...]] = ("method",)
+    _constraints: ClassVar = {
+        "method": Options("ilp", "greedy"),
+        "view_budget": Integer(1, 1_000_000, none=True),
+        "selection_time_limit_s": TIME_LIMIT_S,
+    }
 
     def __post_init__(self) -> None:
-        _optional_count("view_budget", self.view_budget)
-        _positive(self, "selection_time_limit_s")
+        validate(self)
 
     def select(
         self,
@@ -269,11 +329,14 @@ class PaperOrder:
     improve: str = "3opt"
     max_3opt_waypoints: int = 150
 
+    _constraints: ClassVar = {
+        "improve": Options("3opt", "none"),
+        # 3-opt's neighbourhood is cubic in the way points (the budget stops it in any case)
+        "max_3opt_waypoints": Integer(1, 5_000),
+    }
+
     def __post_init__(self) -> None:
-        if self.improve not in ("3opt", "none"):
-            raise ValueError(f"improve must be '3opt' or 'none'; got {self.improve!r}")
-        if self.max_3opt_waypoints < 1:
-            raise ValueError(f"max_3opt_waypoints must be >= 1; got {self.max_3opt_waypoints}")
+        validate(self)
 
     def order(
         self,
@@ -350,10 +413,14 @@ class HeadingTour:
     ordering_solution_limit: int | None = 50
 
     FIXED: ClassVar[tuple[str, ...]] = ("method",)
+    _constraints: ClassVar = {
+        "method": Options("ortools", "3opt"),
+        "ordering_time_limit_s": OPTIONAL_TIME_LIMIT_S,
+        "ordering_solution_limit": SOLUTION_LIMIT,
+    }
 
     def __post_init__(self) -> None:
-        _optional_positive("ordering_time_limit_s", self.ordering_time_limit_s)
-        _optional_count("ordering_solution_limit", self.ordering_solution_limit)
+        validate(self)
 
     def tour(self, problem, cands, rows, distances, budget):
         """The heading tour over ``rows`` (a :class:`~planners.ordering.HeadingTourResult`)."""
@@ -412,18 +479,21 @@ class JointRouting:
     ordering_time_limit_s: float | None = None
     ordering_solution_limit: int | None = 50
 
+    _constraints: ClassVar = {
+        "pool_size": Integer(0, MAX_POOL_SIZE),
+        "joint_time_limit_s": TIME_LIMIT_S,
+        "joint_solution_limit": SOLUTION_LIMIT,
+        "ordering_time_limit_s": OPTIONAL_TIME_LIMIT_S,
+        "ordering_solution_limit": SOLUTION_LIMIT,
+    }
+
     def __post_init__(self) -> None:
-        # the starting tour's stage validates its own parameters
+        validate(self)
         object.__setattr__(
             self,
             "_start",
             HeadingTour("ortools", self.ordering_time_limit_s, self.ordering_solution_limit),
         )
-        p = self.pool_size
-        if isinstance(p, bool) or int(p) != p or p < 0:
-            raise ValueError(f"pool_size must be a non-negative integer; got {p!r}")
-        _optional_count("joint_solution_limit", self.joint_solution_limit)
-        _positive(self, "joint_time_limit_s")
 
     def order(
         self,
@@ -442,6 +512,18 @@ class JointRouting:
         S = cands.visibility[:, faces].tocsr()
         by_cover = np.argsort(-np.diff(S.indptr), kind="stable")
         pool = np.unique(np.concatenate([selected, by_cover[: self.pool_size]]))
+        nodes = np.where(np.isnan(cands.fixed_yaw(pool)), cands.n_headings, 1)
+        if nodes.sum() > MAX_JOINT_NODES:
+            extra = by_cover[: self.pool_size]
+            extra = extra[~np.isin(extra, selected)]  # in order of cover
+            free = np.isnan(cands.fixed_yaw(extra))
+            room = MAX_JOINT_NODES - int(nodes[np.isin(pool, selected)].sum())
+            keep = np.cumsum(np.where(free, cands.n_headings, 1)) <= room
+            pool = np.unique(np.concatenate([selected, extra[keep]]))
+            record.note(
+                f"joint pool trimmed to {pool.size} views: at most {MAX_JOINT_NODES} routing "
+                "nodes (views x free headings) keep the pairwise costs near 1 GB"
+            )
         # faces with the same covering set give the same constraint
         sub = S[pool].tocsc()
         sets = {tuple(sub.indices[sub.indptr[j] : sub.indptr[j + 1]]) for j in range(sub.shape[1])}
@@ -489,9 +571,10 @@ class StraightTransit:
     leg_check_step_m: float = 0.05
 
     routes_around: ClassVar[bool] = False
+    _constraints: ClassVar = {"leg_check_step_m": LEG_CHECK_STEP_M}
 
     def __post_init__(self) -> None:
-        _positive(self, "leg_check_step_m")
+        validate(self)
 
     def prepare(self, problem: PlanningProblem) -> StraightTransit:
         return self
@@ -525,9 +608,13 @@ class OmplTransit:
     transit_time_limit_s: float = 1.0
 
     routes_around: ClassVar[bool] = True
+    _constraints: ClassVar = {
+        "leg_check_step_m": LEG_CHECK_STEP_M,
+        "transit_time_limit_s": Real(0.0, 3_600.0, closed="right"),
+    }
 
     def __post_init__(self) -> None:
-        _positive(self, "leg_check_step_m", "transit_time_limit_s")
+        validate(self)
 
     def prepare(self, problem: PlanningProblem) -> _PreparedOmpl:
         from planners.free_space import FreeSpace
@@ -607,8 +694,10 @@ class ConvexRefinement:
 
     refine_trust_region_m: float = 0.5
 
+    _constraints: ClassVar = {"refine_trust_region_m": Real(0.0, 10.0, closed="right")}
+
     def __post_init__(self) -> None:
-        _positive(self, "refine_trust_region_m")
+        validate(self)
 
     def refine(self, problem: PlanningProblem, plan: Plan, transit, record: Recorder) -> Plan:
         from planners.refine import RefineParams, refine_plan

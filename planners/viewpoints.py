@@ -9,6 +9,7 @@ the downward one does not see the face, else the face cannot be observed. Whethe
 from __future__ import annotations
 
 import dataclasses
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,6 +55,9 @@ class ViewCandidates:
     headings : (K,) float64 or None
         The headings a free candidate was judged at (:func:`replan.geometry.free_headings`),
         the set an ordering chooses from; None if no heading is free.
+    stopped : bool
+        The deadline passed before every face was examined: the faces left are among
+        ``unobservable`` without having been tried.
     """
 
     poses: np.ndarray
@@ -63,6 +67,7 @@ class ViewCandidates:
     unobservable: np.ndarray
     free_heading: np.ndarray | None = None
     headings: np.ndarray | None = None
+    stopped: bool = False
 
     @property
     def n(self) -> int:
@@ -184,11 +189,46 @@ def _inner_radius_m(hull: Hull) -> float:
     return float(max(margin.min(), 0.0))
 
 
+#: Candidates judged per visibility call when there is a deadline (checked between calls).
+DEADLINE_CHUNK = 256
+
+
+def _visibility_until(
+    mesh, cand, camera, criteria, faces, deadline: float | None, headings=None
+) -> tuple[sp.csr_matrix, int]:
+    """``visibility`` of the candidates (with ``headings``: the faces covered at every one of
+    them) in chunks of :data:`DEADLINE_CHUNK` until the ``time.perf_counter()`` deadline passes
+    (the first chunk always): (csr rows of the first ``n`` candidates, n)."""
+
+    def judge(poses: np.ndarray) -> sp.csr_matrix:
+        if headings is None:
+            return visibility(mesh, poses, camera, criteria, faces=faces)
+        vis = None
+        for heading in headings:
+            turned = poses.copy()
+            turned[:, 3] = heading
+            v = visibility(mesh, turned, camera, criteria, faces=faces)
+            vis = v if vis is None else vis.multiply(v)
+        return sp.csr_matrix(vis, dtype=bool)
+
+    if deadline is None:
+        return judge(cand), cand.shape[0]
+    parts, done = [], 0
+    while done < cand.shape[0] and not (parts and time.perf_counter() > deadline):
+        chunk = cand[done : done + DEADLINE_CHUNK]
+        parts.append(judge(chunk))
+        done += chunk.shape[0]
+    if not parts:
+        return sp.csr_matrix((0, mesh.n_faces), dtype=bool), 0
+    return sp.csr_matrix(sp.vstack(parts, format="csr"), dtype=bool), done
+
+
 def paper_viewpoints(
     problem: PlanningProblem,
     faces: np.ndarray,
     distance_m: float,
     enforce_limits: bool = True,
+    deadline: float | None = None,
 ) -> ViewCandidates:
     """The paper's candidates: one per face, downward camera first, then the others in order.
 
@@ -202,6 +242,10 @@ def paper_viewpoints(
     enforce_limits : bool
         Drop view points outside the limits or whose hull (at the view's heading) comes too
         close to the mesh (the paper did not, and had to clip its way points when flying them).
+    deadline : float, optional
+        A ``time.perf_counter()`` time: the faces not examined when it passes get no view
+        point (``stopped`` says so). One view point per face makes this stage's time grow with
+        the face count times the faces each view sees; the planning budget bounds it.
     """
     if not (np.isfinite(distance_m) and 0 < distance_m < problem.criteria.d_max_m):
         raise ValueError(
@@ -212,13 +256,18 @@ def paper_viewpoints(
     cameras = sorted(problem.vehicle.cameras, key=lambda c: not c.looks_down)
     todo = faces.copy()
     poses, names, targets, rows = [], [], [], []
+    stopped = False
     for camera in cameras:
-        if todo.size == 0:
+        if todo.size == 0 or stopped:
             break
         cand = centred_view_poses(
             mesh.centres[todo], mesh.normals[todo], camera, distance_m, problem.start[3]
         )
-        vis = visibility(mesh, cand, camera, problem.criteria, faces=faces)
+        vis, done = _visibility_until(mesh, cand, camera, problem.criteria, faces, deadline)
+        if done < todo.size:
+            stopped = True
+            vis = sp.vstack([vis, sp.csr_matrix((todo.size - done, mesh.n_faces), dtype=bool)])
+            vis = vis.tocsr()
         found = np.asarray(vis[np.arange(todo.size), todo]).ravel().astype(bool)
         if enforce_limits and found.any():
             found[found] = feasible_poses(problem, cand[found])
@@ -241,6 +290,7 @@ def paper_viewpoints(
         target_face=all_targets.astype(np.int64),
         visibility=sp.csr_matrix(all_vis, dtype=bool),
         unobservable=np.sort(todo),
+        stopped=stopped,
     )
 
 
@@ -268,6 +318,7 @@ def rich_viewpoints(
     heading_offsets_deg: tuple[float, ...] = (-30.0, 0.0, 30.0),
     seed_spacing_m: float = 0.25,
     n_free_headings: int = 4,
+    deadline: float | None = None,
 ) -> ViewCandidates:
     """Several view points per seed face, every one flyable, so a selection has real choices.
 
@@ -282,6 +333,9 @@ def rich_viewpoints(
     one of them, so an ordering may
     give each the heading that suits the path (``cameras`` marks them; their pose's yaw is
     heading 0) and the faces still hold.
+
+    ``deadline``, a ``time.perf_counter()`` time: the candidates not judged when it passes are
+    dropped (``stopped`` says so; see :func:`paper_viewpoints`).
 
     Returns
     -------
@@ -299,7 +353,10 @@ def rich_viewpoints(
     seeds = seed_faces(mesh, faces, seed_spacing_m)
     m, n = mesh.centres[seeds], mesh.normals[seeds]
     poses, names, targets, rows, free = [], [], [], [], []
+    stopped = False
     for camera in problem.vehicle.cameras:
+        if stopped:
+            break
         cand, tgt = [], []
         for d in distances_m:
             if camera.looks_down:
@@ -323,16 +380,18 @@ def rich_viewpoints(
                 turned[:, 3] = heading
                 ok[ok] = hull_keeps_clearance(problem, turned)
         cand, tgt = cand[ok], tgt[ok]
-        if camera.looks_down:
-            vis = None
-            for heading in headings:
-                turned = cand.copy()
-                turned[:, 3] = heading
-                v = visibility(mesh, turned, camera, problem.criteria, faces=faces)
-                vis = v if vis is None else vis.multiply(v)
-            vis = sp.csr_matrix(vis, dtype=bool)
-        else:
-            vis = visibility(mesh, cand, camera, problem.criteria, faces=faces)
+        vis, done = _visibility_until(
+            mesh,
+            cand,
+            camera,
+            problem.criteria,
+            faces,
+            deadline,
+            headings if camera.looks_down else None,
+        )
+        if done < cand.shape[0]:
+            stopped = True
+            cand, tgt = cand[:done], tgt[:done]
         useful = np.diff(vis.indptr) > 0
         poses.append(cand[useful])
         names += [camera.name] * int(useful.sum())
@@ -350,4 +409,5 @@ def rich_viewpoints(
         unobservable=np.setdiff1d(faces, np.flatnonzero(covered)),
         free_heading=np.concatenate(free),
         headings=headings,
+        stopped=stopped,
     )

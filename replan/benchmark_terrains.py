@@ -24,6 +24,7 @@ from scipy.interpolate import RectBivariateSpline, RegularGridInterpolator
 
 from replan.mesh import Mesh
 from replan.terrain import Terrain
+from replan.validation import read_mesh_file
 
 __all__ = [
     "TankSpec",
@@ -1004,8 +1005,7 @@ def load_shared_terrain(
         v = np.column_stack([x2.ravel(), y2.ravel(), z.ravel()])
         f = _orient(v, _grid_faces(z.shape), np.array([0.0, 0.0, 1.0]))
     elif suffix in (".obj", ".stl", ".ply"):
-        tm = trimesh.load(path, force="mesh", process=False)
-        v, f = np.asarray(tm.vertices, np.float64), np.asarray(tm.faces)
+        v, f = read_mesh_file(path)  # a malformed file: a ValueError naming it and the problem
     else:
         raise ValueError(
             f"{path}: unsupported terrain file type {suffix!r}; use .asc, .obj, .stl, .ply"

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import pandas as pd
@@ -33,6 +34,7 @@ from replan.planning import Plan, Planner, PlanningProblem
 from replan.reconstruct import ReconstructParams, reconstruct_mesh
 from replan.survey import SURVEY_PATTERNS, SurveyLog, fly_waypoints, lawnmower, simulate_survey
 from replan.terrain import Terrain
+from replan.validation import Boolean, Instance, Integer, Options, Real, validate
 from replan.vehicle import TRI_TON, Limits, Vehicle
 
 __all__ = [
@@ -81,7 +83,7 @@ class MissionConfig:
     planner_time_limit_s : float
         The planner's budget (``PlanningProblem.time_limit_s``).
     rounds : int
-        How many times ②-③ run.
+        How many times ②-③ run (at most 100).
     waypoint_handling : str
         One of :data:`WAYPOINT_HANDLING`.
     plan_on_truth : bool
@@ -102,21 +104,24 @@ class MissionConfig:
     waypoint_handling: str = "check"
     plan_on_truth: bool = False
 
+    #: The declarations of the options (:mod:`replan.validation`).
+    _constraints: ClassVar = {
+        "survey_altitude_m": Real(0.0, 1_000.0, closed="right"),
+        "survey_pattern": Options(*SURVEY_PATTERNS),
+        "survey_overlap": Real(0.0, 1.0, closed="left"),
+        "profile": Instance(str, ErrorProfile),
+        "reconstruct": Instance(ReconstructParams),
+        "criteria": Instance(Criteria),
+        "turn_weight_m_per_rad": Real(0.0, 1e6, none=True),
+        "clearance_m": Real(0.0, 10.0),
+        "planner_time_limit_s": Real(0.0, 86_400.0, closed="right"),
+        "rounds": Integer(1, 100),
+        "waypoint_handling": Options(*WAYPOINT_HANDLING),
+        "plan_on_truth": Boolean(),
+    }
+
     def __post_init__(self) -> None:
-        if isinstance(self.rounds, bool) or int(self.rounds) != self.rounds or self.rounds < 1:
-            raise ValueError(f"rounds must be a positive integer; got {self.rounds!r}")
-        if self.waypoint_handling not in WAYPOINT_HANDLING:
-            raise ValueError(
-                f"unknown waypoint_handling {self.waypoint_handling!r}; known: {WAYPOINT_HANDLING}"
-            )
-        if not (np.isfinite(self.clearance_m) and self.clearance_m >= 0):
-            raise ValueError(f"clearance_m must be finite and >= 0; got {self.clearance_m}")
-        if self.survey_pattern not in SURVEY_PATTERNS:
-            raise ValueError(
-                f"unknown survey_pattern {self.survey_pattern!r}; known: {SURVEY_PATTERNS}"
-            )
-        if not (np.isfinite(self.survey_overlap) and 0 <= self.survey_overlap < 1):
-            raise ValueError(f"survey_overlap={self.survey_overlap} must be in [0, 1)")
+        validate(self)
         object.__setattr__(self, "profile", error_profile(self.profile))
 
     @property
@@ -497,6 +502,10 @@ def run_mission(
         compare planners without repeating the survey.
     """
     config = config or MissionConfig()
+    # a planner's view distance beyond the criteria's reach fails now, not after the survey
+    check_reach = getattr(getattr(planner, "candidates", None), "check_reach", None)
+    if callable(check_reach):
+        check_reach(config.judging)
     onsite = onsite or observe_initial(terrain, vehicle, config, seed)
     flight_seeds = _seeds(seed, 1 + config.rounds)[1:]
     images = list(onsite.survey.images)
@@ -518,6 +527,7 @@ def run_mission(
             time_limit_s=config.planner_time_limit_s,
         )
         plan = planner.plan(problem, seed=seed + k)
+        problem.check_plan(plan)
         stage_times = {"plan": time.perf_counter() - clock}
         if k == 0:
             stage_times = onsite.stage_times_s | stage_times

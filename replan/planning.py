@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from replan.geometry import as_poses, wrap_angle
+from replan.geometry import wrap_angle
 from replan.mesh import Mesh
+from replan.validation import Indices, Instance, Pose, Real, Text, check, validate
 from replan.vehicle import Limits, Vehicle
 
 if TYPE_CHECKING:
@@ -64,22 +65,27 @@ class PlanningProblem:
     clearance_m: float = 0.3
     time_limit_s: float = 300.0
 
+    #: The declarations of the parameters (:mod:`replan.validation`).
+    _constraints: ClassVar = {
+        "mesh": Instance(Mesh),
+        "report": Instance("replan.coverage:CoverageReport"),
+        "vehicle": Instance(Vehicle),
+        "start": Pose(),
+        "criteria": Instance("replan.coverage:Criteria"),
+        "turn_weight_m_per_rad": Real(0.0, 1e6, none=True),
+        "limits": Instance(Limits, none=True),
+        "clearance_m": Real(0.0, 10.0),
+        # a day: the planners' stages each stop at what is left of it
+        "time_limit_s": Real(0.0, 86_400.0, closed="right"),
+    }
+
     def __post_init__(self) -> None:
-        start = as_poses(self.start, name="start pose")[0]
-        start.setflags(write=False)
-        object.__setattr__(self, "start", start)
+        validate(self)
         if self.limits is None:
             object.__setattr__(self, "limits", self.vehicle.limits)
         if self.turn_weight_m_per_rad is None:
             w = self.vehicle.speed_mps / self.vehicle.yaw_rate_rps
             object.__setattr__(self, "turn_weight_m_per_rad", float(w))
-        w = self.turn_weight_m_per_rad
-        if not (np.isfinite(w) and w >= 0):
-            raise ValueError(f"turn_weight_m_per_rad must be finite and >= 0; got {w}")
-        if not (np.isfinite(self.clearance_m) and self.clearance_m >= 0):
-            raise ValueError(f"clearance_m must be finite and >= 0; got {self.clearance_m}")
-        if not (np.isfinite(self.time_limit_s) and self.time_limit_s > 0):
-            raise ValueError(f"time_limit_s must be positive; got {self.time_limit_s}")
         if self.report.covered.shape[0] != self.mesh.n_faces:
             raise ValueError(
                 f"the coverage report has {self.report.covered.shape[0]} faces but the mesh has "
@@ -96,6 +102,29 @@ class PlanningProblem:
         """(U,) int64: faces not yet covered."""
         return self.report.uncovered
 
+    def check_plan(self, plan: Plan) -> None:
+        """Check what only the problem can: each way point's camera is one of the vehicle's and
+        its faces are faces of the mesh (a :class:`Waypoint` knows neither).
+
+        Raises
+        ------
+        ValueError
+            Naming the first way point that breaks either, and the planner.
+        """
+        known = self.vehicle.camera_names
+        for i, w in enumerate(plan.waypoints):
+            if w.camera not in known:
+                raise ValueError(
+                    f"plan of {plan.planner!r}: way point {i} is for camera {w.camera!r}, "
+                    f"which vehicle {self.vehicle.name!r} does not have; its cameras: "
+                    f"{', '.join(known)}"
+                )
+            if w.faces.size and w.faces.max() >= self.mesh.n_faces:
+                raise ValueError(
+                    f"plan of {plan.planner!r}: way point {i} is meant for face "
+                    f"{int(w.faces.max())}, but the mesh has {self.mesh.n_faces} faces"
+                )
+
 
 @dataclass(frozen=True, eq=False)
 class Waypoint:
@@ -108,9 +137,12 @@ class Waypoint:
     yaw : float
         Heading, radians, wrapped to (-pi, pi].
     camera : str
-        The camera this view point is for.
+        The camera this view point is for (a name; that the vehicle has it is checked where the
+        vehicle is known, :meth:`PlanningProblem.check_plan`).
     faces : (k,) int64
-        Faces of the believed mesh this way point is meant to cover (with ``camera``).
+        Faces of the believed mesh this way point is meant to cover (with ``camera``): whole
+        non-negative numbers (1.7 is an error, not face 1; that they are below the mesh's face
+        count is checked by :meth:`PlanningProblem.check_plan`).
     """
 
     x: float
@@ -120,16 +152,18 @@ class Waypoint:
     camera: str
     faces: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
+    _constraints: ClassVar = {
+        "x": Real(),
+        "y": Real(),
+        "z": Real(),
+        "yaw": Real(),
+        "camera": Text(),
+        "faces": Indices(),
+    }
+
     def __post_init__(self) -> None:
-        values = (self.x, self.y, self.z, self.yaw)
-        if not np.isfinite(values).all():
-            raise ValueError(f"way point coordinates must be finite; got {values}")
-        for name, value in zip(("x", "y", "z"), values[:3], strict=True):
-            object.__setattr__(self, name, float(value))
+        validate(self)
         object.__setattr__(self, "yaw", float(wrap_angle(self.yaw)))
-        faces = np.asarray(self.faces, dtype=np.int64).reshape(-1)
-        faces.setflags(write=False)
-        object.__setattr__(self, "faces", faces)
 
     @property
     def pose(self) -> np.ndarray:
@@ -187,8 +221,7 @@ class Plan:
     def __post_init__(self) -> None:
         object.__setattr__(self, "waypoints", tuple(self.waypoints))
         object.__setattr__(self, "notes", tuple(self.notes))
-        start = as_poses(self.start, name="plan start")[0]
-        object.__setattr__(self, "start", start)
+        object.__setattr__(self, "start", check("start", self.start, Pose(), "Plan"))
         if self.status not in PLAN_STATUSES:
             raise ValueError(f"unknown plan status {self.status!r}; known: {PLAN_STATUSES}")
         legs = tuple(np.asarray(leg, np.float64).reshape(-1, 3) for leg in self.legs)

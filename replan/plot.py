@@ -2,6 +2,8 @@
 
 Figures are built from :class:`matplotlib.figure.Figure` with the Agg canvas, never through
 ``pyplot``, so importing this module changes no global backend and nothing waits on a window.
+Every PNG is written atomically (:func:`replan.atomic.save_figure`): a save killed midway leaves
+the previous file, never a partial one.
 Faces may be given explicit colours (e.g. by coverage, as the paper's Fig. 19:
 :data:`COVERAGE_COLORS`).
 """
@@ -21,6 +23,7 @@ from matplotlib.ticker import MaxNLocator
 from mpl_toolkits.mplot3d import Axes3D
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
+from replan.atomic import save_figure
 from replan.coverage import CoverageReport
 from replan.mesh import Mesh
 from replan.planning import Plan
@@ -237,7 +240,7 @@ def save_terrain_figure(
     plot_terrain_top(terrain, ax=fig.add_subplot(1, 2, 2), title="")
     mesh = terrain.mesh
     fig.suptitle(f"{terrain.name}: {mesh.n_faces} faces, {mesh.area:.1f} m$^2$")
-    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    save_figure(fig, path, dpi=dpi, bbox_inches="tight")
     return path
 
 
@@ -273,7 +276,7 @@ def save_coverage_figure(
         f"{title}  coverage {report.ratio:.2f} ({by_camera}); "
         "blue downward, green forward, red uncovered"
     )
-    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    save_figure(fig, path, dpi=dpi, bbox_inches="tight")
     return path
 
 
@@ -321,7 +324,7 @@ def save_plan_figure(
     ax = plot_plan(mesh, plan, flown_poses=flown_poses)
     ax.set_title(f"{title}\n{plan.summary()}", fontsize=9)
     ax.figure.set_size_inches(10, 6)
-    ax.figure.savefig(path, dpi=dpi, bbox_inches="tight")
+    save_figure(ax.figure, path, dpi=dpi, bbox_inches="tight")
     return path
 
 
@@ -364,5 +367,5 @@ def save_point_cloud_figure(
     ax2.set_xlabel("x [m]")
     ax2.set_ylabel("y [m]")
     fig.suptitle(title)
-    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    save_figure(fig, path, dpi=dpi, bbox_inches="tight")
     return path

@@ -47,6 +47,7 @@ __all__ = [
     "voxel_thin",
     "remove_noise",
     "grid_thin_xy",
+    "top_layer",
     "triangulate",
     "decimate",
     "split_long_edges",
@@ -134,6 +135,18 @@ class TriangulateParams:
     spike_ratio : float
         See ``max_spike_m`` (> 0); it spares points on edges and corners, whose neighbours fit
         no plane well.
+    roof_cell_m : float or None
+        Side of the x-y cells of the overhang test (:func:`top_layer`): in each, the points
+        below a vertical gap of more than ``roof_gap_m`` with at least :data:`ROOF_MIN_POINTS`
+        points (and :data:`ROOF_MIN_FRACTION` of the cell's) above it lie under a roof and are
+        dropped before thinning (None, the default: keep all; 0.2 m suits Tri-TON's surveys).
+        Off by default for now: on it changes the benchmark terrains' reconstructions (canyon's
+        mean error 0.88 -> 0.97 cm in the ideal profile), and the committed results are from
+        without it; ``max_split_growth`` rejects the worst overhangs either way. Without it the
+        floor under a mushroom-shaped rock's cap and the cap mix into steep zig-zag faces,
+        which splitting long edges multiplies (3-20x the true mesh's faces).
+    roof_gap_m : float
+        See ``roof_cell_m`` (> 0).
     """
 
     cell_m: float = 0.05
@@ -142,6 +155,8 @@ class TriangulateParams:
     max_spike_m: float | None = 0.02
     spike_k: int = 8
     spike_ratio: float = 4.0
+    roof_cell_m: float | None = None
+    roof_gap_m: float = 0.3
 
     def __post_init__(self) -> None:
         _positive("TriangulateParams", "cell_m", self.cell_m)
@@ -159,6 +174,9 @@ class TriangulateParams:
             _positive("TriangulateParams", "max_spike_m", self.max_spike_m)
         _count_at_least("TriangulateParams", "spike_k", self.spike_k, 3)
         _positive("TriangulateParams", "spike_ratio", self.spike_ratio)
+        if self.roof_cell_m is not None:
+            _positive("TriangulateParams", "roof_cell_m", self.roof_cell_m)
+        _positive("TriangulateParams", "roof_gap_m", self.roof_gap_m)
 
 
 @dataclass(frozen=True)
@@ -197,6 +215,13 @@ class ReconstructParams:
 
     ``max_edge_m`` is :func:`split_long_edges`' limit: 0.3 m keeps every face well inside one
     image (the downward camera sees 2.6 m x 1.9 m from 2 m).
+
+    ``max_split_growth``: splitting long edges may multiply the decimated mesh's faces by at
+    most this (None: no limit). The benchmark terrains grow 1.2-2x; a cloud with surfaces at
+    several heights over the same x-y that the overhang test (``TriangulateParams.
+    roof_cell_m``) missed makes steep zig-zag faces that grow 5-20x, and the reconstruction is
+    rejected with that reason rather than handing the planners a mesh many times the true one's
+    size (planning time grows with the faces).
     """
 
     thin: ThinParams = field(default_factory=ThinParams)
@@ -204,6 +229,7 @@ class ReconstructParams:
     triangulate: TriangulateParams = field(default_factory=TriangulateParams)
     decimate: DecimateParams = field(default_factory=DecimateParams)
     max_edge_m: float = 0.3
+    max_split_growth: float | None = 5.0
 
     def __post_init__(self) -> None:
         for label, kind in (
@@ -218,6 +244,12 @@ class ReconstructParams:
                     f"got {type(getattr(self, label)).__name__}"
                 )
         _positive("ReconstructParams", "max_edge_m", self.max_edge_m)
+        if self.max_split_growth is not None and not (
+            np.isfinite(self.max_split_growth) and self.max_split_growth >= 1
+        ):
+            raise ValueError(
+                f"ReconstructParams: max_split_growth={self.max_split_growth} must be None or >= 1"
+            )
 
 
 # -- input checks ---------------------------------------------------------------------------------
@@ -345,6 +377,56 @@ def remove_noise(
 
 
 # -- step 2: triangulation ------------------------------------------------------------------------
+#: :func:`top_layer`: a gap is a roof's underside only with at least this many points above it,
+#: and this fraction of the cell's points: backscatter that survived the noise filters is a few
+#: stray points above the surface, not a roof (without the fraction, the canyon's 'sea' survey
+#: lost floor under such clusters: 139 cm worst error instead of 47).
+ROOF_MIN_POINTS = 3
+ROOF_MIN_FRACTION = 0.25
+
+
+def top_layer(
+    points: np.ndarray,
+    cell_m: float,
+    gap_m: float,
+    min_points: int = ROOF_MIN_POINTS,
+    min_fraction: float = ROOF_MIN_FRACTION,
+) -> np.ndarray:
+    """(P,) bool: the points of the top layer of each ``cell_m`` x-y cell, those above the
+    highest vertical gap of more than ``gap_m`` among the cell's points that has at least
+    ``min_points`` points, and ``min_fraction`` of the cell's, above it (all points of a cell
+    without one).
+
+    Under an overhang (a roof over a cave, the cap of a mushroom-shaped rock) a cell holds
+    points on the roof and, seen obliquely under its rim, on the floor beneath, with nothing
+    between; a 2.5-D surface holds one height per x-y, and the median of two layers is on
+    neither (neighbouring cells then alternate between them: steep faces that splitting long
+    edges multiplies). The roof is what the vehicle must keep clear of, so it is kept. A wall's
+    points run all the way up it (no gap), so a wall is unchanged.
+    """
+    p = _as_cloud(points)
+    _positive("top_layer", "cell_m", cell_m)
+    _positive("top_layer", "gap_m", gap_m)
+    if p.shape[0] == 0:
+        return np.zeros(0, bool)
+    group, n_groups = _grid_groups(p[:, :2], cell_m)
+    order = np.lexsort((p[:, 2], group))
+    g, z = group[order], p[order, 2]
+    position = np.arange(order.size)
+    size = np.bincount(g, minlength=n_groups)
+    end = np.cumsum(size)  # one past each cell's last point
+    # a gap above sorted point i of its cell: the next point is in the same cell, gap_m higher,
+    # with min_points of the cell above it
+    gap = np.r_[(g[1:] == g[:-1]) & (np.diff(z) > gap_m), False]
+    gap &= end[g] - position - 1 >= np.maximum(min_points, min_fraction * size[g])
+    last_gap = np.full(n_groups, -1, np.int64)
+    np.maximum.at(last_gap, g[gap], position[gap])
+    keep_sorted = position > last_gap[g]
+    keep = np.empty(p.shape[0], bool)
+    keep[order] = keep_sorted
+    return keep
+
+
 def grid_thin_xy(points: np.ndarray, cell_m: float) -> np.ndarray:
     """About one point per ``cell_m`` in x-y: the x-y centroid and the median z of a cell's points.
 
@@ -400,8 +482,9 @@ def triangulate(points: np.ndarray, params: TriangulateParams | None = None) -> 
     ``min_angle_deg``) are dropped, as are degenerate faces. Every face
     is wound so that its normal points up (n_z > 0).
 
-    A 2.5-D mesh holds one height per x-y position: it cannot represent overhangs, and a
-    vertical wall becomes a band of steep faces one cell wide.
+    A 2.5-D mesh holds one height per x-y position: it cannot represent overhangs (under a
+    roof only the roof is kept, see ``TriangulateParams.roof_cell_m``), and a vertical wall
+    becomes a band of steep faces one cell wide.
 
     Parameters
     ----------
@@ -420,6 +503,8 @@ def triangulate(points: np.ndarray, params: TriangulateParams | None = None) -> 
     params = TriangulateParams() if params is None else params
     p = _as_cloud(points)
     _check_spread_xy(p)
+    if params.roof_cell_m is not None:
+        p = p[top_layer(p, params.roof_cell_m, params.roof_gap_m)]
     q = grid_thin_xy(p, params.cell_m)
     if q.shape[0] < 3:
         raise ValueError(
@@ -684,6 +769,16 @@ def reconstruct_mesh_timed(
     mesh = _clean(split_long_edges(mesh, params.max_edge_m))
     step_s["split_long_edges"] = time.perf_counter() - t
     counts["faces"] = mesh.n_faces
+    growth = mesh.n_faces / max(counts["faces_decimated"], 1)
+    if params.max_split_growth is not None and growth > params.max_split_growth:
+        raise ValueError(
+            f"reconstruct: splitting edges longer than max_edge_m={params.max_edge_m} m made "
+            f"{mesh.n_faces} faces of {counts['faces_decimated']} ({growth:.1f}x > "
+            f"max_split_growth={params.max_split_growth:g}): the cloud holds surfaces at "
+            "several heights over the same x-y (an overhang, a cave), which a 2.5-D mesh "
+            "cannot represent; its steep zig-zag faces would give the planners a mesh many "
+            "times the true one's size"
+        )
     return Reconstruction(mesh, step_s, counts, denoised)
 
 

@@ -10,9 +10,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import trimesh
 
 from replan.mesh import Mesh
+from replan.validation import read_mesh_file
 
 __all__ = [
     "Terrain",
@@ -37,12 +37,17 @@ class Terrain:
     bounds_xy_m : (4,) float64
         x_min, x_max, y_min, y_max of the area to image, metres.
     description : str
+    origin_m : (3,) float64
+        Where the mesh's frame lies in the frame it came from (a file's, e.g. UTM): a position
+        there is ``origin_m`` plus the position here. Zero unless :func:`from_file` re-centred
+        the mesh.
     """
 
     name: str
     mesh: Mesh
     bounds_xy_m: tuple[float, float, float, float]
     description: str = ""
+    origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         b = tuple(float(x) for x in self.bounds_xy_m)
@@ -52,6 +57,16 @@ class Terrain:
                 f"with min < max; got {self.bounds_xy_m}"
             )
         object.__setattr__(self, "bounds_xy_m", b)
+        o = tuple(float(x) for x in self.origin_m)
+        if len(o) != 3 or not np.isfinite(o).all():
+            raise ValueError(f"terrain {self.name!r}: origin_m must be 3 finite numbers; got {o}")
+        object.__setattr__(self, "origin_m", o)
+
+    def to_source_frame(self, positions: np.ndarray) -> np.ndarray:
+        """(n, 3) positions (or (n, 4) poses, yaw kept) in the frame the terrain came from."""
+        p = np.array(positions, np.float64)
+        p[..., :3] += self.origin_m
+        return p
 
     @property
     def water_depth_m(self) -> float:
@@ -149,22 +164,62 @@ def from_heightmap(
     return Terrain(name, mesh, (b[0, 0], b[1, 0], b[0, 1], b[1, 1]), description)
 
 
-def from_file(path: str | Path, name: str | None = None, description: str = "") -> Terrain:
-    """A terrain from a mesh file that trimesh reads (STL, OBJ, PLY, ...).
+#: :func:`from_file` re-centres a mesh with a coordinate farther than this from the origin.
+RECENTRE_BEYOND_M = 10_000.0
+#: :func:`from_file` rejects a file in which more than this fraction of the faces is degenerate.
+MAX_DEGENERATE_FRACTION = 0.1
 
-    Degenerate faces are dropped; the imaging area is the mesh's horizontal bounding box.
+
+def from_file(path: str | Path, name: str | None = None, description: str = "") -> Terrain:
+    """A terrain from a mesh file (STL, OBJ, PLY, ...; read by
+    :func:`replan.validation.read_mesh_file`, which names the file and the problem if it is
+    malformed).
+
+    Degenerate faces are dropped (more than :data:`MAX_DEGENERATE_FRACTION` of them is an
+    error); the imaging area is the mesh's horizontal bounding box. A mesh with coordinates
+    beyond :data:`RECENTRE_BEYOND_M` (UTM, say) is re-centred: its bounding box's centre,
+    rounded to the metre, becomes the origin; the terrain's ``origin_m`` keeps the offset
+    (:meth:`Terrain.to_source_frame` maps results back) and its description says so.
+
+    Raises
+    ------
+    FileNotFoundError
+        If there is no file at ``path``.
+    ValueError
+        If the file is malformed (see :func:`replan.validation.read_mesh_file`) or mostly
+        degenerate faces.
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no terrain file at {path}")
-    tm = trimesh.load(path, force="mesh", process=False)
-    if not isinstance(tm, trimesh.Trimesh) or len(tm.faces) == 0:
-        raise ValueError(f"{path} holds no triangle mesh")
-    mesh = Mesh.from_trimesh(tm)
-    if mesh.degenerate.any():
-        mesh = mesh.without_faces(mesh.degenerate)
+    v, f = read_mesh_file(path)
+    origin = np.zeros(3)
+    far = np.abs(v).max(axis=0) > RECENTRE_BEYOND_M
+    if far.any():
+        origin = np.where(far, np.round(0.5 * (v.min(axis=0) + v.max(axis=0))), 0.0)
+        v = v - origin
+        note = (
+            f"re-centred: the file's coordinates are these plus origin_m = "
+            f"({origin[0]:.0f}, {origin[1]:.0f}, {origin[2]:.0f}) m"
+        )
+        description = f"{description}; {note}" if description else note
+    mesh = Mesh(v, f)
+    bad = mesh.degenerate
+    if bad.mean() > MAX_DEGENERATE_FRACTION:
+        raise ValueError(
+            f"{path}: {int(bad.sum())} of {mesh.n_faces} faces are degenerate (area under "
+            f"1e-9 m^2); more than {MAX_DEGENERATE_FRACTION:.0%} is not a usable surface"
+        )
+    if bad.any():
+        mesh = mesh.without_faces(bad)
     b = mesh.bounds
-    return Terrain(name or path.stem, mesh, (b[0, 0], b[1, 0], b[0, 1], b[1, 1]), description)
+    return Terrain(
+        name or path.stem,
+        mesh,
+        (b[0, 0], b[1, 0], b[0, 1], b[1, 1]),
+        description,
+        tuple(origin),
+    )
 
 
 #: name -> ``"module:function"`` of its builder ``builder(seed) -> Terrain`` (imported when the

@@ -111,7 +111,7 @@ def test_experiment_command_runs_reports_failures_and_says_what_it_wrote(
         seeds=(0,),
         failed_columns=("terrain", "error"),
     )
-    assert code == 0
+    assert code == 1  # a run failed
     assert calls["run"] == (config, True, [0, 1], "tank", tmp_path)
     assert calls["report"][1:] == (tmp_path / "tiny", True, 12.0)
     out = capsys.readouterr().out.splitlines()

@@ -53,7 +53,10 @@ def test_every_profile_and_handling_runs(profile, handling):
     assert list(table["phase"]) == ["initial", "reobservation"]
     assert (table["profile"] == profile).all()
     for column in (
-        "collided", "collides_on_belief", "believed_clearance_m", "duration_flown_s",
+        "collided",
+        "collides_on_belief",
+        "believed_clearance_m",
+        "duration_flown_s",
         "limit_violations",
     ):
         assert column in table.columns
@@ -138,9 +141,9 @@ def test_unknown_profile_lists_the_known_ones():
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"survey_pattern": "x"}, r"unknown survey_pattern 'x'; known: \('paper', 'credited'\)"),
-        ({"survey_overlap": 1.0}, r"survey_overlap=1.0 must be in \[0, 1\)"),
-        ({"survey_overlap": -0.1}, r"survey_overlap=-0.1 must be in \[0, 1\)"),
+        ({"survey_pattern": "x"}, r"survey_pattern='x' must be one of 'paper', 'credited'"),
+        ({"survey_overlap": 1.0}, r"survey_overlap=1.0 must be a number in \[0, 1\)"),
+        ({"survey_overlap": -0.1}, r"survey_overlap=-0.1 must be a number in \[0, 1\)"),
     ],
 )
 def test_bad_survey_options(kwargs, message):

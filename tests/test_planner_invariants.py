@@ -13,26 +13,18 @@ import numpy as np
 import pytest
 
 import planners
+from experiments import bench_plans
 from planners.transit import RECORD_CAP_M
 from replan.clearance import ClearanceField, leg_sequence
 from replan.cost import leg_lengths, plan_cost, turn_angles
 from replan.coverage import evaluate, visibility
-from replan.mission import MissionConfig, observe_initial, reobserve
-from replan.planning import Plan, PlanningProblem
-from replan.terrain import load
+from replan.mission import reobserve
+from replan.planning import Plan
 from replan.vehicle import TRI_TON
 
-#: Cheap parameters per planner, so the suite stays fast; absent planners run on defaults.
-_FAST = {"ordering_solution_limit": 20, "selection_time_limit_s": 5.0}
-PLANNER_TEST_PARAMS: dict[str, dict] = {
-    "paper": {"min_cover": 6},
-    "greedy+ortools": _FAST,
-    "ilp+3opt": _FAST,
-    "ilp+ortools": _FAST,
-    "ilp+ortools+ompl": _FAST,
-    "ilp+ortools+ompl+refine": _FAST,
-    "joint": {"joint_solution_limit": 20, **_FAST},
-}
+#: Cheap parameters per planner, so the suite stays fast (absent planners run on defaults);
+#: shared with ``replan bench plans``, which records these plans' digests.
+PLANNER_TEST_PARAMS: dict[str, dict] = bench_plans.PARAMS
 
 #: Known failures: (planner, scene, check) -> the reason. Empty is the goal. Straight transit
 #: lifts the legs that would bring the hull too close (planners.transit.avoiding_legs); on the
@@ -48,10 +40,7 @@ KNOWN_FAILURES: dict[tuple[str, str, str], str] = {
 }
 
 #: Scenes: name -> (terrain, plan on the ground truth instead of the reconstruction).
-SCENES: dict[str, tuple[str, bool]] = {
-    "tank": ("tank", False),
-    "vents-truth": ("vents", True),
-}
+SCENES: dict[str, tuple[str, bool]] = bench_plans.SCENES
 
 #: The independent hull measurement: the shared field's sweep of the flown motion, its first
 #: spacing and precision (an answer is at most the precision below the truth).
@@ -62,25 +51,8 @@ PLANNER_NAMES = planners.available()
 CASES = [(p, s) for p in PLANNER_NAMES for s in SCENES]
 
 
-@cache
-def _onsite(scene: str):
-    terrain_name, on_truth = SCENES[scene]
-    terrain = load(terrain_name, seed=0)
-    config = MissionConfig(plan_on_truth=on_truth, planner_time_limit_s=10.0)
-    return terrain, config, observe_initial(terrain, TRI_TON, config, seed=0)
-
-
-@cache
-def _problem(scene: str) -> PlanningProblem:
-    _, config, onsite = _onsite(scene)
-    return PlanningProblem(
-        mesh=onsite.mesh,
-        report=onsite.report,
-        vehicle=TRI_TON,
-        start=onsite.start,
-        criteria=config.criteria,
-        time_limit_s=config.planner_time_limit_s,
-    )
+_onsite = cache(bench_plans.onsite)
+_problem = cache(bench_plans.problem)
 
 
 @cache
@@ -216,9 +188,7 @@ def test_check_plan_cost_is_the_sum_over_legs(planner_name, scene):
     problem = _problem(scene)
     plan = _plan(planner_name, scene)
     cost = plan_cost(plan, problem.W, TRI_TON)
-    by_leg = sum(
-        float(np.linalg.norm(np.diff(leg, axis=0), axis=1).sum()) for leg in plan.legs
-    )
+    by_leg = sum(float(np.linalg.norm(np.diff(leg, axis=0), axis=1).sum()) for leg in plan.legs)
     assert cost.length_m == pytest.approx(by_leg)
     assert cost.length_m == pytest.approx(leg_lengths(plan).sum())
     assert cost.cost == pytest.approx(by_leg + problem.W * turn_angles(plan).sum())

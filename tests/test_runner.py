@@ -127,7 +127,7 @@ def test_empty_grid_raises_value_error_naming_the_parameter(tmp_path):
 
 def test_a_value_the_planner_rejects_fails_before_anything_runs(tmp_path):
     config = ExperimentConfig("x", ("tank",), (PlannerSpec("paper", grid={"min_cover": [-1]}),))
-    with pytest.raises(ValueError, match="min_cover must be a non-negative integer"):
+    with pytest.raises(ValueError, match=r"min_cover=-1 must be an integer in \[0, 100000\]"):
         runner.run(config, executor="serial", out_dir=tmp_path, progress=False)
 
 
@@ -143,6 +143,8 @@ def test_one_row_per_phase_and_run_with_metadata(serial_rows):
     assert set(rows["status"]) <= {"ok", "optimal"} and set(rows["error"]) == {""}
     assert (rows["experiment"] == "tiny").all() and (rows["planner"] == "paper").all()
     assert (rows["format_version"] == store.FORMAT_VERSION).all()
+    # each row says how many its run wrote: the reader can tell a complete run from a cut one
+    assert (rows["run_rows"] == 2).all() and store.incomplete_runs(rows) == set()
     for column in ("version_numpy", "version_ortools", "host", "python", "git_revision"):
         assert column in rows
     assert (rows["version_numpy"] == np.__version__).all()

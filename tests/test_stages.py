@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 import planners
+from experiments import bench_plans
 from planners.pipeline import Budget, Pipeline, Recorder, Selection
 from planners.stages import (
     HeadingTour,
@@ -30,10 +31,7 @@ from planners.stages import (
     SetCover,
     StraightTransit,
 )
-from replan.mission import MissionConfig, observe_initial
 from replan.planning import PlanningProblem
-from replan.terrain import load
-from replan.vehicle import TRI_TON
 
 CANDIDATES = {"paper": PaperCandidates(), "rich": RichCandidates()}
 SELECTORS = {
@@ -56,17 +54,7 @@ TRANSITS = {"straight": StraightTransit(), "ompl": OmplTransit()}
 
 @cache
 def _problem() -> PlanningProblem:
-    terrain = load("tank", seed=0)
-    config = MissionConfig(planner_time_limit_s=60.0)
-    onsite = observe_initial(terrain, TRI_TON, config, seed=0)
-    return PlanningProblem(
-        mesh=onsite.mesh,
-        report=onsite.report,
-        vehicle=TRI_TON,
-        start=onsite.start,
-        criteria=config.criteria,
-        time_limit_s=config.planner_time_limit_s,
-    )
+    return bench_plans.problem("tank", time_limit_s=60.0)
 
 
 @cache
@@ -183,7 +171,7 @@ def test_make_routes_each_parameter_to_the_stage_that_owns_it():
     assert planner.params.view_budget == 7
     with pytest.raises(KeyError, match="no parameter 'method'"):
         planners.make("ilp+ortools", method="greedy")
-    with pytest.raises(ValueError, match="view_budget must be None or a positive integer"):
+    with pytest.raises(ValueError, match=r"view_budget=0 must be None or an integer in \[1, "):
         planners.make("ilp+ortools", view_budget=0)
 
 

@@ -7,11 +7,11 @@ import dataclasses
 
 import numpy as np
 import pytest
+from test_stages import _problem
 
 import planners
 from planners.pipeline import Legs, Pipeline
 from planners.stages import StraightTransit
-from test_stages import _problem
 
 
 def _inside_start():

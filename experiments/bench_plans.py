@@ -1,0 +1,127 @@
+"""Every planner's plan on the invariant suite's scenes, as digests: the check that a change
+which claims "behaviour unchanged" (a redesign, a speed-up) plans exactly what it did.
+
+Each registered planner plans on `tank` (reconstructed) and `vents` (the ground truth), with
+the invariant suite's cheap parameters (tests/test_planner_invariants.py) and a 10 s budget;
+a plan's digest is the SHA-256 of its way points (pose, camera, claimed faces) and legs. The
+committed digests are ``results/plans/digests.json``; the default run compares against them
+and exits 1 on any difference, ``--write`` records the current ones.
+
+Run: ``replan bench plans [--write] [--planners NAME ...]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+import planners
+from replan.mission import MissionConfig, observe_initial
+from replan.planning import Plan, PlanningProblem
+from replan.terrain import load
+from replan.vehicle import TRI_TON
+
+DIGESTS = Path("results") / "plans" / "digests.json"
+#: Scenes: name -> (terrain, plan on the ground truth), as the invariant suite's.
+SCENES = {"tank": ("tank", False), "vents-truth": ("vents", True)}
+_FAST = {"ordering_solution_limit": 20, "selection_time_limit_s": 5.0}
+#: The invariant suite's cheap parameters.
+PARAMS: dict[str, dict] = {
+    "paper": {"min_cover": 6},
+    "greedy+ortools": _FAST,
+    "ilp+3opt": _FAST,
+    "ilp+ortools": _FAST,
+    "ilp+ortools+ompl": _FAST,
+    "ilp+ortools+ompl+refine": _FAST,
+    "joint": {"joint_solution_limit": 20, **_FAST},
+}
+
+
+def digest(plan: Plan) -> str:
+    """SHA-256 of what a plan would fly: way points (pose, camera, faces) and legs, exactly."""
+    h = hashlib.sha256()
+    for w in plan.waypoints:
+        h.update(np.asarray(w.pose, np.float64).tobytes())
+        h.update(w.camera.encode())
+        h.update(np.asarray(w.faces, np.int64).tobytes())
+    for leg in plan.legs:
+        h.update(np.asarray(leg, np.float64).tobytes())
+    return h.hexdigest()
+
+
+def onsite(scene: str, time_limit_s: float = 10.0):
+    """(terrain, mission config, what the calculation phase knows) of a scene, seed 0."""
+    terrain_name, on_truth = SCENES[scene]
+    terrain = load(terrain_name, seed=0)
+    config = MissionConfig(plan_on_truth=on_truth, planner_time_limit_s=time_limit_s)
+    return terrain, config, observe_initial(terrain, TRI_TON, config, seed=0)
+
+
+def problem(scene: str, time_limit_s: float = 10.0) -> PlanningProblem:
+    """The scene's planning problem (the invariant suite's, and the stage checks')."""
+    _, config, known = onsite(scene, time_limit_s)
+    return PlanningProblem(
+        mesh=known.mesh,
+        report=known.report,
+        vehicle=TRI_TON,
+        start=known.start,
+        criteria=config.criteria,
+        time_limit_s=config.planner_time_limit_s,
+    )
+
+
+def digests(names: list[str]) -> dict[str, dict[str, str]]:
+    """scene -> planner -> digest, printing each plan's summary as it goes."""
+    out: dict[str, dict[str, str]] = {}
+    for scene in SCENES:
+        p = problem(scene)
+        out[scene] = {}
+        for name in names:
+            clock = time.perf_counter()
+            plan = planners.make(name, **PARAMS.get(name, {})).plan(p, seed=0)
+            out[scene][name] = digest(plan)
+            print(
+                f"{scene:12s} {name:25s} {plan.n_waypoints:3d} way points "
+                f"{plan.status:10s} {time.perf_counter() - clock:6.1f} s"
+            )
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--write", action="store_true", help=f"record the digests in {DIGESTS}")
+    parser.add_argument("--planners", nargs="+", default=planners.available())
+    args = parser.parse_args(argv)
+    unknown = sorted(set(args.planners) - set(planners.available()))
+    if unknown:
+        parser.error(f"unknown planners {unknown}; known: {', '.join(planners.available())}")
+    now = digests(args.planners)
+    if args.write:
+        DIGESTS.parent.mkdir(parents=True, exist_ok=True)
+        DIGESTS.write_text(json.dumps(now, indent=1, sort_keys=True) + "\n")
+        print(f"wrote {DIGESTS}")
+        return 0
+    if not DIGESTS.is_file():
+        print(f"no committed digests at {DIGESTS}; run with --write to record them")
+        return 1
+    committed = json.loads(DIGESTS.read_text())
+    changed = [
+        f"{scene}/{name}"
+        for scene, plans in now.items()
+        for name, d in plans.items()
+        if committed.get(scene, {}).get(name) != d
+    ]
+    if changed:
+        print(f"{len(changed)} plans differ from {DIGESTS}: {', '.join(changed)}")
+        return 1
+    print(f"every plan equals {DIGESTS}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
