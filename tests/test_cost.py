@@ -55,7 +55,7 @@ def test_empty_plan_costs_nothing():
     assert (c.length_m, c.turn_rad, c.cost, c.duration_s) == (0.0, 0.0, 0.0, 0.0)
 
 
-def test_bad_inputs():
+def test_negative_w_unknown_status_and_leg_count_mismatch_raise():
     with pytest.raises(ValueError, match="W must be"):
         plan_cost(_plan(), W=-1.0)
     with pytest.raises(ValueError, match="unknown plan status 'great'"):

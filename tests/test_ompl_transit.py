@@ -231,12 +231,12 @@ def test_a_point_inside_a_closed_object_is_not_free():
         ({"check_resolution_m": 0.6, "strict_resolution_m": 0.01}, "below 2 \\* clearance_m"),
     ],
 )
-def test_bad_params_raise(kwargs, match):
+def test_transit_params_out_of_range_raise(kwargs, match):
     with pytest.raises(ValueError, match=match):
         TransitParams(**kwargs)
 
 
-def test_bad_input_raises(space, wall):
+def test_plan_leg_rejects_mismatched_params_short_and_nan_points(space, wall):
     with pytest.raises(ValueError, match="does not match params"):
         plan_leg(space, A, B, TransitParams(clearance_m=0.4))
     with pytest.raises(ValueError, match="a must be"):

@@ -56,7 +56,7 @@ def test_tiny_instances_are_solved_exactly():
     assert r.status == "optimal" and r.order.tolist() == [0, 2, 1] and r.cost == 2.0
 
 
-def test_single_node():
+def test_a_single_node_tour_is_itself_at_zero_cost():
     r = order_views(np.zeros((1, 1)), 0, "3opt")
     assert r.order.tolist() == [0] and r.cost == 0.0
 

@@ -293,7 +293,7 @@ def test_same_seed_same_mesh(tank_log):
 
 
 # -- bad input ------------------------------------------------------------------------------------
-def test_bad_clouds():
+def test_too_few_collinear_nan_or_flat_clouds_raise():
     with pytest.raises(ValueError, match=r"at least 3 points; got 2"):
         reconstruct_mesh(np.zeros((2, 3)))
     line = np.column_stack([np.linspace(0, 1, 50), np.linspace(0, 2, 50), np.zeros(50)])
@@ -324,6 +324,6 @@ def test_bad_clouds():
         (lambda: split_long_edges(bumpy_mesh(n=3), -1.0), r"max_edge_m=-1.0 must be positive"),
     ],
 )
-def test_bad_parameters(build, message):
+def test_reconstruction_params_out_of_range_raise(build, message):
     with pytest.raises(ValueError, match=message):
         build()

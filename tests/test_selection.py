@@ -48,7 +48,7 @@ def test_selected_views_cover_disjoint_new_faces_and_all_coverable_when_m_is_zer
 
 
 @pytest.mark.parametrize("bad", [-1, 1.5, True])
-def test_bad_threshold(bad):
+def test_screening_rejects_a_negative_fractional_or_boolean_m(bad):
     with pytest.raises(ValueError, match="min_cover"):
         screen_views(np.ones((2, 2), bool), bad)
 

@@ -245,7 +245,7 @@ def test_drift_moves_the_true_path_more_as_time_goes_on(flat):
     )
 
 
-def test_tank_survey(tank_log):
+def test_tank_survey_logs_three_tracks_two_lasers_and_dense_points(tank_log):
     assert tank_log.n_tracks == 3
     assert set(np.unique(tank_log.point_track)) == {0, 1, 2}
     assert set(np.unique(tank_log.point_laser)) == {0, 1}

@@ -39,7 +39,7 @@ def test_the_registry_does_not_import_the_benchmark_terrains() -> None:
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_mesh_invariants(load_terrain: Loader, name: str) -> None:
+def test_terrain_mesh_is_clean_with_unit_normals(load_terrain: Loader, name: str) -> None:
     t = load_terrain(name, 0)
     m = t.mesh
     assert t.name == name and t.description
@@ -100,7 +100,7 @@ def test_has_faces_a_downward_camera_cannot_see(load_terrain: Loader, name: str)
 
 
 @pytest.mark.parametrize("name", ["rough", "vents"])
-def test_has_overhangs(load_terrain: Loader, name: str) -> None:
+def test_overhanging_terrains_have_downward_faces(load_terrain: Loader, name: str) -> None:
     m = load_terrain(name, 0).mesh
     assert m.areas[m.normals[:, 2] < -0.3].sum() > 0.5
 
