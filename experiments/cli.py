@@ -30,6 +30,7 @@ EXPERIMENTS: dict[str, str] = {
 BENCHES: dict[str, str] = {
     "contenders": "experiments.bench_contenders:main",
     "coverage": "experiments.bench_coverage:main",
+    "field": "experiments.bench_field:main",
     "planning": "experiments.bench_planning:main",
     "plans": "experiments.bench_plans:main",
     "refine": "experiments.bench_refine:main",

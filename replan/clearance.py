@@ -15,6 +15,7 @@ placements of that box.
 
 from __future__ import annotations
 
+import weakref
 from functools import cached_property
 
 import fcl
@@ -77,6 +78,24 @@ def point_triangle_distance(points: np.ndarray, triangles: np.ndarray) -> np.nda
 
 def _dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->i", u, v)
+
+
+#: One fcl bounding-volume hierarchy per mesh (a mesh is immutable), however many fields are
+#: made over it: a plan asks for the hull's clearance at its candidates, legs and start, each
+#: through its own field, and building the hierarchy is the costly part (0.47 s at 137 k faces).
+_BVHS: weakref.WeakKeyDictionary[Mesh, fcl.BVHModel] = weakref.WeakKeyDictionary()
+
+
+def _bvh(mesh: Mesh) -> fcl.BVHModel:
+    model = _BVHS.get(mesh)
+    if model is None:
+        model = fcl.BVHModel()
+        faces = np.asarray(mesh.faces, np.int32)
+        model.beginModel(len(mesh.vertices), len(faces))
+        model.addSubModel(np.asarray(mesh.vertices, np.float64), faces)
+        model.endModel()
+        _BVHS[mesh] = model
+    return model
 
 
 class ClearanceField:
@@ -214,12 +233,7 @@ class ClearanceField:
 
     @cached_property
     def _fcl_mesh(self) -> fcl.CollisionObject:
-        model = fcl.BVHModel()
-        faces = np.asarray(self.mesh.faces, np.int32)
-        model.beginModel(len(self.mesh.vertices), len(faces))
-        model.addSubModel(np.asarray(self.mesh.vertices, np.float64), faces)
-        model.endModel()
-        return fcl.CollisionObject(model, fcl.Transform())
+        return fcl.CollisionObject(_bvh(self.mesh), fcl.Transform())
 
     def hull_clearance(
         self, hull: Hull, poses: np.ndarray, cap_m: float | None = None

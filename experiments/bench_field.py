@@ -1,0 +1,96 @@
+"""The calculation phase on a field-size site: where time and memory go.
+
+A GEBCO 2022 patch from ``../shared/benchmarks/terrains/`` is scaled to a square of side L
+(relief L / 6) and surveyed by Tri-TON with its horizontal limits widened to the site (the
+vehicle's own limits are the tank's: issue 12). Printed: the survey simulation, the
+reconstruction and evaluation (per step), the `paper` plan (per stage), peak memory, and the
+`paper` plan with the fcl hierarchy of the believed mesh built once per mesh (now) against
+once per clearance field (before), side by side in this process.
+
+Run: ``replan bench field [--size L] [--repeats N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import platform
+import resource
+import time
+from pathlib import Path
+
+import planners
+import replan.clearance as clearance
+from replan.benchmark_terrains import load_shared_terrain
+from replan.mission import MissionConfig, observe_initial
+from replan.planning import PlanningProblem
+from replan.vehicle import TRI_TON, Limits
+
+PATCH = Path("../shared/benchmarks/terrains/gebco_100_100_6361.asc")
+
+
+def _peak_rss_gb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6  # kB on Linux
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--size", type=float, default=30.0, help="side of the site, m (30)")
+    parser.add_argument("--repeats", type=int, default=2, help="plans per variant (2)")
+    args = parser.parse_args(argv)
+    if not PATCH.is_file():
+        print(f"no GEBCO patch at {PATCH}; nothing to measure")
+        return 1
+    if not (10.0 <= args.size <= 200.0) or args.repeats < 1:
+        parser.error(f"--size {args.size} must be in [10, 200] m and --repeats at least 1")
+    print(f"host: {platform.node()} {platform.machine()}, python {platform.python_version()}")
+    site = load_shared_terrain(
+        PATCH, size_xy_m=(args.size, args.size), relief_m=args.size / 6, deepest_z_m=-5.5
+    )
+    x0, x1, y0, y1 = site.bounds_xy_m
+    vehicle = dataclasses.replace(TRI_TON, limits=Limits(x0, x1, y0, y1, 1.0, 3.5))
+    config = MissionConfig()
+    clock = time.perf_counter()
+    onsite = observe_initial(site, vehicle, config, seed=0)
+    total_s = time.perf_counter() - clock
+    steps = onsite.stage_times_s
+    print(
+        f"site {args.size:.0f} m: truth {site.mesh.n_faces} faces, believed {onsite.mesh.n_faces}"
+        f"; survey + calculation {total_s:.1f} s (survey simulation "
+        f"{total_s - sum(steps.values()):.1f} s, "
+        + ", ".join(f"{k} {v:.1f} s" for k, v in steps.items())
+        + f"); peak memory {_peak_rss_gb():.2f} GB"
+    )
+    problem = PlanningProblem(
+        mesh=onsite.mesh,
+        report=onsite.report,
+        vehicle=vehicle,
+        start=onsite.start,
+        criteria=config.criteria,
+    )
+    shared = clearance._bvh
+
+    def per_field(mesh):
+        clearance._BVHS.pop(mesh, None)
+        return shared(mesh)
+
+    times: dict[str, list[float]] = {"per field (before)": [], "per mesh (now)": []}
+    for _ in range(args.repeats):
+        for label, build in (("per field (before)", per_field), ("per mesh (now)", shared)):
+            clearance._bvh, clearance._BVHS = build, clearance.weakref.WeakKeyDictionary()
+            clock = time.perf_counter()
+            plan = planners.make("paper").plan(problem)
+            times[label].append(time.perf_counter() - clock)
+            stages = ", ".join(f"{k} {v:.2f}" for k, v in plan.stage_times_s.items())
+            print(f"  paper, hierarchy {label}: {times[label][-1]:.2f} s ({stages})")
+    clearance._bvh = shared
+    before, now = min(times["per field (before)"]), min(times["per mesh (now)"])
+    print(
+        f"paper plan ({plan.n_waypoints} way points): {before:.2f} s -> {now:.2f} s, "
+        f"{before / now:.2f}x (best of {args.repeats}); peak memory {_peak_rss_gb():.2f} GB"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
