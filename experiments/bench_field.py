@@ -4,8 +4,9 @@ A GEBCO 2022 patch from ``../shared/benchmarks/terrains/`` is scaled to a square
 (relief L / 6) and surveyed by Tri-TON with its horizontal limits widened to the site (the
 vehicle's own limits are the tank's: issue 12). Printed: the survey simulation, the
 reconstruction and evaluation (per step), the `paper` plan (per stage), peak memory, and the
-`paper` plan with the fcl hierarchy of the believed mesh built once per mesh (now) against
-once per clearance field (before), side by side in this process.
+`paper` plan with the believed mesh's fcl hierarchy and its face grids (for a subset of faces)
+built once per mesh and subset (now) against once per clearance field and per visibility call
+(before), side by side in this process.
 
 Run: ``replan bench field [--size L] [--repeats N]``.
 """
@@ -21,6 +22,7 @@ from pathlib import Path
 
 import planners
 import replan.clearance as clearance
+import replan.coverage as coverage
 from replan.benchmark_terrains import load_shared_terrain
 from replan.mission import MissionConfig, observe_initial
 from replan.planning import PlanningProblem
@@ -68,23 +70,34 @@ def main(argv: list[str] | None = None) -> int:
         start=onsite.start,
         criteria=config.criteria,
     )
-    shared = clearance._bvh
+    shared_bvh, shared_grid = clearance._bvh, coverage._face_grid
 
-    def per_field(mesh):
+    def bvh_per_field(mesh):
         clearance._BVHS.pop(mesh, None)
-        return shared(mesh)
+        return shared_bvh(mesh)
 
-    times: dict[str, list[float]] = {"per field (before)": [], "per mesh (now)": []}
+    def grid_per_call(mesh, d_max_m, subset=None):
+        if subset is None:
+            return shared_grid(mesh, d_max_m)
+        return coverage._build_face_grid(mesh, d_max_m, subset)
+
+    variants = {
+        "per call (before)": (bvh_per_field, grid_per_call),
+        "per mesh (now)": (shared_bvh, shared_grid),
+    }
+    times: dict[str, list[float]] = {label: [] for label in variants}
     for _ in range(args.repeats):
-        for label, build in (("per field (before)", per_field), ("per mesh (now)", shared)):
-            clearance._bvh, clearance._BVHS = build, clearance.weakref.WeakKeyDictionary()
+        for label, (bvh, grid) in variants.items():
+            clearance._bvh, coverage._face_grid = bvh, grid
+            clearance._BVHS.clear()
+            coverage._GRIDS.clear()
             clock = time.perf_counter()
             plan = planners.make("paper").plan(problem)
             times[label].append(time.perf_counter() - clock)
             stages = ", ".join(f"{k} {v:.2f}" for k, v in plan.stage_times_s.items())
-            print(f"  paper, hierarchy {label}: {times[label][-1]:.2f} s ({stages})")
-    clearance._bvh = shared
-    before, now = min(times["per field (before)"]), min(times["per mesh (now)"])
+            print(f"  paper, caches {label}: {times[label][-1]:.2f} s ({stages})")
+    clearance._bvh, coverage._face_grid = shared_bvh, shared_grid
+    before, now = min(times["per call (before)"]), min(times["per mesh (now)"])
     print(
         f"paper plan ({plan.n_waypoints} way points): {before:.2f} s -> {now:.2f} s, "
         f"{before / now:.2f}x (best of {args.repeats}); peak memory {_peak_rss_gb():.2f} GB"

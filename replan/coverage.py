@@ -13,7 +13,9 @@ motion blur), applied in the same exact stage as [b]-[d].
 
 from __future__ import annotations
 
+import hashlib
 import os
+import threading
 import weakref
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -382,10 +384,7 @@ def _pairs_passing_angles(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(pose, face) pairs meeting [b], [c], [d] and front-facing, exactly, in float64; and [a]
     from physics when ``criteria.imaging`` is set."""
-    if subset is None:
-        grid = _face_grid(mesh, criteria.d_max_m)
-    else:
-        grid = _build_face_grid(mesh, criteria.d_max_m, subset)
+    grid = _face_grid(mesh, criteria.d_max_m, subset)
     reach_m = None
     if criteria.imaging is not None:
         if ifov_rad is None:
@@ -494,15 +493,31 @@ class _FaceGrid:
     tree: cKDTree
 
 
-_GRIDS: weakref.WeakKeyDictionary[Mesh, dict[float, _FaceGrid]] = weakref.WeakKeyDictionary()
+_GRIDS: weakref.WeakKeyDictionary[Mesh, dict[tuple, _FaceGrid]] = weakref.WeakKeyDictionary()
+#: Grids kept per mesh: the whole mesh's, and the last few subsets' (a planner asks for the same
+#: uncovered faces once per camera, heading and group pass).
+_GRIDS_PER_MESH = 8
+_GRIDS_LOCK = threading.Lock()
 
 
-def _face_grid(mesh: Mesh, d_max_m: float) -> _FaceGrid:
-    """A grid of face cells sized to the face density, cached per mesh and d_max."""
-    per_mesh = _GRIDS.setdefault(mesh, {})
-    if d_max_m not in per_mesh:
-        per_mesh[d_max_m] = _build_face_grid(mesh, d_max_m)
-    return per_mesh[d_max_m]
+def _face_grid(mesh: Mesh, d_max_m: float, subset: np.ndarray | None = None) -> _FaceGrid:
+    """A grid of face cells sized to the face density, cached per mesh, d_max and subset (by
+    its contents: the same faces give the same grid)."""
+    if subset is None:
+        key = (d_max_m, None)
+    else:
+        faces = np.ascontiguousarray(subset, np.int64)
+        key = (d_max_m, faces.size, hashlib.blake2b(faces.tobytes(), digest_size=16).digest())
+    with _GRIDS_LOCK:  # evaluation runs in threads
+        per_mesh = _GRIDS.setdefault(mesh, {})
+        grid = per_mesh.get(key)
+    if grid is None:
+        grid = _build_face_grid(mesh, d_max_m, subset)
+        with _GRIDS_LOCK:
+            if len(per_mesh) >= _GRIDS_PER_MESH:
+                per_mesh.pop(next(k for k in per_mesh if k[1] is not None))  # the oldest subset's
+            per_mesh[key] = grid
+    return grid
 
 
 def _build_face_grid(mesh: Mesh, d_max_m: float, subset: np.ndarray | None = None) -> _FaceGrid:
