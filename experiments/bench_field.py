@@ -4,9 +4,9 @@ A GEBCO 2022 patch from ``../shared/benchmarks/terrains/`` is scaled to a square
 (relief L / 6) and surveyed by Tri-TON with its horizontal limits widened to the site (the
 vehicle's own limits are the tank's: issue 12). Printed: the survey simulation, the
 reconstruction and evaluation (per step), the `paper` plan (per stage), peak memory, and the
-`paper` plan with the believed mesh's fcl hierarchy and its face grids (for a subset of faces)
-built once per mesh and subset (now) against once per clearance field and per visibility call
-(before), side by side in this process.
+`paper` plan with the believed mesh's clearance index (fcl hierarchy, centres' tree) and its
+face grids (for a subset of faces) built once per mesh and subset (now) against once per
+clearance field and per visibility call (before), side by side in this process.
 
 Run: ``replan bench field [--size L] [--repeats N]``.
 """
@@ -70,11 +70,10 @@ def main(argv: list[str] | None = None) -> int:
         start=onsite.start,
         criteria=config.criteria,
     )
-    shared_bvh, shared_grid = clearance._bvh, coverage._face_grid
+    shared_index, shared_grid = clearance._index, coverage._face_grid
 
-    def bvh_per_field(mesh):
-        clearance._BVHS.pop(mesh, None)
-        return shared_bvh(mesh)
+    def index_per_field(mesh):
+        return clearance._MeshIndex(mesh)
 
     def grid_per_call(mesh, d_max_m, subset=None):
         if subset is None:
@@ -82,21 +81,21 @@ def main(argv: list[str] | None = None) -> int:
         return coverage._build_face_grid(mesh, d_max_m, subset)
 
     variants = {
-        "per call (before)": (bvh_per_field, grid_per_call),
-        "per mesh (now)": (shared_bvh, shared_grid),
+        "per call (before)": (index_per_field, grid_per_call),
+        "per mesh (now)": (shared_index, shared_grid),
     }
     times: dict[str, list[float]] = {label: [] for label in variants}
     for _ in range(args.repeats):
-        for label, (bvh, grid) in variants.items():
-            clearance._bvh, coverage._face_grid = bvh, grid
-            clearance._BVHS.clear()
+        for label, (index, grid) in variants.items():
+            clearance._index, coverage._face_grid = index, grid
+            clearance._INDEXES.clear()
             coverage._GRIDS.clear()
             clock = time.perf_counter()
             plan = planners.make("paper").plan(problem)
             times[label].append(time.perf_counter() - clock)
             stages = ", ".join(f"{k} {v:.2f}" for k, v in plan.stage_times_s.items())
             print(f"  paper, caches {label}: {times[label][-1]:.2f} s ({stages})")
-    clearance._bvh, coverage._face_grid = shared_bvh, shared_grid
+    clearance._index, coverage._face_grid = shared_index, shared_grid
     before, now = min(times["per call (before)"]), min(times["per mesh (now)"])
     print(
         f"paper plan ({plan.n_waypoints} way points): {before:.2f} s -> {now:.2f} s, "

@@ -15,6 +15,7 @@ placements of that box.
 
 from __future__ import annotations
 
+import threading
 import weakref
 from functools import cached_property
 
@@ -80,22 +81,54 @@ def _dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->i", u, v)
 
 
-#: One fcl bounding-volume hierarchy per mesh (a mesh is immutable), however many fields are
-#: made over it: a plan asks for the hull's clearance at its candidates, legs and start, each
-#: through its own field, and building the hierarchy is the costly part (0.47 s at 137 k faces).
-_BVHS: weakref.WeakKeyDictionary[Mesh, fcl.BVHModel] = weakref.WeakKeyDictionary()
+class _MeshIndex:
+    """What a clearance query needs of a mesh, built once per mesh (a mesh is immutable)
+    however many fields are made over it: a plan asks for the hull's clearance at its
+    candidates, legs and start, each through its own field, and building these is the costly
+    part (at 137 k faces: the fcl hierarchy 0.47 s, the centres' tree 0.3 s)."""
 
+    def __init__(self, mesh: Mesh):
+        self.mesh = mesh
 
-def _bvh(mesh: Mesh) -> fcl.BVHModel:
-    model = _BVHS.get(mesh)
-    if model is None:
+    @cached_property
+    def query_mesh(self) -> Mesh:
+        """The mesh with long edges split (see :attr:`ClearanceField.QUERY_MAX_EDGE_M`)."""
+        limit = ClearanceField.QUERY_MAX_EDGE_M
+        if self.mesh.edge_lengths.max() > 2 * limit:
+            return self.mesh.subdivided(limit)
+        return self.mesh
+
+    @cached_property
+    def tree(self) -> cKDTree:
+        # unbalanced, uncompacted trees answer bounded queries several times faster here
+        return cKDTree(self.query_mesh.centres, balanced_tree=False, compact_nodes=False)
+
+    @cached_property
+    def radius_m(self) -> float:
+        """Largest distance from a face centre to one of its vertices."""
+        m = self.query_mesh
+        return float(np.linalg.norm(m.triangles - m.centres[:, None, :], axis=2).max())
+
+    @cached_property
+    def bvh(self) -> fcl.BVHModel:
         model = fcl.BVHModel()
-        faces = np.asarray(mesh.faces, np.int32)
-        model.beginModel(len(mesh.vertices), len(faces))
-        model.addSubModel(np.asarray(mesh.vertices, np.float64), faces)
+        faces = np.asarray(self.mesh.faces, np.int32)
+        model.beginModel(len(self.mesh.vertices), len(faces))
+        model.addSubModel(np.asarray(self.mesh.vertices, np.float64), faces)
         model.endModel()
-        _BVHS[mesh] = model
-    return model
+        return model
+
+
+_INDEXES: weakref.WeakKeyDictionary[Mesh, _MeshIndex] = weakref.WeakKeyDictionary()
+_INDEXES_LOCK = threading.Lock()
+
+
+def _index(mesh: Mesh) -> _MeshIndex:
+    with _INDEXES_LOCK:
+        index = _INDEXES.get(mesh)
+        if index is None:
+            index = _INDEXES[mesh] = _MeshIndex(mesh)
+        return index
 
 
 class ClearanceField:
@@ -134,21 +167,20 @@ class ClearanceField:
         self.nearest_faces = self.NEAREST_FACES if nearest_faces is None else int(nearest_faces)
 
     @cached_property
+    def _mesh_index(self) -> _MeshIndex:
+        return _index(self.mesh)
+
+    @property
     def _query_mesh(self) -> Mesh:
-        if self.mesh.edge_lengths.max() > 2 * self.QUERY_MAX_EDGE_M:
-            return self.mesh.subdivided(self.QUERY_MAX_EDGE_M)
-        return self.mesh
+        return self._mesh_index.query_mesh
 
-    @cached_property
+    @property
     def _tree(self) -> cKDTree:
-        # unbalanced, uncompacted trees answer bounded queries several times faster here
-        return cKDTree(self._query_mesh.centres, balanced_tree=False, compact_nodes=False)
+        return self._mesh_index.tree
 
-    @cached_property
+    @property
     def _radius_m(self) -> float:
-        """Largest distance from a face centre to one of its vertices."""
-        m = self._query_mesh
-        return float(np.linalg.norm(m.triangles - m.centres[:, None, :], axis=2).max())
+        return self._mesh_index.radius_m
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """min(distance to the mesh, cap_m) for each point.
@@ -233,7 +265,7 @@ class ClearanceField:
 
     @cached_property
     def _fcl_mesh(self) -> fcl.CollisionObject:
-        return fcl.CollisionObject(_bvh(self.mesh), fcl.Transform())
+        return fcl.CollisionObject(self._mesh_index.bvh, fcl.Transform())
 
     def hull_clearance(
         self, hull: Hull, poses: np.ndarray, cap_m: float | None = None
