@@ -76,6 +76,11 @@ class Budget:
         """Seconds left, at least 1 ms."""
         return max(self._deadline - time.perf_counter(), 1e-3)
 
+    @property
+    def exhausted(self) -> bool:
+        """Whether the budget is spent."""
+        return time.perf_counter() >= self._deadline
+
     def cap(self, limit_s: float | None) -> float:
         """A stage's time limit: ``limit_s`` (None: no limit of its own) capped by what is left."""
         left = self.remaining_s()

@@ -586,7 +586,17 @@ class StraightTransit:
         return None
 
     def legs(self, problem, poses, seed, budget, record) -> Legs:
-        legs, clearance = avoiding_legs(problem, poses, self.leg_check_step_m)
+        spent = []
+
+        def stop() -> bool:
+            if budget.exhausted:
+                spent.append(True)
+            return bool(spent)
+
+        legs, clearance = avoiding_legs(problem, poses, self.leg_check_step_m, stop)
+        if spent:
+            record.stats["transit"]["status"] = "time_limit"
+            record.note("transit: the budget ran out; the legs left to lift stay straight")
         return Legs(legs, clearance)
 
 

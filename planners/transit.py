@@ -15,6 +15,8 @@ lengths); this module needs no motion-planning library.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from replan.clearance import ClearanceField, leg_sequence
@@ -153,7 +155,10 @@ def legs_clearance(
 
 
 def avoiding_legs(
-    problem: PlanningProblem, poses: np.ndarray, step_m: float
+    problem: PlanningProblem,
+    poses: np.ndarray,
+    step_m: float,
+    stop: Callable[[], bool] | None = None,
 ) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
     """Straight legs, each lifted over the believed mesh where the hull flying it straight
     would come closer than ``problem.clearance_m``: the vehicle's own obstacle avoidance, which
@@ -171,6 +176,9 @@ def avoiding_legs(
         The way points in flying order.
     step_m : float
         First spacing of the hull's placements (:func:`legs_clearance`).
+    stop : callable, optional
+        Asked before each leg that would need lifting: True (the planning budget is spent)
+        leaves that leg and the rest straight, their clearance as measured.
 
     Returns
     -------
@@ -188,6 +196,8 @@ def avoiding_legs(
     yaws_before = np.r_[problem.start[3], p[:-1, 3]]
     ceiling = problem.limits.altitude_max_m
     for i in np.flatnonzero(clearance < c):
+        if stop is not None and stop():
+            break
         a, b = legs[i][0], legs[i][-1]
         for lift in LIFTS_M:
             z = max(a[2], b[2]) + lift
