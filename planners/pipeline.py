@@ -28,7 +28,7 @@ import time
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -76,9 +76,8 @@ class Budget:
         """Seconds left, at least 1 ms."""
         return max(self._deadline - time.perf_counter(), 1e-3)
 
-    @property
-    def exhausted(self) -> bool:
-        """Whether the budget is spent."""
+    def spent(self) -> bool:
+        """Whether the budget is spent: the ``stop`` a long loop asks between steps."""
         return time.perf_counter() >= self._deadline
 
     def cap(self, limit_s: float | None) -> float:
@@ -93,17 +92,34 @@ class Recorder:
     def __init__(self) -> None:
         self.stats: dict[str, dict[str, Any]] = {}
         self.notes: list[str] = []
+        self._current: dict[str, Any] | None = None
 
     @contextmanager
     def stage(self, name: str) -> Iterator[dict[str, Any]]:
-        """Time the block as stage ``name``; the block may add entries (status, counts) to the
-        dictionary it is given. A stage recorded twice accumulates its time."""
+        """Time the block as stage ``name``; the block (the skeleton with the dictionary it is
+        given, a stage object with :meth:`report`) adds what the stage reports (status,
+        counts). A stage recorded twice accumulates its time."""
         entry = self.stats.setdefault(name, {"time_s": 0.0})
+        outer, self._current = self._current, entry
         clock = time.perf_counter()
         try:
             yield entry
         finally:
             entry["time_s"] += time.perf_counter() - clock
+            self._current = outer
+
+    def report(self, **fields: Any) -> None:
+        """Add ``fields`` (``status``, a bound, counts) to the statistics of the stage being
+        timed: a stage object reports without knowing the name the skeleton gives it.
+
+        Raises
+        ------
+        RuntimeError
+            Outside :meth:`stage`.
+        """
+        if self._current is None:
+            raise RuntimeError("Recorder.report outside a stage: wrap the call in stage(name)")
+        self._current.update(fields)
 
     def note(self, text: str) -> None:
         """Something a reader should know (a limit hit, views dropped)."""
@@ -189,7 +205,7 @@ class Candidates(Protocol):
     """Candidate view points for the faces planned for."""
 
     def candidates(
-        self, problem: PlanningProblem, faces: np.ndarray, record: Recorder
+        self, problem: PlanningProblem, faces: np.ndarray, budget: Budget, record: Recorder
     ) -> ViewCandidates: ...
 
 
@@ -303,10 +319,6 @@ class Pipeline:
     refinement: Any = None
     grouping: Grouping = field(default_factory=Grouping)
 
-    #: Stage fields that name what a stage is (its method), set by the pipeline's definition,
-    #: not parameters a user tunes.
-    FIXED: ClassVar[str] = "FIXED"
-
     def stages(self) -> dict[str, Any]:
         """The stages by role, in running order (None roles left out)."""
         out = {role: getattr(self, role) for role in ROLES}
@@ -318,9 +330,8 @@ class Pipeline:
         stages = self.stages()
         stages["grouping"] = stages.pop("grouping")  # listed last: rarely tuned
         for role, stage in stages.items():
-            fixed = getattr(type(stage), self.FIXED, ())
             for f in dataclasses.fields(stage):
-                if f.name in fixed:
+                if f.name in _fixed(stage):
                     continue
                 if f.name in owned:
                     raise ValueError(
@@ -402,8 +413,9 @@ class Pipeline:
             return self._empty(problem, record)
         transit = self.transit.prepare(problem)
 
+        left_out = 0
         with record.stage("viewpoints") as entry:
-            cands = self.candidates.candidates(problem, faces, record)
+            cands = self.candidates.candidates(problem, faces, budget, record)
             if cands.n:
                 free = transit.admissible(cands.poses)
                 if not free.all():
@@ -412,14 +424,14 @@ class Pipeline:
                         "cannot reach them (the hull's turning circle there is not free)"
                     )
                     cands = cands.subset(free, faces)
-                    entry["left_out"] = int((~free).sum())
+                    left_out = entry["left_out"] = int((~free).sum())
             entry["candidates"] = cands.n
             entry["unobservable_faces"] = int(cands.unobservable.size)
         if cands.unobservable.size:
             record.note(f"{cands.unobservable.size} faces have no usable view point")
         if cands.n == 0:
             # candidates there were, but the transit reaches none: faces remain, no plan
-            return self._empty(problem, record, "infeasible" if entry.get("left_out") else "empty")
+            return self._empty(problem, record, "infeasible" if left_out else "empty")
 
         with record.stage("select") as entry:
             selection = self.selection.select(problem, cands, groups, budget, record)
@@ -523,10 +535,15 @@ def _start_trouble(problem: PlanningProblem) -> str:
     return ""
 
 
+def _fixed(stage: Any) -> tuple[str, ...]:
+    """A stage's fields that name what it is (its method, class attribute ``FIXED``), set by
+    the pipeline's definition, not parameters a user tunes."""
+    return getattr(type(stage), "FIXED", ())
+
+
 def _describe(stage: Any) -> str:
     """A stage's class with its fixed fields: ``SetCover(method='ilp')``."""
-    fixed = getattr(type(stage), Pipeline.FIXED, ())
-    args = ", ".join(f"{name}={getattr(stage, name)!r}" for name in fixed)
+    args = ", ".join(f"{name}={getattr(stage, name)!r}" for name in _fixed(stage))
     return f"{type(stage).__name__}({args})"
 
 

@@ -19,7 +19,6 @@ planner that does not use one never imports it.
 from __future__ import annotations
 
 import dataclasses
-import time
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -73,19 +72,12 @@ MAX_POOL_SIZE = 2_000
 MAX_JOINT_NODES = 5_000
 
 
-def _deadline(problem: PlanningProblem, record: Recorder) -> float:
-    """The ``time.perf_counter()`` time the planning budget ends, for a stage that has no
-    :class:`~planners.pipeline.Budget` of its own (what the stages before it took is spent)."""
-    spent = sum(entry.get("time_s", 0.0) for entry in record.stats.values())
-    return time.perf_counter() + max(problem.time_limit_s - spent, 1e-3)
-
-
 def _noted_if_stopped(cands: ViewCandidates, record: Recorder, what: str) -> ViewCandidates:
     """Note (and give the stage the status ``time_limit``) when the candidates stopped at the
     planning budget: their cost grows with the faces each view sees, so a fine mesh stops."""
     if cands.stopped:
         record.note(f"view points stopped at the planning budget: {what}")
-        record.stats.setdefault("viewpoints", {})["status"] = "time_limit"
+        record.report(status="time_limit")
     return cands
 
 
@@ -132,11 +124,10 @@ class PaperCandidates:
         its survey)."""
         _within_reach(self, "view_distance_m", self.view_distance_m, criteria)
 
-    def candidates(self, problem: PlanningProblem, faces: np.ndarray, record: Recorder):
+    def candidates(self, problem, faces, budget: Budget, record: Recorder) -> ViewCandidates:
         self.check_reach(problem.criteria)
-        deadline = _deadline(problem, record)
         cands = paper_viewpoints(
-            problem, faces, self.view_distance_m, self.enforce_limits, deadline=deadline
+            problem, faces, self.view_distance_m, self.enforce_limits, stop=budget.spent
         )
         return _noted_if_stopped(cands, record, "the faces not yet examined got none")
 
@@ -180,7 +171,7 @@ class RichCandidates:
         """``ParameterError`` unless every distance is below the criteria's d_max_m."""
         _within_reach(self, "view_distances_m", self.view_distances_m, criteria)
 
-    def candidates(self, problem: PlanningProblem, faces: np.ndarray, record: Recorder):
+    def candidates(self, problem, faces, budget: Budget, record: Recorder) -> ViewCandidates:
         self.check_reach(problem.criteria)
         cands = rich_viewpoints(
             problem,
@@ -189,7 +180,7 @@ class RichCandidates:
             self.heading_offsets_deg,
             self.seed_spacing_m,
             int(self.n_free_headings),
-            deadline=_deadline(problem, record),
+            stop=budget.spent,
         )
         return _noted_if_stopped(cands, record, "the candidates not yet judged were dropped")
 
@@ -244,7 +235,7 @@ class Screening:
             face_groups.append(g)
         if not chosen:
             record.note("no view point covers more than M faces")
-        record.stats["select"] |= {"status": "heuristic", "groups": len(chosen)}
+        record.report(**{"status": "heuristic", "groups": len(chosen)})
         return Selection(chosen, claims, face_groups)
 
 
@@ -299,14 +290,16 @@ class SetCover:
                 method=self.method,
                 time_limit_s=limit,
             )
-        record.stats["select"] |= {
-            "status": chosen.status,
-            "cost": float(chosen.cost),
-            "bound": float(chosen.bound),
-            "gap": float(chosen.gap),
-            "covered_weight": float(chosen.covered_weight),
-            "uncoverable": int(chosen.uncoverable),
-        }
+        record.report(
+            **{
+                "status": chosen.status,
+                "cost": float(chosen.cost),
+                "bound": float(chosen.bound),
+                "gap": float(chosen.gap),
+                "covered_weight": float(chosen.covered_weight),
+                "uncoverable": int(chosen.uncoverable),
+            }
+        )
         return Selection([chosen.selected])
 
 
@@ -385,7 +378,7 @@ class PaperOrder:
             if status == "time_limit":
                 record.note(f"{method} stopped at the time limit")
             ordered = [ordered[i - 1] for i in tour.order[1:]]
-        record.stats["order"] |= {"status": status}
+        record.report(**{"status": status})
         rows = np.array([r for r, _ in ordered], np.int64)
         claimed = [c for _, c in ordered] if selection.claims is not None else None
         return Tour(rows, cands.poses[rows, 3], claimed)
@@ -448,7 +441,7 @@ class HeadingTour:
     ) -> Tour:
         rows = selection.rows
         tour = self.tour(problem, cands, rows, distances, budget)
-        record.stats["order"] |= {"status": tour.status, "cost": float(tour.cost)}
+        record.report(**{"status": tour.status, "cost": float(tour.cost)})
         if tour.status == "time_limit":
             record.note("ordering stopped at its time limit (guided local search runs to it)")
         return Tour(rows[tour.order], tour.yaw[tour.order])
@@ -489,11 +482,11 @@ class JointRouting:
 
     def __post_init__(self) -> None:
         validate(self)
-        object.__setattr__(
-            self,
-            "_start",
-            HeadingTour("ortools", self.ordering_time_limit_s, self.ordering_solution_limit),
-        )
+
+    @property
+    def _start(self) -> HeadingTour:
+        """How the starting tour is ordered (validates its own parameters when made)."""
+        return HeadingTour("ortools", self.ordering_time_limit_s, self.ordering_solution_limit)
 
     def order(
         self,
@@ -544,13 +537,15 @@ class JointRouting:
             time_limit_s=budget.cap(self.joint_time_limit_s),
             solution_limit=self.joint_solution_limit,
         )
-        record.stats["order"] |= {
-            "status": joint.status,
-            "start_status": first.status,
-            "pool": int(pool.size),
-            "constraints": len(cover_sets),
-            "started_from": int(selected.size),
-        }
+        record.report(
+            **{
+                "status": joint.status,
+                "start_status": first.status,
+                "pool": int(pool.size),
+                "constraints": len(cover_sets),
+                "started_from": int(selected.size),
+            }
+        )
         return Tour(pool[joint.views], joint.yaw)
 
 
@@ -586,16 +581,11 @@ class StraightTransit:
         return None
 
     def legs(self, problem, poses, seed, budget, record) -> Legs:
-        spent = []
-
-        def stop() -> bool:
-            if budget.exhausted:
-                spent.append(True)
-            return bool(spent)
-
-        legs, clearance = avoiding_legs(problem, poses, self.leg_check_step_m, stop)
-        if spent:
-            record.stats["transit"]["status"] = "time_limit"
+        legs, clearance, stopped = avoiding_legs(
+            problem, poses, self.leg_check_step_m, stop=budget.spent
+        )
+        if stopped:
+            record.report(status="time_limit")
             record.note("transit: the budget ran out; the legs left to lift stay straight")
         return Legs(legs, clearance)
 
@@ -667,14 +657,12 @@ class _PreparedOmpl:
         legs = tuple(r.path for r in results)
         bad = [i for i, r in enumerate(results) if not r.ok]
         straight = sum(r.status == "straight" for r in results)
-        record.stats["transit"] |= {
-            "straight": straight,
-            "planned": len(results) - straight - len(bad),
-            "failed": len(bad),
-        }
+        record.report(
+            straight=straight, planned=len(results) - straight - len(bad), failed=len(bad)
+        )
         if bad:
             record.note(f"transit failed on legs {bad}: flown straight, not collision-free")
-            record.stats["transit"]["status"] = "failed"
+            record.report(status="failed")
         clearance = legs_clearance(
             problem.mesh,
             legs,
@@ -715,9 +703,7 @@ class ConvexRefinement:
         refined = refine_plan(
             problem, plan, RefineParams(trust_region_m=self.refine_trust_region_m)
         )
-        record.stats["refine"] |= {
-            k: v for k, v in refined.stats.get("refine", {}).items() if k != "time_s"
-        }
+        record.report(**{k: v for k, v in refined.stats.get("refine", {}).items() if k != "time_s"})
         for note in refined.notes[len(plan.notes) :]:
             record.note(note)
         return _put_back_unreachable(refined, plan, transit, record)

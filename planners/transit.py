@@ -159,7 +159,7 @@ def avoiding_legs(
     poses: np.ndarray,
     step_m: float,
     stop: Callable[[], bool] | None = None,
-) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
+) -> tuple[tuple[np.ndarray, ...], np.ndarray, bool]:
     """Straight legs, each lifted over the believed mesh where the hull flying it straight
     would come closer than ``problem.clearance_m``: the vehicle's own obstacle avoidance, which
     the paper takes for granted (section II, its third prerequisite).
@@ -185,6 +185,8 @@ def avoiding_legs(
     legs : n arrays (k_i, 3)
     clearance : (n,) float64
         Each leg's swept hull clearance (:func:`legs_clearance`).
+    stopped : bool
+        Whether ``stop`` left legs that needed lifting straight.
     """
     p = np.asarray(poses, np.float64).reshape(-1, 4)
     hull, c = problem.vehicle.hull, problem.clearance_m
@@ -195,8 +197,10 @@ def avoiding_legs(
     )
     yaws_before = np.r_[problem.start[3], p[:-1, 3]]
     ceiling = problem.limits.altitude_max_m
+    stopped = False
     for i in np.flatnonzero(clearance < c):
         if stop is not None and stop():
+            stopped = True
             break
         a, b = legs[i][0], legs[i][-1]
         for lift in LIFTS_M:
@@ -213,4 +217,4 @@ def avoiding_legs(
             if d >= c:
                 legs[i], clearance[i] = leg, d
                 break
-    return tuple(legs), clearance
+    return tuple(legs), clearance, stopped

@@ -9,7 +9,7 @@ the downward one does not see the face, else the face cannot be observed. Whethe
 from __future__ import annotations
 
 import dataclasses
-import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,7 +56,7 @@ class ViewCandidates:
         The headings a free candidate was judged at (:func:`replan.geometry.free_headings`),
         the set an ordering chooses from; None if no heading is free.
     stopped : bool
-        The deadline passed before every face was examined: the faces left are among
+        The planning budget was spent before every face was examined: the faces left are among
         ``unobservable`` without having been tried.
     """
 
@@ -189,16 +189,16 @@ def _inner_radius_m(hull: Hull) -> float:
     return float(max(margin.min(), 0.0))
 
 
-#: Candidates judged per visibility call when there is a deadline (checked between calls).
-DEADLINE_CHUNK = 256
+#: Candidates judged per visibility call when there is a ``stop`` (asked between calls).
+STOP_CHUNK = 256
 
 
 def _visibility_until(
-    mesh, cand, camera, criteria, faces, deadline: float | None, headings=None
+    mesh, cand, camera, criteria, faces, stop: Callable[[], bool] | None, headings=None
 ) -> tuple[sp.csr_matrix, int]:
     """``visibility`` of the candidates (with ``headings``: the faces covered at every one of
-    them) in chunks of :data:`DEADLINE_CHUNK` until the ``time.perf_counter()`` deadline passes
-    (the first chunk always): (csr rows of the first ``n`` candidates, n)."""
+    them), in chunks of :data:`STOP_CHUNK` until ``stop()`` says the budget is spent (the first
+    chunk always): (csr rows of the first ``n`` candidates, n)."""
 
     def judge(poses: np.ndarray) -> sp.csr_matrix:
         if headings is None:
@@ -211,11 +211,11 @@ def _visibility_until(
             vis = v if vis is None else vis.multiply(v)
         return sp.csr_matrix(vis, dtype=bool)
 
-    if deadline is None:
+    if stop is None:
         return judge(cand), cand.shape[0]
     parts, done = [], 0
-    while done < cand.shape[0] and not (parts and time.perf_counter() > deadline):
-        chunk = cand[done : done + DEADLINE_CHUNK]
+    while done < cand.shape[0] and not (parts and stop()):
+        chunk = cand[done : done + STOP_CHUNK]
         parts.append(judge(chunk))
         done += chunk.shape[0]
     if not parts:
@@ -228,7 +228,7 @@ def paper_viewpoints(
     faces: np.ndarray,
     distance_m: float,
     enforce_limits: bool = True,
-    deadline: float | None = None,
+    stop: Callable[[], bool] | None = None,
 ) -> ViewCandidates:
     """The paper's candidates: one per face, downward camera first, then the others in order.
 
@@ -242,10 +242,11 @@ def paper_viewpoints(
     enforce_limits : bool
         Drop view points outside the limits or whose hull (at the view's heading) comes too
         close to the mesh (the paper did not, and had to clip its way points when flying them).
-    deadline : float, optional
-        A ``time.perf_counter()`` time: the faces not examined when it passes get no view
-        point (``stopped`` says so). One view point per face makes this stage's time grow with
-        the face count times the faces each view sees; the planning budget bounds it.
+    stop : callable, optional
+        Asked between batches of view points (the planning budget's ``spent``): once True, the
+        faces not examined get no view point (``stopped`` says so). One view point per face
+        makes this stage's time grow with the face count times the faces each view sees; the
+        planning budget bounds it.
     """
     if not (np.isfinite(distance_m) and 0 < distance_m < problem.criteria.d_max_m):
         raise ValueError(
@@ -263,7 +264,7 @@ def paper_viewpoints(
         cand = centred_view_poses(
             mesh.centres[todo], mesh.normals[todo], camera, distance_m, problem.start[3]
         )
-        vis, done = _visibility_until(mesh, cand, camera, problem.criteria, faces, deadline)
+        vis, done = _visibility_until(mesh, cand, camera, problem.criteria, faces, stop)
         if done < todo.size:
             stopped = True
             vis = sp.vstack([vis, sp.csr_matrix((todo.size - done, mesh.n_faces), dtype=bool)])
@@ -318,7 +319,7 @@ def rich_viewpoints(
     heading_offsets_deg: tuple[float, ...] = (-30.0, 0.0, 30.0),
     seed_spacing_m: float = 0.25,
     n_free_headings: int = 4,
-    deadline: float | None = None,
+    stop: Callable[[], bool] | None = None,
 ) -> ViewCandidates:
     """Several view points per seed face, every one flyable, so a selection has real choices.
 
@@ -334,8 +335,8 @@ def rich_viewpoints(
     give each the heading that suits the path (``cameras`` marks them; their pose's yaw is
     heading 0) and the faces still hold.
 
-    ``deadline``, a ``time.perf_counter()`` time: the candidates not judged when it passes are
-    dropped (``stopped`` says so; see :func:`paper_viewpoints`).
+    ``stop``: as for :func:`paper_viewpoints`; the candidates not judged when it says so are
+    dropped (``stopped`` says so).
 
     Returns
     -------
@@ -386,7 +387,7 @@ def rich_viewpoints(
             camera,
             problem.criteria,
             faces,
-            deadline,
+            stop,
             headings if camera.looks_down else None,
         )
         if done < cand.shape[0]:

@@ -16,7 +16,7 @@ import trimesh
 
 import planners
 from experiments import cli, scaling
-from planners.pipeline import Grouping, Pipeline, Recorder
+from planners.pipeline import Budget, Grouping, Pipeline, Recorder
 from planners.stages import (
     HeadingTour,
     JointRouting,
@@ -232,10 +232,10 @@ def test_view_distance_beyond_the_criteria_reach_names_it():
     faces = np.arange(problem.mesh.n_faces)
     stage = PaperCandidates(view_distance_m=5.0)  # d_max_m is 4
     with pytest.raises(ParameterError, match=r"view_distance_m=5.0 must be below .*d_max_m=4"):
-        stage.candidates(problem, faces, Recorder())
+        stage.candidates(problem, faces, Budget(60.0), Recorder())
     rich = RichCandidates(view_distances_m=(2.0, 4.0))
     with pytest.raises(ParameterError, match=r"view_distances_m=\(2.0, 4.0\) must be below"):
-        rich.candidates(problem, faces, Recorder())
+        rich.candidates(problem, faces, Budget(60.0), Recorder())
 
 
 def test_mission_rejects_a_view_distance_beyond_reach_before_its_survey(capsys, monkeypatch):

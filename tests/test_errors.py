@@ -125,7 +125,9 @@ def test_navigation_times_must_not_go_back():
 # -- control --------------------------------------------------------------------------------------
 def test_control_error_has_the_requested_standard_deviation():
     prof = ErrorProfile(
-        "control", tracking_sigma_m=0.05, altitude_keeping_sigma_m=0.15,
+        "control",
+        tracking_sigma_m=0.05,
+        altitude_keeping_sigma_m=0.15,
         control_time_constant_s=5.0,
     )
     t = np.arange(0.0, 40_000.0, 0.5)  # 8000 correlation times

@@ -74,7 +74,7 @@ def test_time_limit_is_reported():
 def test_three_opt_within_five_percent_on_tsplib_eil51():
     lines = (TSPLIB / "eil51.tsp").read_text().splitlines()
     start = next(i for i, line in enumerate(lines) if "NODE_COORD_SECTION" in line) + 1
-    xy = np.array([[float(v) for v in line.split()[1:3]] for line in lines[start:start + 51]])
+    xy = np.array([[float(v) for v in line.split()[1:3]] for line in lines[start : start + 51]])
     d = np.floor(np.linalg.norm(xy[:, None] - xy[None], axis=2) + 0.5)
     r = order_views(d, 0, "3opt", return_to_start=True)
     assert r.cost <= 426 * 1.05

@@ -238,9 +238,13 @@ def test_ilp_equals_scipy_milp_on_view_like_instances():
         result = set_cover(S, method="ilp", time_limit_s=20.0)
         covered = np.flatnonzero(np.asarray(S.sum(axis=0)).ravel() > 0)
         A = S[:, covered].T.astype(float)
-        ref = milp(np.ones(n_sets), constraints=LinearConstraint(A, lb=1, ub=np.inf),
-                   integrality=np.ones(n_sets), bounds=Bounds(0, 1),
-                   options={"time_limit": 20.0})
+        ref = milp(
+            np.ones(n_sets),
+            constraints=LinearConstraint(A, lb=1, ub=np.inf),
+            integrality=np.ones(n_sets),
+            bounds=Bounds(0, 1),
+            options={"time_limit": 20.0},
+        )
         assert ref.status == 0, ref.message
         assert result.status == "optimal"
         assert result.cost == pytest.approx(ref.fun)

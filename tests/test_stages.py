@@ -19,6 +19,7 @@ import pytest
 
 import planners
 from experiments import bench_plans
+from planners.ordering import TOUR_STATUSES
 from planners.pipeline import Budget, Pipeline, Recorder, Selection
 from planners.stages import (
     HeadingTour,
@@ -62,25 +63,27 @@ def _groups():
     return planners.planner_class("paper").grouping.groups(_problem())
 
 
+def _staged(name: str, run):
+    """``run(budget, record)`` as the skeleton runs a stage: timed under ``name`` with a fresh
+    budget; returns its result and the statistics it reported."""
+    record = Recorder()
+    with record.stage(name):
+        out = run(Budget(_problem().time_limit_s), record)
+    return out, record.stats[name]
+
+
 @cache
 def _candidates(kind: str):
     faces = np.concatenate(_groups())
-    return CANDIDATES[kind].candidates(_problem(), faces, Recorder())
-
-
-def _recorder(*stages: str) -> Recorder:
-    record = Recorder()
-    for stage in stages:
-        record.stats[stage] = {"time_s": 0.0}
-    return record
+    return _staged("viewpoints", lambda b, r: CANDIDATES[kind].candidates(_problem(), faces, b, r))[
+        0
+    ]
 
 
 @cache
 def _selection(selector: str, kind: str) -> Selection:
-    budget = Budget(_problem().time_limit_s)
-    return SELECTORS[selector].select(
-        _problem(), _candidates(kind), _groups(), budget, _recorder("select")
-    )
+    stage, cands = SELECTORS[selector], _candidates(kind)
+    return _staged("select", lambda b, r: stage.select(_problem(), cands, _groups(), b, r))[0]
 
 
 @pytest.mark.parametrize("selector", SELECTORS)
@@ -115,8 +118,10 @@ def test_ordering_flies_the_selection_with_valid_headings(ordering):
     stage, kind = ORDERINGS[ordering]
     cands = _candidates(kind)
     selection = _selection("ilp", kind)
-    budget = Budget(_problem().time_limit_s)
-    tour = stage.order(_problem(), cands, selection, None, budget, _recorder("order"))
+    tour, stats = _staged(
+        "order", lambda b, r: stage.order(_problem(), cands, selection, None, b, r)
+    )
+    assert stats.get("status") in TOUR_STATUSES  # every ordering says how it stopped
     assert tour.rows.shape == tour.yaw.shape
     if ordering in SELECTING_ORDERINGS:
         assert np.unique(tour.rows).size == tour.rows.size
@@ -142,13 +147,12 @@ def test_transit_legs_join_the_way_points_and_keep_the_clearance(transit):
     prepared = TRANSITS[transit].prepare(problem)
     poses = poses[prepared.admissible(poses)]
     assert poses.shape[0] >= 3
-    record = _recorder("transit")
-    legs = prepared.legs(problem, poses, 0, Budget(problem.time_limit_s), record)
+    legs, stats = _staged("transit", lambda b, r: prepared.legs(problem, poses, 0, b, r))
     assert len(legs.legs) == poses.shape[0] == legs.clearance.shape[0]
     ends = np.vstack([problem.start[:3], poses[:, :3]])
     for i, leg in enumerate(legs.legs):
         assert np.allclose(leg[0], ends[i]) and np.allclose(leg[-1], ends[i + 1])
-    if record.stats["transit"].get("status") != "failed":
+    if stats.get("status") != "failed":
         assert (legs.clearance >= problem.clearance_m - 1e-9).all()
 
 

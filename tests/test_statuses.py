@@ -65,15 +65,16 @@ def test_straight_transit_stops_lifting_when_the_budget_is_spent():
 
     problem = bench_plans.problem("vents-truth")
     poses = planners.make("paper", min_cover=6).plan(problem).poses
-    lifted, _ = avoiding_legs(problem, poses, 0.05)
+    lifted, _, stopped = avoiding_legs(problem, poses, 0.05)
+    assert not stopped
     assert sum(leg.shape[0] > 2 for leg in lifted) > 0  # the chimneys need lifts
-    straight, clearance = avoiding_legs(problem, poses, 0.05, stop=lambda: True)
+    straight, clearance, stopped = avoiding_legs(problem, poses, 0.05, stop=lambda: True)
+    assert stopped
     assert all(leg.shape[0] == 2 for leg in straight)
     # through the stage: a spent budget is reported as such, not as a plan that kept going
     record = Recorder()
-    record.stats["transit"] = {"time_s": 0.0}
-    spent = Budget(1e-6)
-    legs = StraightTransit().legs(problem, poses, 0, spent, record)
+    with record.stage("transit"):
+        legs = StraightTransit().legs(problem, poses, 0, Budget(1e-6), record)
     assert record.stats["transit"]["status"] == "time_limit"
     assert all(leg.shape[0] == 2 for leg in legs.legs)
     assert (legs.clearance < problem.clearance_m).sum() == (clearance < problem.clearance_m).sum()

@@ -225,7 +225,11 @@ def test_drift_moves_the_true_path_more_as_time_goes_on(flat):
     ranging = RangingParams(rays_per_laser=50)
     exact = IDEAL.replace(outlier_fraction=0.0, range_sigma_m=0.0)
     drifted = simulate_survey(
-        flat, TRI_TON, wp, seed=2, profile=exact.replace(nav_walk_m_per_sqrt_m=0.01),
+        flat,
+        TRI_TON,
+        wp,
+        seed=2,
+        profile=exact.replace(nav_walk_m_per_sqrt_m=0.01),
         ranging=ranging,
     )
     assert drifted.profile.endswith("+nav_walk_m_per_sqrt_m=0.01")
