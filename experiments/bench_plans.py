@@ -38,7 +38,6 @@ PARAMS: dict[str, dict] = {
     "ilp+ortools": _FAST,
     "ilp+ortools+ompl": _FAST,
     "ilp+ortools+ompl+refine": _FAST,
-    "joint": {"joint_solution_limit": 20, **_FAST},
 }
 
 

@@ -9,8 +9,17 @@
 - ``ilp+ortools``: rich; HiGHS set cover; OR-Tools with K heading copies; straight.
 - ``ilp+ortools+ompl``: as ``ilp+ortools``, OR-Tools on the transit lengths; OMPL transit.
 - ``ilp+ortools+ompl+refine``: as above, then cvxpy refinement of the view points.
-- ``joint``: rich; HiGHS set cover as the start; one routing model that chooses and orders
-  the views; straight.
+- ``cost-benefit``: pooled candidates (the paper's and the rich ones); views bought by new
+  area per metre of cheapest insertion until they image what Algorithm 1 (M) images from the
+  paper's candidates; OR-Tools with K heading copies; straight.
+- ``cost-benefit+resample``: as above, the tour alternated with view-point resampling (Bircher
+  et al. 2015); straight.
+
+Retired: ``joint`` (selection and ordering in one OR-Tools routing model with optional views
+and coverage side constraints). On the committed compare before it was retired (sea, 5 seeds)
+its cost was within 1 % of ``ilp+ortools``'s on every terrain and its truth coverage within
+0.02, for 2-5 x the calculation time (tank 23.6 s against 5.6 s, vents 99.4 s against
+53.6 s): the routing search kept the set cover it started from, so it bought nothing.
 
 Every planner plans for the same uncovered faces (grouped, small groups dropped: the
 :class:`~planners.pipeline.Grouping` stage), so the comparison measures the stages. The paper's
@@ -20,14 +29,18 @@ line in :mod:`planners.registry`.
 
 from __future__ import annotations
 
+import dataclasses
+
 from planners.pipeline import Pipeline
 from planners.stages import (
     ConvexRefinement,
+    CostBenefit,
     HeadingTour,
-    JointRouting,
     OmplTransit,
     PaperCandidates,
     PaperOrder,
+    PooledCandidates,
+    Resampling,
     RichCandidates,
     Screening,
     SetCover,
@@ -59,4 +72,25 @@ ILP_ORTOOLS_OMPL_REFINE = Pipeline(
     OmplTransit(),
     refinement=ConvexRefinement(),
 )
-JOINT = Pipeline("joint", RichCandidates(), SetCover("ilp"), JointRouting(), StraightTransit())
+COST_BENEFIT = Pipeline(
+    "cost-benefit", PooledCandidates(), CostBenefit(), HeadingTour("ortools"), StraightTransit()
+)
+COST_BENEFIT_RESAMPLE = Pipeline(
+    "cost-benefit+resample",
+    PooledCandidates(),
+    CostBenefit(),
+    Resampling("ortools", drop_below=0),
+    StraightTransit(),
+)
+
+#: The candidate stages a planner's ``candidates`` option names (:func:`with_candidates`).
+CANDIDATES = {"paper": PaperCandidates(), "rich": RichCandidates(), "pooled": PooledCandidates()}
+
+
+def with_candidates(pipeline: Pipeline, kind: str) -> Pipeline:
+    """``pipeline`` with the candidate stage ``kind`` (a key of :data:`CANDIDATES`) at its
+    defaults: e.g. the paper's selection and ordering on the rich candidates, so that a
+    comparison separates what candidates buy from what selection and ordering buy."""
+    if kind not in CANDIDATES:
+        raise ValueError(f"unknown candidates {kind!r}; known: {', '.join(CANDIDATES)}")
+    return dataclasses.replace(pipeline, candidates=CANDIDATES[kind])

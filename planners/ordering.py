@@ -4,8 +4,7 @@ square cost matrix, and tours with free-heading nodes (turning cost with heading
 Open paths (the default: start at ``start``, end anywhere) are solved as closed tours with a
 dummy node that every node reaches for free and that leads only to ``start``; costs may be
 asymmetric, so a reversed segment is re-priced in its new direction. This is the one module
-that wraps OR-Tools (imported inside :func:`_solve_routing`, the one function that calls it),
-the joint selection-and-ordering model (:func:`order_views_jointly`) included.
+that wraps OR-Tools (imported inside :func:`_solve_routing`, the one function that calls it).
 """
 
 from __future__ import annotations
@@ -20,8 +19,6 @@ from replan.geometry import free_headings, wrap_angle
 __all__ = [
     "TourResult",
     "HeadingTourResult",
-    "JointTourResult",
-    "order_views_jointly",
     "order_views",
     "order_views_with_headings",
     "tour_cost",
@@ -383,9 +380,6 @@ def _solve_routing(
     initial: list[int],
     time_limit_s: float,
     solution_limit: int | None = None,
-    *,
-    optional: list[list[int]] = (),
-    at_least_one: list[list[int]] = (),
 ) -> tuple[list[int], str]:
     """One-vehicle OR-Tools routing with guided local search: the one place OR-Tools is called.
 
@@ -397,17 +391,12 @@ def _solve_routing(
         The vehicle's first and last node (equal for a closed tour).
     groups : list of lists of int
         Mandatory disjunctions: exactly one node of each group is visited; nodes in no group
-        (other than start and end) are visited unless ``optional`` lists them.
+        (other than start and end) are visited.
     initial : list of int
         A feasible route (nodes between start and end) to start the search from.
     time_limit_s : float
     solution_limit : int, optional
         Stop after this many solutions (deterministic); the time limit stays as a cap.
-    optional : list of lists of int
-        Optional disjunctions: at most one node of each is visited, at no penalty.
-    at_least_one : list of lists of int
-        Side constraints: at least one node of each list is visited (the joint model's
-        coverage constraints).
 
     Returns
     -------
@@ -431,11 +420,6 @@ def _solve_routing(
     for group in groups:
         # no penalty: exactly one (max_cardinality 1) of the group's nodes must be visited
         routing.AddDisjunction([manager.NodeToIndex(i) for i in group])
-    for group in optional:
-        routing.AddDisjunction([manager.NodeToIndex(i) for i in group], 0, 1)
-    solver = routing.solver()
-    for nodes in at_least_one:
-        solver.Add(solver.Sum([routing.ActiveVar(manager.NodeToIndex(i)) for i in nodes]) >= 1)
     params = pywrapcp.DefaultRoutingSearchParameters()
     params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
     params.local_search_metaheuristic = (
@@ -457,8 +441,6 @@ def _solve_routing(
     closing.time_limit.FromMilliseconds(max(10_000, int(round(time_limit_s * 1000))))
     routing.CloseModelWithParameters(closing)
     assignment = routing.ReadAssignmentFromRoutes([[manager.NodeToIndex(i) for i in initial]], True)
-    if assignment is None and (optional or at_least_one):
-        raise ValueError("the starting route does not satisfy the routing model's constraints")
     began = time.perf_counter()
     if assignment is not None:
         solution = routing.SolveFromAssignmentWithParameters(assignment, params)
@@ -819,107 +801,3 @@ class _HeadingProblem:
         if self.cost(new_order, new_yaw, closed) > self.cost(order, yaw, closed):
             return order, yaw, status
         return new_order, new_yaw, status
-
-
-@dataclass(frozen=True)
-class JointTourResult:
-    """The joint model's answer: the views visited in order, each with its heading.
-
-    Attributes
-    ----------
-    views : (k,) int64
-        Indices into the pool's views, in visiting order.
-    yaw : (k,) float64
-        The heading flown at each visit, radians.
-    status : str
-        One of :data:`TOUR_STATUSES`.
-    """
-
-    views: np.ndarray
-    yaw: np.ndarray
-    status: str
-
-
-def order_views_jointly(
-    positions: np.ndarray,
-    fixed_yaw: np.ndarray,
-    W: float,  # noqa: N803
-    start_pose: np.ndarray,
-    cover_sets: list[list[int]],
-    initial: list[tuple[int, float]],
-    K: int = 8,  # noqa: N803
-    time_limit_s: float = 30.0,
-    solution_limit: int | None = None,
-) -> JointTourResult:
-    """Choose and order views in one routing model: every view is optional (a free-heading one
-    is K heading copies, at most one visited), each of ``cover_sets`` must have a visited view,
-    and guided local search minimises length + W * turning from ``initial``, so the answer is
-    never worse than it.
-
-    Parameters
-    ----------
-    positions : (n, 3) float64
-        The pool's views.
-    fixed_yaw : (n,) float64
-        Heading of each view; NaN where it is free (one of the K headings
-        :func:`replan.geometry.free_headings`).
-    W : float
-    start_pose : (4,) float64
-    cover_sets : list of lists of int
-        Views (indices into ``positions``) of which at least one must be visited, one list
-        per face (faces with the same covering views give one list).
-    initial : list of (view, yaw)
-        A feasible visiting order to start from; a free view's yaw must be one of the headings.
-    K : int
-    time_limit_s : float
-    solution_limit : int, optional
-
-    Returns
-    -------
-    JointTourResult
-    """
-    pos = np.asarray(positions, np.float64).reshape(-1, 3)
-    fixed = np.asarray(fixed_yaw, np.float64)
-    headings = free_headings(K)
-    view, yaw = [], []
-    for v in range(pos.shape[0]):
-        hs = headings if np.isnan(fixed[v]) else [fixed[v]]
-        view += [v] * len(hs)
-        yaw += list(hs)
-    view_a, yaw_a = np.asarray(view, np.int64), np.asarray(yaw, np.float64)
-    # routing nodes: 0 the start, 1 the free end, then one per (view, heading)
-    pose0 = np.asarray(start_pose, np.float64)
-    all_pos = np.vstack([pose0[None, :3], pose0[None, :3], pos[view_a]])
-    yaws = np.concatenate([[pose0[3]], [pose0[3]], yaw_a])
-    cost = np.linalg.norm(all_pos[:, None] - all_pos[None], axis=2)
-    cost += W * np.abs(wrap_angle(yaws[None, :] - yaws[:, None]))
-    cost[:, 1] = 0.0  # the open path ends anywhere
-    nodes_of: dict[int, list[int]] = {}
-    for node, v in enumerate(view_a, start=2):
-        nodes_of.setdefault(int(v), []).append(node)
-
-    def node_of(v: int, y: float) -> int:
-        match = np.flatnonzero((view_a == v) & (np.abs(wrap_angle(yaw_a - y)) < 1e-9))
-        return int(match[0]) + 2
-
-    warm = [node_of(int(v), float(y)) for v, y in initial]
-    route, status = _solve_routing(
-        _scaled_int_costs(cost),
-        0,
-        1,
-        [],
-        warm,
-        time_limit_s,
-        solution_limit,
-        optional=list(nodes_of.values()),
-        at_least_one=[[n for j in members for n in nodes_of[int(j)]] for members in cover_sets],
-    )
-
-    def route_cost(r: list[int]) -> float:
-        stops = [0, *r]
-        return float(sum(cost[a, b] for a, b in zip(stops[:-1], stops[1:], strict=True)))
-
-    if route_cost(route) > route_cost(warm):
-        route = warm  # integer rounding must not make the float cost worse
-    nodes = np.asarray(route, np.int64) - 2
-    return JointTourResult(view_a[nodes], yaw_a[nodes], status)

@@ -497,7 +497,10 @@ class Pipeline:
     def _empty(self, problem: PlanningProblem, record: Recorder, status: str = "empty") -> Plan:
         """Nothing to fly: the plan any stage ends with when its output is empty; ``empty``
         when there is nothing (worth, by the planner's rule) planning for, ``infeasible`` when
-        faces remain that no admissible plan reaches."""
+        faces remain that no admissible plan reaches; a stage's own status (``time_limit``:
+        the budget ran out before anything was found) overrides ``empty``."""
+        if status == "empty" and record.status() != "ok":
+            status = record.status()
         return Plan(
             self.name,
             self.record(),

@@ -22,7 +22,8 @@ _PLANNERS: dict[str, str] = {
     "ilp+ortools": "planners.catalog:ILP_ORTOOLS",
     "ilp+ortools+ompl": "planners.catalog:ILP_ORTOOLS_OMPL",
     "ilp+ortools+ompl+refine": "planners.catalog:ILP_ORTOOLS_OMPL_REFINE",
-    "joint": "planners.catalog:JOINT",
+    "cost-benefit": "planners.catalog:COST_BENEFIT",
+    "cost-benefit+resample": "planners.catalog:COST_BENEFIT_RESAMPLE",
 }
 
 
@@ -50,7 +51,9 @@ def planner_class(name: str):
 
 
 def make(name: str, **params) -> Planner:
-    """A planner with the given parameters (the rest at their defaults).
+    """A planner with the given parameters (the rest at their defaults). A pipeline also takes
+    ``candidates`` (``"paper"`` or ``"rich"``, :data:`planners.catalog.CANDIDATES`): its
+    candidate stage replaced by that one.
 
     Raises
     ------
@@ -61,6 +64,10 @@ def make(name: str, **params) -> Planner:
     """
     target = planner_class(name)
     if not isinstance(target, type):
+        if "candidates" in params:
+            from planners.catalog import with_candidates
+
+            target = with_candidates(target, params.pop("candidates"))
         return target.with_params(params)
     fields = [f.name for f in dataclasses.fields(target.Params)]
     unknown = sorted(set(params) - set(fields))

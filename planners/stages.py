@@ -6,8 +6,8 @@ parameters); the protocols they implement are in :mod:`planners.pipeline`.
 - selection: :class:`Screening` (Algorithm 1, per group), :class:`SetCover` (greedy or HiGHS;
   maximum coverage under a view budget);
 - ordering: :class:`PaperOrder` (nearest neighbour per group, groups by start point, 3-opt),
-  :class:`HeadingTour` (free headings as copies; OR-Tools or 3-opt), :class:`JointRouting`
-  (selection and order in one routing model);
+  :class:`HeadingTour` (free headings as copies; OR-Tools or 3-opt), :class:`Resampling`
+  (a heading tour alternated with view-point resampling);
 - transit: :class:`StraightTransit` (straight legs, lifted where too close),
   :class:`OmplTransit` (collision-free legs in the free space);
 - refinement: :class:`ConvexRefinement` (cvxpy).
@@ -24,16 +24,16 @@ from typing import ClassVar
 
 import numpy as np
 
+from planners.costaware import insertion_greedy, path_cost, resample
 from planners.ordering import (
     nearest_neighbour,
     order_views,
-    order_views_jointly,
     order_views_with_headings,
 )
 from planners.pipeline import Budget, Legs, Recorder, Selection, Tour
 from planners.selection import max_coverage, screen_views, set_cover
 from planners.transit import avoiding_legs, legs_clearance
-from planners.viewpoints import ViewCandidates, paper_viewpoints, rich_viewpoints
+from planners.viewpoints import ViewCandidates, paper_viewpoints, pooled, rich_viewpoints
 from replan.cost import pairwise_cost
 from replan.planning import Plan, PlanningProblem
 from replan.validation import Boolean, Integer, Options, ParameterError, Real, RealTuple, validate
@@ -41,11 +41,13 @@ from replan.validation import Boolean, Integer, Options, ParameterError, Real, R
 __all__ = [
     "PaperCandidates",
     "RichCandidates",
+    "PooledCandidates",
     "Screening",
     "SetCover",
+    "CostBenefit",
     "PaperOrder",
     "HeadingTour",
-    "JointRouting",
+    "Resampling",
     "StraightTransit",
     "OmplTransit",
     "ConvexRefinement",
@@ -64,12 +66,6 @@ VIEW_DISTANCE_M = Real(0.0, 100.0, closed="neither")
 #: The clearance check's first spacing: below 1 mm the hull's placements per leg (and memory)
 #: grow without bound (1e-9 asked for 426 GiB).
 LEG_CHECK_STEP_M = Real(1e-3, 10.0)
-#: JointRouting's pool: the routing model holds a node per view and free heading, and their
-#: pairwise costs (about 40 bytes per pair while they are built), so its memory grows with the
-#: square of the pool: at most this many views, and :data:`MAX_JOINT_NODES` nodes.
-MAX_POOL_SIZE = 2_000
-#: At most this many routing nodes (about 1 GB of pairwise costs); a larger pool is trimmed.
-MAX_JOINT_NODES = 5_000
 
 
 def _noted_if_stopped(cands: ViewCandidates, record: Recorder, what: str) -> ViewCandidates:
@@ -183,6 +179,24 @@ class RichCandidates:
             stop=budget.spent,
         )
         return _noted_if_stopped(cands, record, "the candidates not yet judged were dropped")
+
+
+@dataclass(frozen=True)
+class PooledCandidates(RichCandidates, PaperCandidates):
+    """The paper's candidates and the rich ones together (its fields are both stages'): the
+    paper's one view per face straight along its normal, and the rich views at several
+    distances and headings, for a selection that prices each by its place in the tour."""
+
+    _constraints: ClassVar = PaperCandidates._constraints | RichCandidates._constraints
+
+    def check_reach(self, criteria) -> None:
+        PaperCandidates.check_reach(self, criteria)
+        RichCandidates.check_reach(self, criteria)
+
+    def candidates(self, problem, faces, budget: Budget, record: Recorder) -> ViewCandidates:
+        paper = PaperCandidates.candidates(self, problem, faces, budget, record)
+        rich = RichCandidates.candidates(self, problem, faces, budget, record)
+        return pooled(paper, rich)
 
 
 # -- selection ------------------------------------------------------------------------------------
@@ -301,6 +315,81 @@ class SetCover:
             }
         )
         return Selection([chosen.selected])
+
+
+@dataclass(frozen=True)
+class CostBenefit:
+    """Views chosen by what they add per metre of path: the cost-benefit greedy of
+    :func:`planners.costaware.insertion_greedy` (the most new area per unit of cheapest
+    insertion cost into the path built so far).
+
+    What to image is the paper's rule, how to image it is priced: with ``match_screening``
+    the greedy buys views (any view adding a face) until it has imaged the area Algorithm 1
+    with the same M images from the paper's candidates (among pooled candidates, the paper's
+    rows; else all), so its coverage is at least the paper's planner's and only the path
+    differs; without it, it buys while a view adds more than M faces and at least
+    ``min_rate_m2_per_m``.
+
+    Attributes
+    ----------
+    min_cover : int
+        M, as in Algorithm 1.
+    match_screening : bool
+        Image what the screening (Algorithm 1, M) would, at least cost.
+    min_rate_m2_per_m : float
+        A view must add at least this much new area per metre of path it adds (0: no price).
+    """
+
+    min_cover: int = 15
+    match_screening: bool = True
+    min_rate_m2_per_m: float = 0.0
+
+    _constraints: ClassVar = {
+        "min_cover": Integer(0, 100_000),
+        "match_screening": Boolean(),
+        "min_rate_m2_per_m": Real(0.0, 1e6),
+    }
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    def select(
+        self,
+        problem: PlanningProblem,
+        cands: ViewCandidates,
+        groups: list[np.ndarray],
+        budget: Budget,
+        record: Recorder,
+    ) -> Selection:
+        faces = np.concatenate(groups)
+        areas = problem.mesh.areas
+        target, min_cover = np.inf, self.min_cover
+        if self.match_screening:
+            own = cands if cands.paper is None else cands.subset(cands.paper, faces)
+            aside = Recorder()  # the screening is a yardstick here, not this stage's result
+            with aside.stage("select"):
+                screened = Screening(self.min_cover).select(problem, own, groups, budget, aside)
+            target = float(areas[np.unique(own.visibility[screened.rows].indices)].sum())
+            min_cover = 0
+            record.report(target_m2=target)
+        rows, yaw, stopped = insertion_greedy(
+            cands,
+            faces,
+            areas[faces],
+            problem.start,
+            problem.W,
+            min_cover,
+            self.min_rate_m2_per_m,
+            target,
+            stop=budget.spent,
+        )
+        if stopped:
+            record.note("cost-benefit selection stopped at the planning budget")
+        cost = path_cost(problem.start, np.column_stack([cands.poses[rows, :3], yaw]), problem.W)
+        record.report(
+            **{"status": "time_limit" if stopped else "heuristic", "insertion_cost": cost}
+        )
+        return Selection([rows])
 
 
 # -- ordering -------------------------------------------------------------------------------------
@@ -448,45 +537,29 @@ class HeadingTour:
 
 
 @dataclass(frozen=True)
-class JointRouting:
-    """Selection and ordering in one OR-Tools routing model (:func:`planners.ordering.
-    order_views_jointly`), started from the selection ordered by ``start``: every candidate of
-    a pool (the selection's and the ``pool_size`` covering the most faces) is an optional node,
-    every face must be covered by a visited one, and guided local search minimises length +
-    W * turning, dropping, adding and swapping views, so it is never worse than its start.
+class Resampling(HeadingTour):
+    """A heading tour alternated with iterative view-point resampling
+    (:func:`planners.costaware.resample`, after Bircher et al. 2015) until the tour's cost
+    stops falling: each view is moved to the candidate, among those still covering every face
+    only it covers, cheapest between its tour neighbours, or dropped when it alone covers no
+    more than ``drop_below`` faces; then the views are toured again.
 
     Attributes
     ----------
-    pool_size : int
-    joint_time_limit_s : float
-        The joint search's limit (capped by the budget; a cap when a solution limit is set).
-    joint_solution_limit : int or None
-        Stop after this many solutions: deterministic; None: search until the time limit.
-    ordering_time_limit_s, ordering_solution_limit
-        The starting tour's, as :class:`HeadingTour` with OR-Tools.
+    drop_below : int
+        A view owning no more faces than this is dropped where that shortens the tour (the
+        selection's M keeps the same meaning).
+    resample_rounds : int
+        At most this many resample-and-tour rounds.
     """
 
-    pool_size: int = 150
-    joint_time_limit_s: float = 300.0
-    joint_solution_limit: int | None = 30
-    ordering_time_limit_s: float | None = None
-    ordering_solution_limit: int | None = 50
+    drop_below: int = 15
+    resample_rounds: int = 8
 
-    _constraints: ClassVar = {
-        "pool_size": Integer(0, MAX_POOL_SIZE),
-        "joint_time_limit_s": TIME_LIMIT_S,
-        "joint_solution_limit": SOLUTION_LIMIT,
-        "ordering_time_limit_s": OPTIONAL_TIME_LIMIT_S,
-        "ordering_solution_limit": SOLUTION_LIMIT,
+    _constraints: ClassVar = HeadingTour._constraints | {
+        "drop_below": Integer(0, 100_000),
+        "resample_rounds": Integer(0, 1_000),
     }
-
-    def __post_init__(self) -> None:
-        validate(self)
-
-    @property
-    def _start(self) -> HeadingTour:
-        """How the starting tour is ordered (validates its own parameters when made)."""
-        return HeadingTour("ortools", self.ordering_time_limit_s, self.ordering_solution_limit)
 
     def order(
         self,
@@ -498,55 +571,39 @@ class JointRouting:
         record: Recorder,
     ) -> Tour:
         if distances is not None:
-            raise ValueError("JointRouting prices straight legs; it cannot use a transit matrix")
-        selected = selection.rows
-        first = self._start.tour(problem, cands, selected, None, budget)
-        faces = np.unique(cands.visibility.indices)
-        S = cands.visibility[:, faces].tocsr()
-        by_cover = np.argsort(-np.diff(S.indptr), kind="stable")
-        pool = np.unique(np.concatenate([selected, by_cover[: self.pool_size]]))
-        nodes = np.where(np.isnan(cands.fixed_yaw(pool)), cands.n_headings, 1)
-        if nodes.sum() > MAX_JOINT_NODES:
-            extra = by_cover[: self.pool_size]
-            extra = extra[~np.isin(extra, selected)]  # in order of cover
-            free = np.isnan(cands.fixed_yaw(extra))
-            room = MAX_JOINT_NODES - int(nodes[np.isin(pool, selected)].sum())
-            keep = np.cumsum(np.where(free, cands.n_headings, 1)) <= room
-            pool = np.unique(np.concatenate([selected, extra[keep]]))
-            record.note(
-                f"joint pool trimmed to {pool.size} views: at most {MAX_JOINT_NODES} routing "
-                "nodes (views x free headings) keep the pairwise costs near 1 GB"
+            raise ParameterError("Resampling tours on straight legs; its transit must be straight")
+        faces = np.flatnonzero(np.diff(cands.visibility.tocsc().indptr))
+        rows = selection.rows
+        tour = self.tour(problem, cands, rows, None, budget)
+        rows, yaw, cost = rows[tour.order], tour.yaw[tour.order], float(tour.cost)
+        first, moved, dropped, rounds = cost, 0, 0, 0
+        while rounds < self.resample_rounds and not budget.spent():
+            new_rows, _, n_moved, n_dropped = resample(
+                cands, faces, problem.start, rows, yaw, problem.W, self.drop_below, budget.spent
             )
-        # faces with the same covering set give the same constraint
-        sub = S[pool].tocsc()
-        sets = {tuple(sub.indices[sub.indptr[j] : sub.indptr[j + 1]]) for j in range(sub.shape[1])}
-        cover_sets = [list(s) for s in sets if s]
-        position = {int(v): i for i, v in enumerate(pool)}
-        initial = [
-            (position[int(v)], float(y))
-            for v, y in zip(selected[first.order], first.yaw[first.order], strict=True)
-        ]
-        joint = order_views_jointly(
-            cands.poses[pool, :3],
-            cands.fixed_yaw(pool),
-            problem.W,
-            problem.start,
-            cover_sets,
-            initial,
-            K=cands.n_headings,
-            time_limit_s=budget.cap(self.joint_time_limit_s),
-            solution_limit=self.joint_solution_limit,
-        )
+            if n_moved + n_dropped == 0:
+                break
+            again = self.tour(problem, cands, new_rows, None, budget)
+            if again.cost >= cost - 1e-9:
+                break
+            rows, yaw, cost = new_rows[again.order], again.yaw[again.order], float(again.cost)
+            moved, dropped, rounds = moved + n_moved, dropped + n_dropped, rounds + 1
         record.report(
             **{
-                "status": joint.status,
-                "start_status": first.status,
-                "pool": int(pool.size),
-                "constraints": len(cover_sets),
-                "started_from": int(selected.size),
+                "status": "time_limit" if budget.spent() else tour.status,
+                "cost": cost,
+                "tour_cost_before": first,
+                "moved": moved,
+                "dropped": dropped,
+                "rounds": rounds,
             }
         )
-        return Tour(pool[joint.views], joint.yaw)
+        if moved or dropped:
+            record.note(
+                f"resampling: {rounds} rounds moved {moved} and dropped {dropped} views, tour "
+                f"cost {first:.2f} -> {cost:.2f}"
+            )
+        return Tour(rows, yaw)
 
 
 # -- transit ------------------------------------------------------------------------------------

@@ -58,6 +58,9 @@ class ViewCandidates:
     stopped : bool
         The planning budget was spent before every face was examined: the faces left are among
         ``unobservable`` without having been tried.
+    paper : (n,) bool or None
+        Of pooled candidates (:func:`pooled`), those that are the paper's (eq. 1-5); None: not
+        pooled.
     """
 
     poses: np.ndarray
@@ -68,6 +71,7 @@ class ViewCandidates:
     free_heading: np.ndarray | None = None
     headings: np.ndarray | None = None
     stopped: bool = False
+    paper: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -100,7 +104,33 @@ class ViewCandidates:
             visibility=visibility,
             unobservable=np.setdiff1d(faces, np.flatnonzero(covered)),
             free_heading=None if self.free_heading is None else self.free_heading[rows],
+            paper=None if self.paper is None else self.paper[rows],
         )
+
+
+def pooled(paper: ViewCandidates, b: ViewCandidates) -> ViewCandidates:
+    """The paper's candidates and others as one, the paper's rows first and marked
+    (``paper``); a face is unobservable if neither covers it; free headings must agree where
+    both have any."""
+    a = paper
+    if a.headings is not None and b.headings is not None and not np.array_equal(
+        a.headings, b.headings
+    ):
+        raise ValueError("pooled candidates must share their free headings")
+    free = [
+        np.zeros(c.n, bool) if c.free_heading is None else c.free_heading for c in (a, b)
+    ]
+    return ViewCandidates(
+        poses=np.vstack([a.poses, b.poses]),
+        cameras=np.concatenate([a.cameras, b.cameras]),
+        target_face=np.concatenate([a.target_face, b.target_face]),
+        visibility=sp.vstack([a.visibility, b.visibility], format="csr"),
+        unobservable=np.intersect1d(a.unobservable, b.unobservable),
+        free_heading=np.concatenate(free),
+        headings=a.headings if a.headings is not None else b.headings,
+        stopped=a.stopped or b.stopped,
+        paper=np.arange(a.n + b.n) < a.n,
+    )
 
 
 def centred_view_poses(

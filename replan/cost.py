@@ -16,7 +16,7 @@ from replan.geometry import wrap_angle
 from replan.planning import Plan
 from replan.vehicle import Vehicle
 
-__all__ = ["PlanCost", "plan_cost", "leg_lengths", "turn_angles", "pairwise_cost"]
+__all__ = ["PlanCost", "plan_cost", "leg_lengths", "turn_angles", "pairwise_cost", "cross_cost"]
 
 
 @dataclass(frozen=True)
@@ -93,8 +93,16 @@ def pairwise_cost(
     """
     poses = np.asarray(poses, np.float64)
     if distances_m is None:
-        distances_m = np.linalg.norm(poses[:, None, :3] - poses[None, :, :3], axis=2)
-    turn = np.abs(wrap_angle(poses[None, :, 3] - poses[:, None, 3]))
-    c = distances_m + W * turn
+        c = cross_cost(poses, poses, W)
+    else:
+        c = distances_m + W * np.abs(wrap_angle(poses[None, :, 3] - poses[:, None, 3]))
     np.fill_diagonal(c, 0.0)
     return c
+
+
+def cross_cost(a: np.ndarray, b: np.ndarray, W: float) -> np.ndarray:  # noqa: N803
+    """(n, m) float64: c_ij = straight distance + W |wrap(yaw_j - yaw_i)| from each pose of
+    ``a`` (n, 4) to each of ``b`` (m, 4); symmetric in the hovering model."""
+    a, b = np.asarray(a, np.float64).reshape(-1, 4), np.asarray(b, np.float64).reshape(-1, 4)
+    distance = np.linalg.norm(a[:, None, :3] - b[None, :, :3], axis=2)
+    return distance + W * np.abs(wrap_angle(b[None, :, 3] - a[:, None, 3]))

@@ -73,6 +73,10 @@ class ErrorProfile:
     current_response_s, control_time_constant_s : float
         The controller's response time to a disturbance and the correlation time of the
         control error (> 0).
+    clearance_m : float
+        The clearance a planner keeps between the hull and the believed mesh in this world
+        (a mission's default, ``MissionConfig.clearance_m``): a margin for how far the hull
+        may truly be from where the map and the estimate put it.
     """
 
     name: str
@@ -93,6 +97,7 @@ class ErrorProfile:
     current_mps: float = 0.0
     current_response_s: float = 2.0
     control_time_constant_s: float = 20.0
+    clearance_m: float = 0.3
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -239,6 +244,14 @@ SEA = ErrorProfile(
     # takes ~2 s to reject it
     current_mps=0.10,
     current_response_s=2.0,
+    # the hull's true position relative to the map it plans on: the walk above over the
+    # 50-100 m between mapping a place and coming back to it (sigma 0.2-0.3 m; the heading and
+    # scale errors are common to map and flight and largely cancel), the control error
+    # (tracking and current, 0.21 m) and the acceptance radius (0.25 m): about 0.35-0.4 m
+    # together, and 0.9 m is about 2.5 sigma. Measured (scratch runs, `paper`, 3 seeds): 0.3 m
+    # collided on tank in 2 of 3 and on vents in 5 of 5 compare runs; 0.9 m in none on tank
+    # and vents; 1.2 m leaves vents' chimneys unreachable (truth coverage 0.81 -> 0.66)
+    clearance_m=0.9,
 )
 
 #: The named profiles.

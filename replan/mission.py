@@ -79,9 +79,12 @@ class MissionConfig:
     criteria : Criteria
     turn_weight_m_per_rad : float or None
         W; None: speed / yaw rate.
-    clearance_m : float
+    clearance_m : float or None
+        The clearance planners keep between the hull and the believed mesh; None: the
+        profile's (:attr:`replan.errors.ErrorProfile.clearance_m`); stored resolved.
     planner_time_limit_s : float
-        The planner's budget (``PlanningProblem.time_limit_s``).
+        The planner's budget (``PlanningProblem.time_limit_s``): what an AUV waits on site
+        (the paper's whole calculation phase took 50 s).
     rounds : int
         How many times ②-③ run (at most 100).
     waypoint_handling : str
@@ -98,8 +101,8 @@ class MissionConfig:
     reconstruct: ReconstructParams = field(default_factory=ReconstructParams)
     criteria: Criteria = field(default_factory=Criteria)
     turn_weight_m_per_rad: float | None = None
-    clearance_m: float = 0.3
-    planner_time_limit_s: float = 300.0
+    clearance_m: float | None = None
+    planner_time_limit_s: float = 50.0
     rounds: int = 1
     waypoint_handling: str = "check"
     plan_on_truth: bool = False
@@ -113,7 +116,7 @@ class MissionConfig:
         "reconstruct": Instance(ReconstructParams),
         "criteria": Instance(Criteria),
         "turn_weight_m_per_rad": Real(0.0, 1e6, none=True),
-        "clearance_m": Real(0.0, 10.0),
+        "clearance_m": Real(0.0, 10.0, none=True),
         "planner_time_limit_s": Real(0.0, 86_400.0, closed="right"),
         "rounds": Integer(1, 100),
         "waypoint_handling": Options(*WAYPOINT_HANDLING),
@@ -123,6 +126,8 @@ class MissionConfig:
     def __post_init__(self) -> None:
         validate(self)
         object.__setattr__(self, "profile", error_profile(self.profile))
+        if self.clearance_m is None:
+            object.__setattr__(self, "clearance_m", self.profile.clearance_m)
 
     @property
     def judging(self) -> Criteria:

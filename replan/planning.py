@@ -51,8 +51,8 @@ class PlanningProblem:
         :mod:`replan.motion`.
     time_limit_s : float
         The planner's whole budget, seconds (:class:`planners.pipeline.Budget`): every stage with
-        a limit of its own runs for at most what is left of it. 300 s, the longest limit any
-        registered stage has, so that by default each stage's own limit decides.
+        a limit of its own runs for at most what is left of it. 50 s: what an AUV can wait on
+        site (the paper's whole calculation phase took 50 s).
     """
 
     mesh: Mesh
@@ -63,7 +63,7 @@ class PlanningProblem:
     turn_weight_m_per_rad: float | None = None
     limits: Limits | None = None
     clearance_m: float = 0.3
-    time_limit_s: float = 300.0
+    time_limit_s: float = 50.0
 
     #: The declarations of the parameters (:mod:`replan.validation`).
     _constraints: ClassVar = {

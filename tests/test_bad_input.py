@@ -18,8 +18,8 @@ import planners
 from experiments import cli, scaling
 from planners.pipeline import Budget, Grouping, Pipeline, Recorder
 from planners.stages import (
+    CostBenefit,
     HeadingTour,
-    JointRouting,
     PaperCandidates,
     RichCandidates,
     Screening,
@@ -94,7 +94,9 @@ def test_cli_values_take_their_parameters_types():
         ("paper", "leg_check_step_m=1e-9", r"leg_check_step_m='1e-9' must be a number in \[0.001"),
         ("paper", "improve=2opt", r"improve='2opt' must be one of '3opt', 'none'"),
         ("paper", "group_link_m=50", r"group_link_m='50' must be a number in \[0, 2\]"),
-        ("joint", "pool_size=100000", r"pool_size='100000' must be an integer in \[0, 2000\]"),
+        ("cost-benefit", "min_rate_m2_per_m=-1", r"min_rate_m2_per_m='-1' must be a number in"),
+        ("cost-benefit", "match_screening=2", r"match_screening='2' must be a bool"),
+        ("cost-benefit+resample", "drop_below=-3", r"drop_below='-3' must be an integer in"),
         ("ilp+ortools", "view_budget=0", r"view_budget='0' must be None or an integer in \[1,"),
         ("ilp+ortools", "n_free_headings=1000", r"n_free_headings='1000' must be an integer"),
         ("ilp+ortools", "view_distances_m=", r"view_distances_m='' must be 1 to 16 numbers"),
@@ -207,7 +209,7 @@ def test_unwritable_output_is_a_one_line_error_naming_the_path(
         (lambda: Screening(min_cover=2.5), r"Screening: min_cover=2.5 must be an integer"),
         (lambda: SetCover("lp"), r"SetCover: method='lp' must be one of 'ilp', 'greedy'"),
         (lambda: HeadingTour(ordering_solution_limit=0), r"ordering_solution_limit=0 must be"),
-        (lambda: JointRouting(pool_size=100_000), r"JointRouting: pool_size=100000 must be"),
+        (lambda: CostBenefit(min_cover=-1), r"CostBenefit: min_cover=-1 must be an integer"),
         (lambda: StraightTransit(leg_check_step_m=1e-9), r"leg_check_step_m=1e-09 must be"),
         (lambda: Grouping(group_link_m=-1), r"Grouping: group_link_m=-1 must be"),
     ],
@@ -318,7 +320,7 @@ def test_planning_problem_inputs(kwargs, message):
         ({"plan_on_truth": "no"}, r"plan_on_truth='no' must be a bool"),
         ({"waypoint_handling": "skip"}, r"waypoint_handling='skip' must be one of 'check'"),
         ({"planner_time_limit_s": -1.0}, r"planner_time_limit_s=-1.0 must be a number"),
-        ({"clearance_m": float("inf")}, r"clearance_m=inf must be a number in \[0, 10\]"),
+        ({"clearance_m": float("inf")}, r"clearance_m=inf must be None or a number in \[0, 10\]"),
     ],
 )
 def test_mission_options(kwargs, message):

@@ -143,3 +143,13 @@ def test_control_error_has_the_requested_standard_deviation():
 def test_control_error_is_zero_without_magnitudes():
     error = control_error(IDEAL, np.random.default_rng(0), np.arange(10.0))
     np.testing.assert_array_equal(error, np.zeros((10, 3)))
+
+
+def test_a_mission_keeps_its_profiles_clearance_unless_it_names_one():
+    from replan.mission import MissionConfig
+
+    assert MissionConfig(profile="sea").clearance_m == PROFILES["sea"].clearance_m == 0.9
+    assert MissionConfig(profile="ideal").clearance_m == 0.3
+    assert MissionConfig(profile="sea", clearance_m=0.5).clearance_m == 0.5
+    with pytest.raises(ValueError, match="clearance_m=-0.1 must be finite and >= 0"):
+        PROFILES["sea"].replace(clearance_m=-0.1)

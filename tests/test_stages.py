@@ -22,11 +22,13 @@ from experiments import bench_plans
 from planners.ordering import TOUR_STATUSES
 from planners.pipeline import Budget, Pipeline, Recorder, Selection
 from planners.stages import (
+    CostBenefit,
     HeadingTour,
-    JointRouting,
     OmplTransit,
     PaperCandidates,
     PaperOrder,
+    PooledCandidates,
+    Resampling,
     RichCandidates,
     Screening,
     SetCover,
@@ -34,22 +36,24 @@ from planners.stages import (
 )
 from replan.planning import PlanningProblem
 
-CANDIDATES = {"paper": PaperCandidates(), "rich": RichCandidates()}
+CANDIDATES = {"paper": PaperCandidates(), "rich": RichCandidates(), "pooled": PooledCandidates()}
 SELECTORS = {
     "screening": Screening(min_cover=6),
     "greedy": SetCover("greedy"),
     "ilp": SetCover("ilp", selection_time_limit_s=5.0),
     "ilp-budget": SetCover("ilp", view_budget=5, selection_time_limit_s=5.0),
+    "cost-benefit": CostBenefit(min_cover=6),
 }
 #: Orderings and the candidates they take (a heading tour needs the rich ones' free headings).
 ORDERINGS = {
     "paper": (PaperOrder(), "paper"),
     "heading-3opt": (HeadingTour("3opt"), "rich"),
     "heading-ortools": (HeadingTour("ortools", ordering_solution_limit=20), "rich"),
-    "joint": (JointRouting(joint_solution_limit=10, ordering_solution_limit=20), "rich"),
+    "resampling": (Resampling(ordering_solution_limit=20, drop_below=6), "rich"),
 }
-#: Orderings that may change which views are flown (they select as well).
-SELECTING_ORDERINGS = {"joint"}
+#: Orderings that may change which views are flown (they select as well), and how many faces
+#: each view they drop may lose (what it alone covered).
+SELECTING_ORDERINGS = {"resampling": 6}
 TRANSITS = {"straight": StraightTransit(), "ompl": OmplTransit()}
 
 
@@ -100,6 +104,20 @@ def test_selection_rows_are_distinct_candidates_and_claims_are_covered(selector)
                 assert np.isin(faces, cands.visibility[row].indices).all()
 
 
+def test_cost_benefit_buys_every_view_worth_m_faces_and_no_other():
+    """With no rate asked, no candidate left adds more than M faces, and each view chosen
+    covers more than M of the faces asked."""
+    cands, stage = _candidates("rich"), SELECTORS["cost-benefit"]
+    rows = _selection("cost-benefit", "rich").rows
+    faces = np.concatenate(_groups())
+    V = cands.visibility[:, faces]  # noqa: N806
+    covered = np.zeros(faces.size, bool)
+    covered[V[rows].indices] = True
+    left = np.asarray(V[:, ~covered].sum(axis=1)).ravel()
+    assert left.max() <= stage.min_cover
+    assert np.asarray(V[rows].sum(axis=1)).ravel().min() > stage.min_cover
+
+
 @pytest.mark.parametrize("selector", ["greedy", "ilp"])
 def test_set_cover_covers_every_face_a_candidate_covers(selector):
     cands = _candidates("paper")
@@ -127,7 +145,8 @@ def test_ordering_flies_the_selection_with_valid_headings(ordering):
         assert np.unique(tour.rows).size == tour.rows.size
         before = np.unique(cands.visibility[selection.rows].indices)
         after = np.unique(cands.visibility[tour.rows].indices)
-        assert np.isin(before, after).all()
+        lost = np.setdiff1d(before, after).size
+        assert lost <= SELECTING_ORDERINGS[ordering] * stats.get("dropped", 0)
     else:
         assert sorted(tour.rows.tolist()) == sorted(selection.rows.tolist())
     free = cands.free_heading[tour.rows] if cands.free_heading is not None else None

@@ -50,12 +50,11 @@ def test_a_leg_through_the_believed_mesh_makes_the_plan_infeasible():
     assert any("legs [0] pass through the believed mesh" in note for note in plan.notes)
 
 
-def test_joint_stopped_by_a_tiny_budget_reports_time_limit():
+@pytest.mark.parametrize("name", ["cost-benefit+resample", "paper"])
+def test_a_planner_stopped_by_a_tiny_budget_reports_time_limit(name):
     problem = dataclasses.replace(_problem(), time_limit_s=0.001)
-    plan = planners.make("joint", joint_solution_limit=5).plan(problem)
+    plan = planners.make(name).plan(problem)
     assert plan.status == "time_limit"
-    assert plan.stats["order"]["status"] == "time_limit"
-    assert not plan.is_empty
 
 
 def test_straight_transit_stops_lifting_when_the_budget_is_spent():

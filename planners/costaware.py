@@ -1,0 +1,220 @@
+"""Selection and tour improvement that pay for coverage in path: views are judged by what they
+add per metre of tour, not by how many there are.
+
+- :func:`insertion_greedy`: a cost-benefit greedy (budgeted maximum coverage with the cheapest
+  insertion as each view's price): repeatedly insert, where it costs least, the view whose new
+  area per metre of insertion is most, until a target area is imaged (e.g. what Algorithm 1
+  would image), or while a view adds more than M faces (the paper's rule of what is worth a
+  detour) and buys at least a set area per metre;
+- :func:`resample`: iterative view-point resampling (Bircher et al., "Structural inspection
+  path planning via iterative viewpoint resampling", ICRA 2015): each view of a tour is
+  replaced by the candidate that still covers every face only it covers and is cheapest
+  between its tour neighbours, or dropped when it alone covers no more than M faces.
+
+Both work on *nodes*: a candidate with a fixed heading is one node, a free-heading candidate
+one node per heading of :attr:`~planners.viewpoints.ViewCandidates.headings`, so the choice
+of heading is part of the price. Costs are the paper's c_ij (straight distance + W * turn,
+:func:`replan.cost.cross_cost`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from planners.viewpoints import ViewCandidates
+from replan.cost import cross_cost
+
+__all__ = ["Nodes", "insertion_greedy", "resample", "path_cost"]
+
+#: Insertion costs below this (metres) count as this: a view on the path is not free of
+#: judgement, and the ratio stays finite.
+MIN_PRICE_M = 1e-3
+
+
+@dataclass(frozen=True)
+class Nodes:
+    """The candidates as tour nodes: ``row[k]`` flown at ``pose[k]`` (its own yaw, or one of
+    the K free headings)."""
+
+    row: np.ndarray
+    pose: np.ndarray
+
+    @classmethod
+    def of(cls, cands: ViewCandidates) -> Nodes:
+        rows = np.arange(cands.n)
+        free = (
+            np.zeros(cands.n, bool) if cands.free_heading is None else cands.free_heading.copy()
+        )
+        fixed = rows[~free]
+        parts_row, parts_pose = [fixed], [cands.poses[fixed]]
+        if free.any():
+            for yaw in cands.headings:
+                pose = cands.poses[free].copy()
+                pose[:, 3] = yaw
+                parts_row.append(rows[free])
+                parts_pose.append(pose)
+        row = np.concatenate(parts_row)
+        order = np.argsort(row, kind="stable")  # nodes of a row together, in heading order
+        return cls(row[order], np.vstack(parts_pose)[order])
+
+
+def path_cost(start: np.ndarray, poses: np.ndarray, W: float) -> float:  # noqa: N803
+    """Cost of the open path from ``start`` through ``poses`` (k, 4)."""
+    seq = np.vstack([np.asarray(start, np.float64)[None, :4], poses])
+    return float(sum(cross_cost(seq[i], seq[i + 1], W)[0, 0] for i in range(len(seq) - 1)))
+
+
+def insertion_greedy(
+    cands: ViewCandidates,
+    faces: np.ndarray,
+    areas: np.ndarray,
+    start: np.ndarray,
+    W: float,  # noqa: N803
+    min_cover: int,
+    min_rate_m2_per_m: float = 0.0,
+    target_m2: float = np.inf,
+    stop: Callable[[], bool] | None = None,
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Build a path view by view, each time inserting the view with the most new area per
+    metre of cheapest insertion, among views adding more than ``min_cover`` faces and at least
+    ``min_rate_m2_per_m`` square metres per metre.
+
+    Parameters
+    ----------
+    cands : ViewCandidates
+    faces : (f,) int64
+        The faces to cover.
+    areas : (f,) float64
+        Their areas.
+    start : (4,) float64
+    W : float
+    min_cover : int
+        M: a view is inserted only while it adds more than this many faces.
+    min_rate_m2_per_m : float
+        A view is inserted only while its new area per metre of insertion is at least this:
+        the price of path in imagery (0: every view worth M faces is bought).
+    target_m2 : float
+        Stop once the views bought cover this much area.
+    stop : callable, optional
+        Asked before each insertion; True ends the path there.
+
+    Returns
+    -------
+    rows, yaw : (k,) int64, (k,) float64
+        The path's candidates in order, each with its heading.
+    stopped : bool
+        ``stop`` ended it.
+    """
+    nodes = Nodes.of(cands)
+    V = cands.visibility[:, faces].astype(np.int32).tocsr()  # noqa: N806
+    Vc = V.tocsc()  # noqa: N806
+    areas = np.asarray(areas, np.float64)
+    gain = np.asarray(V.sum(axis=1)).ravel()
+    gain_m2 = V @ areas
+    covered = np.zeros(faces.size, bool)
+    path = [np.asarray(start, np.float64)[:4]]
+    to_path = cross_cost(nodes.pose, path[0], W)  # (N, T): node to each path pose
+    legs = np.zeros(0)  # cost of each leg of the path
+    chosen: list[int] = []
+    stopped = False
+    while areas[covered].sum() < target_m2 * (1 - 1e-12):
+        live = np.flatnonzero(gain[nodes.row] > min_cover)
+        if live.size == 0:
+            break
+        if stop is not None and stop():
+            stopped = True
+            break
+        d = to_path[live]
+        between = d[:, :-1] + d[:, 1:] - legs[None, :]  # into leg i (before path[i + 1])
+        at_end = d[:, -1:]
+        price = np.hstack([between, at_end])
+        where = np.argmin(price, axis=1)
+        rate = gain_m2[nodes.row[live]] / np.maximum(price[np.arange(live.size), where], MIN_PRICE_M)
+        k = int(np.argmax(rate))
+        if rate[k] < min_rate_m2_per_m:
+            break
+        node, slot = int(live[k]), int(where[k]) + 1  # the new pose becomes path[slot]
+        chosen.insert(slot - 1, node)
+        path.insert(slot, nodes.pose[node])
+        column = cross_cost(nodes.pose, nodes.pose[node], W)
+        to_path = np.hstack([to_path[:, :slot], column, to_path[:, slot:]])
+        legs = np.array([cross_cost(path[i], path[i + 1], W)[0, 0] for i in range(len(path) - 1)])
+        row = int(nodes.row[node])
+        cols = V.indices[V.indptr[row] : V.indptr[row + 1]]
+        new = cols[~covered[cols]]
+        covered[new] = True
+        gain -= np.asarray(Vc[:, new].sum(axis=1)).ravel().astype(gain.dtype)
+        gain_m2 -= Vc[:, new] @ areas[new]
+    chosen_arr = np.asarray(chosen, np.int64)
+    return nodes.row[chosen_arr], nodes.pose[chosen_arr, 3], stopped
+
+
+def resample(
+    cands: ViewCandidates,
+    faces: np.ndarray,
+    start: np.ndarray,
+    rows: np.ndarray,
+    yaw: np.ndarray,
+    W: float,  # noqa: N803
+    min_cover: int,
+    stop: Callable[[], bool] | None = None,
+) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """One sweep of view-point resampling along a path, first view to last.
+
+    At each view: the faces only it covers (among the path's views) are its own. It is
+    dropped if it owns no more than ``min_cover`` faces and dropping shortens the path;
+    otherwise it is replaced by the node, among those covering all it owns, cheapest between
+    its neighbours on the path, if cheaper than itself.
+
+    Returns
+    -------
+    rows, yaw : the new path
+    replaced, dropped : int
+    """
+    nodes = Nodes.of(cands)
+    V = cands.visibility[:, faces].astype(bool).tocsr()  # noqa: N806
+    Vc = V.tocsc()  # noqa: N806
+    rows, yaw = list(map(int, rows)), list(map(float, yaw))
+    count = np.asarray(V[rows].sum(axis=0)).ravel()
+    replaced = dropped = 0
+    start = np.asarray(start, np.float64)[:4]
+    i = 0
+    while i < len(rows):
+        if stop is not None and stop():
+            break
+        row = rows[i]
+        pose = np.r_[cands.poses[row, :3], yaw[i]]
+        prev = start if i == 0 else np.r_[cands.poses[rows[i - 1], :3], yaw[i - 1]]
+        nxt = None if i + 1 == len(rows) else np.r_[cands.poses[rows[i + 1], :3], yaw[i + 1]]
+        cols = V.indices[V.indptr[row] : V.indptr[row + 1]]
+        own = cols[count[cols] == 1]
+
+        def through(p: np.ndarray) -> np.ndarray:
+            c = cross_cost(prev, p, W)[0]
+            return c if nxt is None else c + cross_cost(p, nxt, W)[:, 0]
+
+        now = float(through(pose[None])[0])
+        if own.size <= min_cover:
+            skip = 0.0 if nxt is None else float(cross_cost(prev, nxt, W)[0, 0])
+            if skip < now - 1e-9:
+                count[cols] -= 1
+                del rows[i], yaw[i]
+                dropped += 1
+                continue
+        holds = np.asarray(Vc[:, own].sum(axis=1)).ravel() == own.size
+        alt = np.flatnonzero(holds[nodes.row])
+        if alt.size:
+            price = through(nodes.pose[alt])
+            k = int(np.argmin(price))
+            new_row = int(nodes.row[alt[k]])
+            if price[k] < now - 1e-9 and (new_row == row or new_row not in rows):
+                count[cols] -= 1
+                new_cols = V.indices[V.indptr[new_row] : V.indptr[new_row + 1]]
+                count[new_cols] += 1
+                rows[i], yaw[i] = new_row, float(nodes.pose[alt[k], 3])
+                replaced += 1
+        i += 1
+    return np.asarray(rows, np.int64), np.asarray(yaw, np.float64), replaced, dropped
