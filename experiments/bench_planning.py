@@ -34,8 +34,9 @@ def calculation_phase(seed: int = 0, repeats: int = 3) -> pd.DataFrame:
     rows = []
     for _ in range(repeats):
         onsite = observe_initial(tank, TRI_TON, config, seed=seed)
-        problem = PlanningProblem(onsite.mesh, onsite.report, TRI_TON, onsite.start,
-                                  config.criteria)
+        problem = PlanningProblem(
+            onsite.mesh, onsite.report, TRI_TON, onsite.start, config.criteria
+        )
         clock = time.perf_counter()
         plan = planners.make("paper").plan(problem, seed=seed)
         plan_s = time.perf_counter() - clock
@@ -66,8 +67,12 @@ def screening(sizes: list[int], big: int, per_row: int = 40, min_cover: int = 6)
         clock = time.perf_counter()
         fast = screen_views(S, min_cover)
         fast_s = time.perf_counter() - clock
-        row = {"candidates x faces": f"{n} x {n}", "nnz": S.nnz, "selected": fast.size,
-               "screen_views_s": round(fast_s, 4)}
+        row = {
+            "candidates x faces": f"{n} x {n}",
+            "nnz": S.nnz,
+            "selected": fast.size,
+            "screen_views_s": round(fast_s, 4),
+        }
         if n != big:
             clock = time.perf_counter()
             literal = screen_views_literal(S, min_cover)
@@ -82,8 +87,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args(argv)
-    print(f"host: {platform.node()} {platform.processor() or platform.machine()}, "
-          f"python {platform.python_version()}")
+    print(
+        f"host: {platform.node()} {platform.processor() or platform.machine()}, "
+        f"python {platform.python_version()}"
+    )
     calc = calculation_phase(repeats=1 if args.quick else 3)
     print("\nCalculation phase on tank, seconds (best run):")
     print(calc.round(3).to_string(index=False))

@@ -55,17 +55,34 @@ HEADERS = {
 SURVEY = {"survey_pattern": "credited", "survey_overlap": 0.2}
 
 
+#: The baseline every contender is measured against, the share of its path cost a contender
+#: may spend at most to dominate it (issue 11's target), and the baseline on the contenders'
+#: rich candidates (what candidates buy, apart from what selection and ordering buy).
+BASELINE = "paper"
+DOMINATES_AT_COST = 0.85
+BASELINE_RICH = PlannerSpec("paper", {"candidates": ("rich",)}, label="paper+rich")
+
+
+def planner_specs() -> tuple[PlannerSpec, ...]:
+    """Every registered planner at its defaults, with :data:`BASELINE_RICH` after the
+    baseline."""
+    import planners
+
+    specs = [PlannerSpec(name) for name in planners.available()]
+    at = [s.name for s in specs].index(BASELINE) + 1
+    return tuple(specs[:at] + [BASELINE_RICH] + specs[at:])
+
+
 def config(quick: bool = False, profile: str = "sea") -> ExperimentConfig:
     """Every planner × every terrain × :data:`SEEDS` (quick: 2 terrains × 2 seeds), in the
     error profile ``profile`` with the survey :data:`SURVEY`."""
-    import planners
     from replan import terrain as terrains
     from replan.mission import MissionConfig
 
     return ExperimentConfig(
         name=NAME,
         terrains=QUICK_TERRAINS if quick else tuple(terrains.available()),
-        planners=tuple(PlannerSpec(name) for name in planners.available()),
+        planners=planner_specs(),
         seeds=QUICK_SEEDS if quick else SEEDS,
         mission=MissionConfig(profile=profile, **SURVEY),
     )
@@ -76,11 +93,10 @@ def summary(rows: pd.DataFrame) -> pd.DataFrame:
     planner's mean (path cost, truth coverage) is on its terrain's front."""
     table = analysis.experiment_table(rows, metrics=list(METRICS))
     # terrains and planners in registry order, whatever order the runs finished in
-    import planners
     from replan import terrain as terrains
 
     rank_t = {name: k for k, name in enumerate(terrains.available())}
-    rank_p = {name: k for k, name in enumerate(planners.available())}
+    rank_p = {spec.label: k for k, spec in enumerate(planner_specs())}
     table = table.sort_values(
         ["terrain", "planner"],
         key=lambda c: c.map(rank_t if c.name == "terrain" else rank_p),
@@ -93,6 +109,51 @@ def summary(rows: pd.DataFrame) -> pd.DataFrame:
         on = analysis.pareto_front(group, x="cost_mean", y="coverage_truth_mean")
         table.loc[group.index[on], "pareto"] = True
     return table
+
+
+def against_baseline(table: pd.DataFrame) -> pd.DataFrame:
+    """Per terrain and contender: its mean path cost over the baseline's, its mean truth
+    coverage less the baseline's, its collisions, and whether it dominates the baseline
+    (coverage at least the baseline's, cost at most :data:`DOMINATES_AT_COST` of it, no
+    collision)."""
+    out = []
+    for terrain, group in table.groupby("terrain", sort=False):
+        base = group[group["planner"] == BASELINE]
+        if base.empty:
+            continue
+        base = base.iloc[0]
+        for _, r in group[group["planner"] != BASELINE].iterrows():
+            ratio = r["cost_mean"] / base["cost_mean"]
+            gain = r["coverage_truth_mean"] - base["coverage_truth_mean"]
+            out.append(
+                {
+                    "terrain": terrain,
+                    "planner": r["planner"],
+                    "cost / paper": ratio,
+                    "truth coverage - paper": gain,
+                    "collisions": int(r["collisions"]),
+                    "dominates": bool(
+                        gain >= 0 and ratio <= DOMINATES_AT_COST and r["collisions"] == 0
+                    ),
+                }
+            )
+    return pd.DataFrame(out)
+
+
+def against_markdown(against: pd.DataFrame) -> str:
+    """The dominance table as markdown."""
+    if against.empty:
+        return ""
+    text = against.copy()
+    text["cost / paper"] = text["cost / paper"].map("{:.2f}".format)
+    text["truth coverage - paper"] = text["truth coverage - paper"].map("{:+.3f}".format)
+    text["dominates"] = np.where(against["dominates"], "yes", "")
+    return (
+        f"\n\n## Against `{BASELINE}`\n\nMeans over the seeds. A contender dominates "
+        f"`{BASELINE}` on a terrain when its truth coverage is at least `{BASELINE}`'s, its path "
+        f"cost at most {DOMINATES_AT_COST:.2f} of `{BASELINE}`'s, and none of its runs "
+        "collided.\n\n" + analysis.markdown(text) + "\n"
+    )
 
 
 def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None) -> str:
@@ -117,7 +178,8 @@ def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None
         "of the means)."
     )
     title = "compare: every planner on every terrain"
-    return analysis.results_page(title, intro, rows, wall_s, text)
+    page = analysis.results_page(title, intro, rows, wall_s, text)
+    return page.rstrip("\n") + "\n" + against_markdown(against_baseline(table))
 
 
 def save_pareto_figure(rows: pd.DataFrame, table: pd.DataFrame, path: Path) -> None:

@@ -45,9 +45,7 @@ class Nodes:
     @classmethod
     def of(cls, cands: ViewCandidates) -> Nodes:
         rows = np.arange(cands.n)
-        free = (
-            np.zeros(cands.n, bool) if cands.free_heading is None else cands.free_heading.copy()
-        )
+        free = np.zeros(cands.n, bool) if cands.free_heading is None else cands.free_heading.copy()
         fixed = rows[~free]
         parts_row, parts_pose = [fixed], [cands.poses[fixed]]
         if free.any():
@@ -104,7 +102,8 @@ def insertion_greedy(
     Returns
     -------
     rows, yaw : (k,) int64, (k,) float64
-        The path's candidates in order, each with its heading.
+        The path's candidates in order, each with its heading; a view that the views bought
+        after it cover whole is left out.
     stopped : bool
         ``stop`` ended it.
     """
@@ -118,7 +117,8 @@ def insertion_greedy(
     path = [np.asarray(start, np.float64)[:4]]
     to_path = cross_cost(nodes.pose, path[0], W)  # (N, T): node to each path pose
     legs = np.zeros(0)  # cost of each leg of the path
-    chosen: list[int] = []
+    chosen: list[int] = []  # in path order
+    picked: list[int] = []  # in the order bought
     stopped = False
     while areas[covered].sum() < target_m2 * (1 - 1e-12):
         live = np.flatnonzero(gain[nodes.row] > min_cover)
@@ -132,12 +132,15 @@ def insertion_greedy(
         at_end = d[:, -1:]
         price = np.hstack([between, at_end])
         where = np.argmin(price, axis=1)
-        rate = gain_m2[nodes.row[live]] / np.maximum(price[np.arange(live.size), where], MIN_PRICE_M)
+        rate = gain_m2[nodes.row[live]] / np.maximum(
+            price[np.arange(live.size), where], MIN_PRICE_M
+        )
         k = int(np.argmax(rate))
         if rate[k] < min_rate_m2_per_m:
             break
         node, slot = int(live[k]), int(where[k]) + 1  # the new pose becomes path[slot]
         chosen.insert(slot - 1, node)
+        picked.append(node)
         path.insert(slot, nodes.pose[node])
         column = cross_cost(nodes.pose, nodes.pose[node], W)
         to_path = np.hstack([to_path[:, :slot], column, to_path[:, slot:]])
@@ -149,7 +152,16 @@ def insertion_greedy(
         gain -= np.asarray(Vc[:, new].sum(axis=1)).ravel().astype(gain.dtype)
         gain_m2 -= Vc[:, new] @ areas[new]
     chosen_arr = np.asarray(chosen, np.int64)
-    return nodes.row[chosen_arr], nodes.pose[chosen_arr, 3], stopped
+    rows = nodes.row[chosen_arr]
+    # a view bought early may be covered whole by views bought after it: it goes
+    count = np.asarray(V[rows].sum(axis=0)).ravel()
+    keep = np.ones(rows.size, bool)
+    for i in np.argsort([picked.index(node) for node in chosen]):  # in the order bought
+        cols = V.indices[V.indptr[rows[i]] : V.indptr[rows[i] + 1]]
+        if (count[cols] > 1).all():
+            keep[i] = False
+            count[cols] -= 1
+    return rows[keep], nodes.pose[chosen_arr[keep], 3], stopped
 
 
 def resample(
@@ -192,7 +204,8 @@ def resample(
         cols = V.indices[V.indptr[row] : V.indptr[row + 1]]
         own = cols[count[cols] == 1]
 
-        def through(p: np.ndarray) -> np.ndarray:
+        def through(p: np.ndarray, prev=prev, nxt=nxt) -> np.ndarray:
+            """Cost from the previous view to each pose of ``p`` and on to the next."""
             c = cross_cost(prev, p, W)[0]
             return c if nxt is None else c + cross_cost(p, nxt, W)[:, 0]
 

@@ -137,6 +137,11 @@ class Recorder:
         return "ok"
 
 
+#: How many times the transit is re-run after dropping the way points it reached only through
+#: the mesh (each round the legs to their successors are new).
+MAX_REPAIRS = 3
+
+
 # -- what flows between stages ------------------------------------------------------------------
 
 
@@ -475,6 +480,23 @@ class Pipeline:
                 plan = self.refinement.refine(problem, plan, transit, record)
         with record.stage("transit") as entry:
             legs = transit.legs(problem, plan.poses, seed, budget, record)
+            dropped = 0
+            for _ in range(MAX_REPAIRS):
+                # a way point the transit reaches only through the mesh is dropped, its faces
+                # with it, while others remain: a flyable plan that images less
+                through = legs.clearance <= 0
+                if not through.any() or through.all():
+                    break
+                kept = tuple(w for w, t in zip(plan.waypoints, through, strict=True) if not t)
+                plan = dataclasses.replace(plan, waypoints=kept, legs=())
+                dropped += int(through.sum())
+                legs = transit.legs(problem, plan.poses, seed, budget, record)
+            if dropped:
+                entry["dropped"] = dropped
+                record.note(
+                    f"{dropped} way points dropped: the transit reached them only through the "
+                    "believed mesh"
+                )
             close = int((legs.clearance < problem.clearance_m - 1e-9).sum())
             entry["legs_too_close"] = close
             through = np.flatnonzero(legs.clearance <= 0)

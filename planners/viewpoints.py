@@ -113,13 +113,13 @@ def pooled(paper: ViewCandidates, b: ViewCandidates) -> ViewCandidates:
     (``paper``); a face is unobservable if neither covers it; free headings must agree where
     both have any."""
     a = paper
-    if a.headings is not None and b.headings is not None and not np.array_equal(
-        a.headings, b.headings
+    if (
+        a.headings is not None
+        and b.headings is not None
+        and not np.array_equal(a.headings, b.headings)
     ):
         raise ValueError("pooled candidates must share their free headings")
-    free = [
-        np.zeros(c.n, bool) if c.free_heading is None else c.free_heading for c in (a, b)
-    ]
+    free = [np.zeros(c.n, bool) if c.free_heading is None else c.free_heading for c in (a, b)]
     return ViewCandidates(
         poses=np.vstack([a.poses, b.poses]),
         cameras=np.concatenate([a.cameras, b.cameras]),

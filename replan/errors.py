@@ -330,9 +330,7 @@ class NavState:
         walk_sd = np.deg2rad(prof.heading_walk_deg_per_sqrt_h) * np.sqrt(dt / 3600.0)
         heading_walk = self.heading_walk_rad + np.cumsum(rng.normal(0.0, 1.0, m) * walk_sd)
         dpsi = self.heading_bias_rad + heading_walk
-        est_disp = (1.0 + self.scale) * np.einsum(
-            "nij,nj->ni", yaw_rotation(dpsi)[:, :2, :2], disp
-        )
+        est_disp = (1.0 + self.scale) * np.einsum("nij,nj->ni", yaw_rotation(dpsi)[:, :2, :2], disp)
         noise = rng.normal(0.0, 1.0, (m, 2)) * (prof.nav_walk_m_per_sqrt_m * np.sqrt(dist))[:, None]
         err_xy = np.asarray(self.error[:2]) + np.cumsum(est_disp - disp + noise, axis=0)
         err_z = rng.normal(0.0, prof.depth_sigma_m, m) if prof.depth_sigma_m else np.zeros(m)

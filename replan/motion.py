@@ -130,11 +130,23 @@ def hover_motion(
     if n == 1 or not keep.any():  # nothing to do: one zero-length segment at the start
         z = np.zeros(1)
         return Motion(
-            np.array([t0_s]), np.array([t0_s]), p[:1, :3], p[:1, :3], p[:1, 3], z,
-            np.ones(1, np.int64), np.full(n, float(t0_s)),
+            np.array([t0_s]),
+            np.array([t0_s]),
+            p[:1, :3],
+            p[:1, :3],
+            p[:1, 3],
+            z,
+            np.ones(1, np.int64),
+            np.full(n, float(t0_s)),
         )
     arrive = np.r_[t0_s, ends[1::2]]
     return Motion(
-        starts[keep], ends[keep], p0[keep], p1[keep], yaw0[keep], dyaw[keep],
-        step[keep].astype(np.int64), arrive,
+        starts[keep],
+        ends[keep],
+        p0[keep],
+        p1[keep],
+        yaw0[keep],
+        dyaw[keep],
+        step[keep].astype(np.int64),
+        arrive,
     )

@@ -598,8 +598,16 @@ def fly_waypoints(
     nav = nav or NavState.start(prof, rng_nav, t0_s, wp[0])
     field_ = (truth_field or ClearanceField(terrain.mesh)) if collisions else None
     return _fly(
-        vehicle, wp, mask, periodic_images, prof, nav, (rng_reach, rng_control, rng_nav, rng_image),
-        t0_s, control_rate_hz, field_,
+        vehicle,
+        wp,
+        mask,
+        periodic_images,
+        prof,
+        nav,
+        (rng_reach, rng_control, rng_nav, rng_image),
+        t0_s,
+        control_rate_hz,
+        field_,
     ).flight
 
 
@@ -696,7 +704,12 @@ def _fly(
     ok = rng_image.random((len(image_t), n_cam)) >= prof.image_failure_prob
     images = [
         Image(
-            cam.name, est[i], float(t), bool(ok[k, c]), true[i], float(rates[k, 0]),
+            cam.name,
+            est[i],
+            float(t),
+            bool(ok[k, c]),
+            true[i],
+            float(rates[k, 0]),
             float(rates[k, 1]),
         )
         for k, (i, t) in enumerate(zip(idx, image_t, strict=True))
@@ -820,7 +833,16 @@ def simulate_survey(
     nav = NavState.start(prof, rngs[2], 0.0, wp[0])
     field_ = (truth_field or ClearanceField(terrain.mesh)) if collisions else None
     flown = _fly(
-        vehicle, wp, stop, True, prof, nav, rngs, 0.0, control_rate_hz, field_,
+        vehicle,
+        wp,
+        stop,
+        True,
+        prof,
+        nav,
+        rngs,
+        0.0,
+        control_rate_hz,
+        field_,
         vehicle.terrain_sample_s,
     )
     flight, sample_t = flown.flight, flown.sample_s

@@ -76,7 +76,9 @@ def test_greedy_buys_area_per_metre_at_the_rate_asked():
 
 def test_greedy_stops_when_asked():
     cands = _cands([1.0, 9.0], [range(0, 20), range(20, 40)], 40)
-    rows, _, stopped = insertion_greedy(cands, np.arange(40), np.ones(40), START, 0.5, 10, stop=lambda: True)
+    rows, _, stopped = insertion_greedy(
+        cands, np.arange(40), np.ones(40), START, 0.5, 10, stop=lambda: True
+    )
     assert rows.size == 0 and stopped
 
 
@@ -140,3 +142,12 @@ def test_a_planner_takes_other_candidates_by_name():
     assert set(CANDIDATES) == {"paper", "rich", "pooled"}
     with pytest.raises(ValueError, match="unknown candidates 'every'; known: paper, rich"):
         with_candidates(planners.planner_class("paper"), "every")
+
+
+def test_greedy_leaves_out_a_view_that_later_views_cover_whole():
+    # view 0 (near, cheap) covers 0..19; views 1 and 2 (far, large) cover 0..39 and 40..79 and
+    # come after it: view 0 is redundant at the end
+    cands = _cands([1.0, 6.0, 7.0], [range(0, 20), range(0, 40), range(40, 80)], 80)
+    rows, _, _ = insertion_greedy(cands, np.arange(80), np.ones(80), START, 0.5, 10)
+    covered = np.unique(cands.visibility[rows].indices)
+    assert covered.size == 80 and 0 not in rows.tolist()

@@ -42,7 +42,8 @@ SELECTORS = {
     "greedy": SetCover("greedy"),
     "ilp": SetCover("ilp", selection_time_limit_s=5.0),
     "ilp-budget": SetCover("ilp", view_budget=5, selection_time_limit_s=5.0),
-    "cost-benefit": CostBenefit(min_cover=6),
+    "cost-benefit": CostBenefit(min_cover=6, match_screening=False),
+    "cost-benefit-match": CostBenefit(min_cover=6),
 }
 #: Orderings and the candidates they take (a heading tour needs the rich ones' free headings).
 ORDERINGS = {
@@ -116,6 +117,18 @@ def test_cost_benefit_buys_every_view_worth_m_faces_and_no_other():
     left = np.asarray(V[:, ~covered].sum(axis=1)).ravel()
     assert left.max() <= stage.min_cover
     assert np.asarray(V[rows].sum(axis=1)).ravel().min() > stage.min_cover
+
+
+@pytest.mark.parametrize("kind", ["paper", "pooled"])
+def test_cost_benefit_images_at_least_what_the_screening_images(kind):
+    """Matching the screening, it covers at least the area Algorithm 1 (same M) covers from
+    the paper's candidates."""
+    cands, areas = _candidates(kind), _problem().mesh.areas
+    paper = _candidates("paper")
+    screened = _selection("screening", "paper").rows
+    target = areas[np.unique(paper.visibility[screened].indices)].sum()
+    rows = _selection("cost-benefit-match", kind).rows
+    assert areas[np.unique(cands.visibility[rows].indices)].sum() >= target * (1 - 1e-12)
 
 
 @pytest.mark.parametrize("selector", ["greedy", "ilp"])
