@@ -194,9 +194,11 @@ def _param_constraints(target) -> dict:
 
     from replan import validation as v
 
-    if hasattr(target, "param_fields"):  # a Pipeline
+    if hasattr(target, "param_fields"):  # a Pipeline: which candidates, then its stages'
+        from planners.pipeline import CANDIDATE_STAGES
+
         stages = target.stages()
-        return {
+        return {"candidates": v.Options(*CANDIDATE_STAGES)} | {
             name: v.declared(stages[role])[name]
             for name, (role, _) in target.param_fields().items()
         }

@@ -29,9 +29,7 @@ line in :mod:`planners.registry`.
 
 from __future__ import annotations
 
-import dataclasses
-
-from planners.pipeline import Pipeline
+from planners.pipeline import CANDIDATE_STAGES, Pipeline
 from planners.stages import (
     ConvexRefinement,
     CostBenefit,
@@ -83,14 +81,4 @@ COST_BENEFIT_RESAMPLE = Pipeline(
     StraightTransit(),
 )
 
-#: The candidate stages a planner's ``candidates`` option names (:func:`with_candidates`).
-CANDIDATES = {"paper": PaperCandidates(), "rich": RichCandidates(), "pooled": PooledCandidates()}
-
-
-def with_candidates(pipeline: Pipeline, kind: str) -> Pipeline:
-    """``pipeline`` with the candidate stage ``kind`` (a key of :data:`CANDIDATES`) at its
-    defaults: e.g. the paper's selection and ordering on the rich candidates, so that a
-    comparison separates what candidates buy from what selection and ordering buy."""
-    if kind not in CANDIDATES:
-        raise ValueError(f"unknown candidates {kind!r}; known: {', '.join(CANDIDATES)}")
-    return dataclasses.replace(pipeline, candidates=CANDIDATES[kind])
+CANDIDATE_STAGES.update(paper=PaperCandidates(), rich=RichCandidates(), pooled=PooledCandidates())

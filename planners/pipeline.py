@@ -137,6 +137,11 @@ class Recorder:
         return "ok"
 
 
+#: The candidate stages a pipeline's ``candidates`` parameter names (filled by
+#: :mod:`planners.catalog`): e.g. the paper's selection and ordering on the rich candidates, so
+#: that a comparison separates what candidates buy from what selection and ordering buy.
+CANDIDATE_STAGES: dict[str, Any] = {}
+
 #: How many times the transit is re-run after dropping the way points it reached only through
 #: the mesh (each round the legs to their successors are new).
 MAX_REPAIRS = 3
@@ -346,9 +351,18 @@ class Pipeline:
                 owned[f.name] = (role, f)
         return owned
 
+    @property
+    def candidates_kind(self) -> str:
+        """The name of the candidate stage (a key of :data:`CANDIDATE_STAGES`, or its class)."""
+        for kind, stage in CANDIDATE_STAGES.items():
+            if type(stage) is type(self.candidates):
+                return kind
+        return type(self.candidates).__name__
+
     def param_values(self) -> dict[str, Any]:
-        """Every tunable parameter with its value, stage by stage."""
-        return {
+        """Every tunable parameter with its value: ``candidates`` (which candidate stage),
+        then stage by stage."""
+        return {"candidates": self.candidates_kind} | {
             name: getattr(getattr(self, role), name)
             for name, (role, _) in self.param_fields().items()
         }
@@ -357,10 +371,11 @@ class Pipeline:
     def Params(self) -> type:  # noqa: N802 - the Planner protocol's name
         """This planner's parameters as one dataclass whose defaults are its current values;
         ``Params(**values)`` validates them through the stages that own them."""
-        fields = tuple(
+        values = self.param_values()
+        fields = (("candidates", str, values.pop("candidates")),) + tuple(
             (name, f.type, value)
             for (name, (_, f)), value in zip(
-                self.param_fields().items(), self.param_values().values(), strict=True
+                self.param_fields().items(), values.values(), strict=True
             )
         )
         return _params_class(self, fields)
@@ -373,11 +388,24 @@ class Pipeline:
     def with_params(self, params: Mapping[str, Any]) -> Pipeline:
         """The pipeline with some parameters changed (each stage re-validates its own).
 
+        ``candidates`` (a key of :data:`CANDIDATE_STAGES`) replaces the candidate stage by that
+        one at its defaults, before the other parameters are set (so they may be its own).
+
         Raises
         ------
         KeyError
             For a parameter no stage has, listing the valid ones.
+        ValueError
+            For candidates no stage is registered as.
         """
+        params = dict(params)
+        kind = params.pop("candidates", None)
+        if kind is not None and kind != self.candidates_kind:
+            if kind not in CANDIDATE_STAGES:
+                raise ValueError(
+                    f"unknown candidates {kind!r}; known: {', '.join(CANDIDATE_STAGES)}"
+                )
+            return dataclasses.replace(self, candidates=CANDIDATE_STAGES[kind]).with_params(params)
         fields = self.param_fields()
         unknown = sorted(set(params) - set(fields))
         if unknown:

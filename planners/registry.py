@@ -52,8 +52,8 @@ def planner_class(name: str):
 
 def make(name: str, **params) -> Planner:
     """A planner with the given parameters (the rest at their defaults). A pipeline also takes
-    ``candidates`` (``"paper"`` or ``"rich"``, :data:`planners.catalog.CANDIDATES`): its
-    candidate stage replaced by that one.
+    ``candidates`` (``"paper"``, ``"rich"`` or ``"pooled"``,
+    :data:`planners.pipeline.CANDIDATE_STAGES`): its candidate stage replaced by that one.
 
     Raises
     ------
@@ -64,10 +64,6 @@ def make(name: str, **params) -> Planner:
     """
     target = planner_class(name)
     if not isinstance(target, type):
-        if "candidates" in params:
-            from planners.catalog import with_candidates
-
-            target = with_candidates(target, params.pop("candidates"))
         return target.with_params(params)
     fields = [f.name for f in dataclasses.fields(target.Params)]
     unknown = sorted(set(params) - set(fields))

@@ -224,7 +224,7 @@ def test_every_planner_parameter_is_declared():
         target = planners.planner_class(name)
         assert isinstance(target, Pipeline)
         known = cli._param_constraints(target)
-        assert set(known) == set(target.param_fields()), name
+        assert set(known) == {"candidates", *target.param_fields()}, name
         for param, value in target.param_values().items():
             assert known[param].check(value) == value, (name, param)
 

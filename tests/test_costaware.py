@@ -8,8 +8,8 @@ import pytest
 import scipy.sparse as sp
 
 import planners
-from planners.catalog import CANDIDATES, with_candidates
 from planners.costaware import Nodes, insertion_greedy, path_cost, resample
+from planners.pipeline import CANDIDATE_STAGES
 from planners.stages import PooledCandidates, RichCandidates
 from planners.viewpoints import ViewCandidates, pooled
 from replan.cost import cross_cost, pairwise_cost
@@ -139,9 +139,15 @@ def test_a_planner_takes_other_candidates_by_name():
     pooled_planner = planners.make("cost-benefit", candidates="pooled", min_cover=20)
     assert isinstance(pooled_planner.candidates, PooledCandidates)
     assert pooled_planner.selection.min_cover == 20
-    assert set(CANDIDATES) == {"paper", "rich", "pooled"}
+    assert set(CANDIDATE_STAGES) == {"paper", "rich", "pooled"}
+    assert planners.make("paper", candidates="rich").params.candidates == "rich"
+    assert planners.planner_class("cost-benefit").params.candidates == "pooled"
     with pytest.raises(ValueError, match="unknown candidates 'every'; known: paper, rich"):
-        with_candidates(planners.planner_class("paper"), "every")
+        planners.make("paper", candidates="every")
+    # the new stage's own parameters apply after the swap
+    assert planners.make("paper", candidates="rich", seed_spacing_m=0.5).candidates == (
+        RichCandidates(seed_spacing_m=0.5)
+    )
 
 
 def test_greedy_leaves_out_a_view_that_later_views_cover_whole():

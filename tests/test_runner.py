@@ -100,7 +100,7 @@ def test_runs_share_a_survey_only_where_it_is_the_same():
         ),
         (
             ExperimentConfig("x", ("tank",), (PlannerSpec("paper", grid={"mincover": [6]}),)),
-            "its parameters: view_distance_m, enforce_limits, min_cover",
+            "its parameters: candidates, view_distance_m, enforce_limits, min_cover",
         ),
         (
             ExperimentConfig("x", ("tank",), ("paper",), mission_grid={"turn_weight": [1.0]}),
