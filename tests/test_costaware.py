@@ -3,6 +3,8 @@ whose answers are known."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -144,6 +146,11 @@ def test_a_planner_takes_other_candidates_by_name():
     assert planners.planner_class("cost-benefit").params.candidates == "pooled"
     with pytest.raises(ValueError, match="unknown candidates 'every'; known: paper, rich"):
         planners.make("paper", candidates="every")
+    # a whole Params passes the old stage's parameters along: unchanged, they go with it
+    params = dataclasses.asdict(planners.planner_class("paper").params) | {"candidates": "rich"}
+    assert planners.make("paper", **params).candidates == RichCandidates()
+    with pytest.raises(KeyError, match="no parameter 'view_distance_m'"):
+        planners.make("paper", candidates="rich", view_distance_m=1.0)
     # the new stage's own parameters apply after the swap
     assert planners.make("paper", candidates="rich", seed_spacing_m=0.5).candidates == (
         RichCandidates(seed_spacing_m=0.5)
