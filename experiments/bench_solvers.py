@@ -1,7 +1,10 @@
 """Benchmark the selection and ordering solvers on public instances against known optima.
 
 (a) set cover on OR-Library scp41-scp45 (real and unit costs): HiGHS ILP vs greedy;
-(b) TSP on TSPLIB EUC_2D instances: nearest neighbour, 2-opt/Or-opt, 3-opt, OR-Tools.
+(b) TSP on TSPLIB EUC_2D instances: nearest neighbour, 2-opt/Or-opt, 3-opt, OR-Tools (guided
+    local search, 5 s), PyVRP (seeds 0-4; its iteration budget, deterministic); then per method
+    the mean and worst gap and the longest time over the instances of 76-299 nodes (the
+    target: mean <= 1 %, worst <= 2 % in 5 s).
 
     python -m experiments.bench_solvers [--quick] [--out DIR]
 
@@ -34,7 +37,12 @@ TSP_OPTIMA = {
     "ch150": 6528,
     "a280": 2579,
 }
-TSP_METHODS = ("nn", "2opt", "3opt", "ortools")
+TSP_METHODS = ("nn", "2opt", "3opt", "ortools", "pyvrp")
+#: Seeds of the seeded method (the others are deterministic, or time-limited).
+TSP_SEEDS = (0, 1, 2, 3, 4)
+#: The instance sizes the summary covers, and OR-Tools' limit there.
+SUMMARY_NODES = (76, 299)
+ORTOOLS_TIME_LIMIT_S = 5.0
 
 
 def read_orlib_setcover(path: Path) -> tuple[sp.csr_matrix, np.ndarray]:
@@ -136,21 +144,43 @@ def bench_tsp(folder: Path, names: list[str], ortools_time_limit_s: float | None
         c = tsplib_distances(read_tsplib(folder / f"{name}.tsp"))
         for method in TSP_METHODS:
             limit = ortools_time_limit_s if method == "ortools" else None
-            began = time.perf_counter()
-            r = order_views(c, 0, method, return_to_start=True, time_limit_s=limit)
-            rows.append(
-                {
-                    "instance": name,
-                    "n": c.shape[0],
-                    "method": method,
-                    "cost": r.cost,
-                    "optimal": TSP_OPTIMA[name],
-                    "gap_%": round(100 * (r.cost - TSP_OPTIMA[name]) / TSP_OPTIMA[name], 2),
-                    "status": r.status,
-                    "time_s": round(time.perf_counter() - began, 3),
-                }
-            )
+            for seed in TSP_SEEDS if method == "pyvrp" else (None,):
+                began = time.perf_counter()
+                r = order_views(
+                    c, 0, method, return_to_start=True, time_limit_s=limit, seed=seed or 0
+                )
+                rows.append(
+                    {
+                        "instance": name,
+                        "n": c.shape[0],
+                        "method": method,
+                        "seed": "" if seed is None else seed,
+                        "cost": r.cost,
+                        "optimal": TSP_OPTIMA[name],
+                        "gap_%": round(100 * (r.cost - TSP_OPTIMA[name]) / TSP_OPTIMA[name], 2),
+                        "status": r.status,
+                        "time_s": round(time.perf_counter() - began, 3),
+                    }
+                )
     return pd.DataFrame(rows)
+
+
+def tsp_summary(tsp):
+    """Per method over the instances of :data:`SUMMARY_NODES` nodes: runs, mean and worst gap
+    (%), longest time (s)."""
+    lo, hi = SUMMARY_NODES
+    mid = tsp[(tsp["n"] >= lo) & (tsp["n"] <= hi)]
+    return (
+        mid.groupby("method", sort=False)
+        .agg(
+            runs=("gap_%", "size"),
+            mean_gap_pct=("gap_%", "mean"),
+            worst_gap_pct=("gap_%", "max"),
+            max_time_s=("time_s", "max"),
+        )
+        .round(2)
+        .reset_index()
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -165,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
         "--ortools-time-limit-s",
         type=float,
         default=None,
-        help="guided local search limit (default min(30, 1 + n/50) s; quick 1 s)",
+        help=f"guided local search limit (default {ORTOOLS_TIME_LIMIT_S:g} s; quick 1 s)",
     )
     args = parser.parse_args(argv)
     folder = args.benchmarks
@@ -173,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"benchmark data not found at {folder}: nothing to run")
         return 0
     sc_limit = args.setcover_time_limit_s or (1.0 if args.quick else 10.0)
-    or_limit = args.ortools_time_limit_s or (1.0 if args.quick else None)
+    or_limit = args.ortools_time_limit_s or (1.0 if args.quick else ORTOOLS_TIME_LIMIT_S)
     sc_names = ["scp41", "scp42"] if args.quick else list(SETCOVER_OPTIMA)
     tsp_names = ["eil51", "berlin52", "st70"] if args.quick else list(TSP_OPTIMA)
     sc_names = [n for n in sc_names if (folder / "setcover" / f"{n}.txt").is_file()]
@@ -185,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
         f"host {platform.node()} ({platform.processor() or platform.machine()}), "
         f"python {platform.python_version()}, ortools {version('ortools')}, "
         f"highspy {version('highspy')}; set cover time limit {sc_limit} s, "
-        f"OR-Tools time limit {or_limit if or_limit else 'default min(30, 1 + n/50)'} s"
+        f"pyvrp {version('pyvrp')}; OR-Tools time limit {or_limit} s"
     )
     tables = {}
     if sc_names:
@@ -198,6 +228,10 @@ def main(argv: list[str] | None = None) -> int:
         tables["tsp"] = bench_tsp(folder / "tsplib", tsp_names, or_limit)
         print("\n## TSP (TSPLIB EUC_2D, closed tours): cost vs optimum\n")
         print(tables["tsp"].to_string(index=False))
+        lo, hi = SUMMARY_NODES
+        tables["tsp_summary"] = tsp_summary(tables["tsp"])
+        print(f"\n## TSP summary over the instances of {lo}-{hi} nodes\n")
+        print(tables["tsp_summary"].to_string(index=False))
     else:
         print("no TSPLIB instances found")
     if args.out is not None:

@@ -74,6 +74,7 @@ def insertion_greedy(
     min_cover: int,
     min_rate_m2_per_m: float = 0.0,
     target_m2: float = np.inf,
+    beyond_target: bool = False,
     stop: Callable[[], bool] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, bool]:
     """Build a path view by view, each time inserting the view with the most new area per
@@ -95,7 +96,10 @@ def insertion_greedy(
         A view is inserted only while its new area per metre of insertion is at least this:
         the price of path in imagery (0: every view worth M faces is bought).
     target_m2 : float
-        Stop once the views bought cover this much area.
+        Stop once the views bought cover this much area...
+    beyond_target : bool
+        ...unless the next view buys at least the average area per metre of the path so far
+        (a view as good a deal as those bought is still bought).
     stop : callable, optional
         Asked before each insertion; True ends the path there.
 
@@ -120,7 +124,10 @@ def insertion_greedy(
     chosen: list[int] = []  # in path order
     picked: list[int] = []  # in the order bought
     stopped = False
-    while areas[covered].sum() < target_m2 * (1 - 1e-12):
+    while True:
+        reached = areas[covered].sum() >= target_m2 * (1 - 1e-12)
+        if reached and not beyond_target:
+            break
         live = np.flatnonzero(gain[nodes.row] > min_cover)
         if live.size == 0:
             break
@@ -137,6 +144,8 @@ def insertion_greedy(
         )
         k = int(np.argmax(rate))
         if rate[k] < min_rate_m2_per_m:
+            break
+        if reached and rate[k] < areas[covered].sum() / max(legs.sum(), MIN_PRICE_M):
             break
         node, slot = int(live[k]), int(where[k]) + 1  # the new pose becomes path[slot]
         chosen.insert(slot - 1, node)

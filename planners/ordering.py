@@ -31,7 +31,7 @@ __all__ = [
     "default_ortools_time_limit_s",
 ]
 
-TOUR_METHODS = ("nn", "3opt", "2opt", "ortools", "lkh")
+TOUR_METHODS = ("nn", "3opt", "2opt", "ortools", "pyvrp", "lkh")
 HEADING_METHODS = ("ortools", "3opt")
 
 #: Tour statuses: ``heuristic`` (a construction, no local optimality claimed),
@@ -97,11 +97,12 @@ def tour_cost(cost: np.ndarray, order: np.ndarray, return_to_start: bool = False
 def order_views(
     cost,
     start: int = 0,
-    method: str = "3opt",
+    method: str = "pyvrp",
     return_to_start: bool = False,
     time_limit_s: float | None = None,
     initial: np.ndarray | None = None,
     solution_limit: int | None = None,
+    seed: int = 0,
 ) -> TourResult:
     """Order nodes to visit them all from ``start`` at low total cost.
 
@@ -112,7 +113,7 @@ def order_views(
         ignored.
     start : int
         The first node.
-    method : {"nn", "3opt", "2opt", "ortools", "lkh"}
+    method : {"nn", "3opt", "2opt", "ortools", "pyvrp", "lkh"}
         ``nn``: nearest neighbour from ``start`` (lowest index on ties). ``3opt``: 3-opt local
         search (all seven reconnections of three removed edges) from ``initial`` or the nearest
         neighbour tour. ``2opt``: the cheaper 2-opt plus Or-opt (moving segments of up to three
@@ -120,7 +121,10 @@ def order_views(
         ``initial`` or the nearest neighbour tour (so never worse than either), on costs
         scaled to int64 (the largest to :data:`ORTOOLS_COST_SCALE`; each arc's rounding error
         is below 1e-9 of the largest cost); the open path ends at a dummy node that every node
-        reaches for free. ``lkh``: LKH-3 through the optional ``elkai`` package (not a
+        reaches for free. ``pyvrp``: OR-Tools' local search to its optimum, then PyVRP's
+        iterated local search for :func:`pyvrp_iterations` iterations (deterministic for
+        ``seed``; the strongest here, ``replan bench solvers``). ``lkh``: LKH-3 through the
+        optional ``elkai`` package (not a
         dependency: its licence is academic/non-commercial), same integer scaling.
     return_to_start : bool
         Closed tour if true; open path ending anywhere if false.
@@ -135,6 +139,8 @@ def order_views(
         ``ortools`` only: stop guided local search after this many solutions. Unlike a time
         limit this is deterministic (same input, same tour, on any machine); the time limit
         stays as a cap. Status ``heuristic`` when it stops there.
+    seed : int
+        ``pyvrp`` only: its search's seed.
 
     Returns
     -------
@@ -175,6 +181,8 @@ def order_views(
         return _order_ortools(c, start, return_to_start, time_limit_s, order, solution_limit)
     if method == "lkh":
         return _order_lkh(c, start, return_to_start, order)
+    if method == "pyvrp":
+        return _order_pyvrp(c, start, return_to_start, time_limit_s, order, seed)
 
     deadline = None if time_limit_s is None else time.perf_counter() + time_limit_s
     closed, tour = _as_closed(c, order, return_to_start)
@@ -380,8 +388,10 @@ def _solve_routing(
     initial: list[int],
     time_limit_s: float,
     solution_limit: int | None = None,
+    descent: bool = False,
 ) -> tuple[list[int], str]:
-    """One-vehicle OR-Tools routing with guided local search: the one place OR-Tools is called.
+    """One-vehicle OR-Tools routing with guided local search (or, with ``descent``, its local
+    search alone, to its local optimum: deterministic): the one place OR-Tools is called.
 
     Parameters
     ----------
@@ -422,8 +432,9 @@ def _solve_routing(
         routing.AddDisjunction([manager.NodeToIndex(i) for i in group])
     params = pywrapcp.DefaultRoutingSearchParameters()
     params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
+    metaheuristic = routing_enums_pb2.LocalSearchMetaheuristic
     params.local_search_metaheuristic = (
-        routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
+        metaheuristic.GREEDY_DESCENT if descent else metaheuristic.GUIDED_LOCAL_SEARCH
     )
     params.time_limit.FromMilliseconds(max(1, int(round(time_limit_s * 1000))))
     if solution_limit is not None:
@@ -478,6 +489,7 @@ def _order_ortools(
     time_limit_s: float | None,
     initial: np.ndarray,
     solution_limit: int | None = None,
+    descent: bool = False,
 ) -> TourResult:
     n = c.shape[0]
     if time_limit_s is None:
@@ -490,13 +502,87 @@ def _order_ortools(
         arc[:n, :n] = _scaled_int_costs(c)
         end = n
     warm = [int(i) for i in initial[1:]]
-    route, status = _solve_routing(arc, start, end, [], warm, time_limit_s, solution_limit)
+    route, status = _solve_routing(
+        arc, start, end, [], warm, time_limit_s, solution_limit, descent=descent
+    )
     order = np.asarray([start, *route], np.int64)
     cost = tour_cost(c, order, return_to_start)
     initial_cost = tour_cost(c, initial, return_to_start)
     # integer rounding can hide a float-worse tour among int-equal ones: never return worse
     if cost > initial_cost:
         order, cost = np.asarray(initial, np.int64), initial_cost
+    return TourResult(order, cost, status)
+
+
+def pyvrp_iterations(n_nodes: int) -> int:
+    """PyVRP's iteration budget for ``n_nodes``: 12.5 per node, at least 2,000 (about 1.4 s at
+    100 nodes, 4.5 s at 280 here; ``replan bench solvers``)."""
+    return max(2_000, int(12.5 * n_nodes))
+
+
+def _order_pyvrp(
+    c: np.ndarray,
+    start: int,
+    return_to_start: bool,
+    time_limit_s: float | None,
+    initial: np.ndarray,
+    seed: int,
+) -> TourResult:
+    """OR-Tools' local search to its optimum from ``initial``, then PyVRP's iterated local
+    search (large perturbations, restarts after 2,000 iterations without improvement) for
+    :func:`pyvrp_iterations` iterations: deterministic for a seed; the time limit is a cap."""
+    import pyvrp
+    import pyvrp.search as ls
+    from pyvrp.stop import MaxIterations, MaxRuntime, MultipleCriteria
+
+    n = c.shape[0]
+    cap = float(time_limit_s) if time_limit_s is not None else SOLUTION_BUDGET_TIME_CAP_S
+    began = time.perf_counter()
+    descent = _order_ortools(c, start, return_to_start, cap, initial, descent=True)
+    # location 0 is the depot, the start; an open path returns to it for free
+    node = np.array([start, *(i for i in range(n) if i != start)], np.int64)
+    location = np.empty(n, np.int64)
+    location[node] = np.arange(n)
+    arc = _scaled_int_costs(c)[np.ix_(node, node)]
+    np.fill_diagonal(arc, 0)
+    if not return_to_start:
+        arc[:, 0] = 0
+    model = pyvrp.Model()
+    places = [model.add_location(0, 0) for _ in range(n)]
+    model.add_depot(places[0])
+    for place in places[1:]:
+        model.add_client(place)
+    model.add_vehicle_type(1)
+    data = model.data().replace(distance_matrices=[arc], duration_matrices=[np.zeros_like(arc)])
+    # a route lists client indices, location - 1
+    warm = pyvrp.Solution(data, [[int(location[i]) - 1 for i in descent.order[1:]]])
+    params = pyvrp.SolveParams(
+        ils=pyvrp.IteratedLocalSearchParams(num_iters_no_improvement=2_000),
+        neighbourhood=ls.NeighbourhoodParams(num_neighbours=min(50, n - 2)),
+        operators=[
+            ls.Relocate1,
+            ls.Relocate2,
+            ls.Relocate3,
+            ls.Swap11,
+            ls.Swap21,
+            ls.Swap22,
+            ls.Swap31,
+            ls.Swap32,
+            ls.Swap33,
+        ],
+        perturbation=ls.PerturbationParams(min_perturbations=1, max_perturbations=50),
+    )
+    left = max(1e-3, cap - (time.perf_counter() - began))
+    stop = MultipleCriteria([MaxIterations(pyvrp_iterations(n)), MaxRuntime(left)])
+    result = pyvrp.solve(
+        data, stop=stop, seed=int(seed), params=params, collect_stats=False, initial_solution=warm
+    )
+    visits = [a.idx + 1 for a in result.best.routes()[0] if a.is_client()]
+    order = node[np.asarray([0, *visits], np.int64)]
+    cost = tour_cost(c, order, return_to_start)
+    status = "time_limit" if result.num_iterations < pyvrp_iterations(n) else "heuristic"
+    if cost > descent.cost:  # integer rounding must not make the float cost worse
+        order, cost = descent.order, descent.cost
     return TourResult(order, cost, status)
 
 

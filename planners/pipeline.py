@@ -409,9 +409,7 @@ class Pipeline:
             # the old stage's parameters at their values (a whole Params passes them all) go
             # with it; one changed, or unknown to both, is still an error below
             old, new = vars(self.candidates), swapped.param_fields()
-            params = {
-                k: v for k, v in params.items() if k in new or k not in old or old[k] != v
-            }
+            params = {k: v for k, v in params.items() if k in new or k not in old or old[k] != v}
             return swapped.with_params(params)
         fields = self.param_fields()
         unknown = sorted(set(params) - set(fields))

@@ -336,17 +336,22 @@ class CostBenefit:
         M, as in Algorithm 1.
     match_screening : bool
         Image what the screening (Algorithm 1, M) would, at least cost.
+    beyond_screening : bool
+        Having imaged the screening's area, go on buying views while each buys at least the
+        average area per metre of the path so far.
     min_rate_m2_per_m : float
         A view must add at least this much new area per metre of path it adds (0: no price).
     """
 
     min_cover: int = 15
     match_screening: bool = True
+    beyond_screening: bool = True
     min_rate_m2_per_m: float = 0.0
 
     _constraints: ClassVar = {
         "min_cover": Integer(0, 100_000),
         "match_screening": Boolean(),
+        "beyond_screening": Boolean(),
         "min_rate_m2_per_m": Real(0.0, 1e6),
     }
 
@@ -381,6 +386,7 @@ class CostBenefit:
             min_cover,
             self.min_rate_m2_per_m,
             target,
+            self.beyond_screening,
             stop=budget.spent,
         )
         if stopped:

@@ -219,3 +219,38 @@ def test_heading_tour_bad_input():
 def test_heading_tour_with_no_nodes():
     r = order_views_with_headings(np.zeros((0, 3)), np.zeros(0), 1.0, np.zeros(4))
     assert r.order.size == 0 and r.cost == 0.0
+
+
+# --- PyVRP ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("closed", [False, True])
+def test_pyvrp_equals_brute_force_on_small_asymmetric_instances(closed):
+    rng = np.random.default_rng(3)
+    for _ in range(4):
+        n = int(rng.integers(5, 9))
+        c = rng.random((n, n)) * 10
+        start = int(rng.integers(n))
+        r = order_views(c, start, "pyvrp", closed)
+        assert r.order[0] == start and sorted(r.order.tolist()) == list(range(n))
+        assert r.cost == pytest.approx(tour_cost(c, r.order, closed))
+        assert r.cost == pytest.approx(brute_force(c, start, closed))
+        assert r.status == "heuristic"
+
+
+def test_pyvrp_is_deterministic_for_a_seed_and_never_worse_than_its_start():
+    rng = np.random.default_rng(4)
+    xy = rng.random((60, 2)) * 100
+    c = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+    a, b = (order_views(c, 0, "pyvrp", seed=7) for _ in range(2))
+    assert a.order.tolist() == b.order.tolist()
+    three = order_views(c, 0, "3opt")
+    assert order_views(c, 0, "pyvrp", initial=three.order).cost <= three.cost + 1e-9
+
+
+def test_pyvrp_stopped_by_its_time_limit_says_so():
+    rng = np.random.default_rng(5)
+    xy = rng.random((150, 2)) * 100
+    c = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+    r = order_views(c, 0, "pyvrp", time_limit_s=0.05)
+    assert r.status == "time_limit" and sorted(r.order.tolist()) == list(range(150))
