@@ -2,7 +2,7 @@
 
 Each source of the ``sea`` profile (:mod:`replan.errors`) is switched on alone over the
 ``ideal`` world at 0, its ``sea`` magnitude and twice that, and the mission is run with
-``paper`` and ``ilp+ortools`` on ``tank`` and ``vents``. Writes ``results/error_sources/``:
+``paper`` and ``cost-benefit`` on ``tank`` and ``vents``. Writes ``results/error_sources/``:
 ``runs.csv`` and ``table.md`` (source × magnitude → believed and truth coverage, collisions,
 per planner, mean over seeds).
 
@@ -26,7 +26,7 @@ from replan.mission import MissionConfig
 NAME = "error_sources"
 TERRAINS = ("tank", "vents")
 SEEDS = (0, 1)
-PLANNERS = ("paper", "ilp+ortools")
+PLANNERS = ("paper", "cost-benefit")
 #: source -> the profile fields it sets (to the sea profile's values, times the magnitude)
 SOURCES = {
     "navigation drift": ("nav_scale_error", "heading_bias_deg", "nav_walk_m_per_sqrt_m"),

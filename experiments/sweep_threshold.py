@@ -1,5 +1,6 @@
 """The `sweep_threshold` experiment: how much coverage each unit of path buys, as the paper's
-screening threshold M and the ILP planner's view budget vary.
+screening threshold M (for ``paper`` and for the cost-aware ``cost-benefit``, which images what
+the screening with that M images, at least path) and the ILP planner's view budget vary.
 
 ``paper`` keeps a view point only while it covers more than M faces (Algorithm 1): a larger M
 means fewer way points, a shorter path and less coverage. ``ilp+ortools`` with ``view_budget``
@@ -44,7 +45,11 @@ QUICK_SEEDS = (0,)
 QUICK_MIN_COVERS = (2, 6, 15, 30)
 QUICK_VIEW_BUDGETS = (10, None)
 #: The planner parameter each planner sweeps, and the letter it is shown with.
-SWEPT = {"paper": ("min_cover", "M"), "ilp+ortools": ("view_budget", "B")}
+SWEPT = {
+    "paper": ("min_cover", "M"),
+    "cost-benefit": ("min_cover", "M"),
+    "ilp+ortools": ("view_budget", "B"),
+}
 #: The missions' survey and world: as the comparison's (criterion [c]'s footprint, the sea).
 SURVEY = {"survey_pattern": "credited", "survey_overlap": 0.2}
 PROFILE = "sea"
@@ -64,7 +69,8 @@ METRICS = {
 def config(
     quick: bool = False, seeds: Sequence[int] | None = None, profile: str = PROFILE
 ) -> ExperimentConfig:
-    """``paper`` over M and ``ilp+ortools`` over the view budget, on every terrain and seed.
+    """``paper`` and ``cost-benefit`` over M, ``ilp+ortools`` over the view budget, on every
+    terrain and seed.
 
     Parameters
     ----------
@@ -78,6 +84,9 @@ def config(
         terrains=QUICK_TERRAINS if quick else TERRAINS,
         planners=(
             PlannerSpec("paper", {"min_cover": QUICK_MIN_COVERS if quick else MIN_COVERS}),
+            PlannerSpec(
+                "cost-benefit", {"min_cover": QUICK_MIN_COVERS if quick else MIN_COVERS}
+            ),
             PlannerSpec(
                 "ilp+ortools", {"view_budget": QUICK_VIEW_BUDGETS if quick else VIEW_BUDGETS}
             ),
@@ -211,7 +220,8 @@ def save_curves_figure(table: pd.DataFrame, path: Path, title: str = "") -> Path
     fig.legend(handles, labels, loc="outside lower center", ncols=4, fontsize=8, frameon=False)
     fig.suptitle(
         title
-        or "coverage against path cost as M (paper) and the view budget B (ILP) vary\n"
+        or "coverage against path cost as M (paper, cost-benefit) and the view budget B (ILP) "
+        "vary\n"
         "circled: on the terrain's Pareto front (truth coverage)",
         fontsize=10,
     )
@@ -247,7 +257,9 @@ def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None
     intro = (
         f"Mean ± sd over seeds {', '.join(map(str, seeds))} of the re-observation (one round, "
         "way points checked against the limits, as in `compare`). `paper` M=m: Algorithm 1 "
-        "keeps a view point only while it covers more than m faces. `ilp+ortools` B=b: at most "
+        "keeps a view point only while it covers more than m faces; `cost-benefit` M=m images "
+        "at least what that screening images from the paper's view points, buying views by new "
+        "area per metre of path. `ilp+ortools` B=b: at most "
         "b views, the most area (maximum coverage); B=all: set cover. ● marks the settings no "
         "other setting on that terrain dominates in (path cost, truth coverage)."
     )

@@ -134,7 +134,7 @@ def test_sweep_threshold_config_lists_every_setting_on_every_terrain_and_seed():
     cfg = sweep_threshold.config()
     cfg.validate()
     runs = cfg.runs()
-    n_settings = len(sweep_threshold.MIN_COVERS) + len(sweep_threshold.VIEW_BUDGETS)
+    n_settings = 2 * len(sweep_threshold.MIN_COVERS) + len(sweep_threshold.VIEW_BUDGETS)
     assert len(runs) == len(sweep_threshold.TERRAINS) * len(sweep_threshold.SEEDS) * n_settings
     paper = sorted(dict(r.params)["min_cover"] for r in runs if r.planner == "paper")
     assert sorted(set(paper)) == [2, 4, 6, 10, 15, 20, 30]
@@ -147,7 +147,7 @@ def test_sweep_threshold_config_lists_every_setting_on_every_terrain_and_seed():
 def test_sweep_threshold_quick_is_a_subset_of_the_full_runs():
     quick = {r.run_id for r in sweep_threshold.config(quick=True).runs()}
     full = {r.run_id for r in sweep_threshold.config().runs()}
-    assert len(quick) == 6
+    assert len(quick) == 10  # 4 M for paper and cost-benefit, 2 budgets
     assert quick <= full  # so --quick results are reused by the full run
 
 
