@@ -186,7 +186,7 @@ class ExperimentConfig:
         out = []
         for terrain, seed in itertools.product(self.terrains, self.seeds):
             for mission_params in _combinations(self.mission_grid):
-                mission = dataclasses.replace(self.mission, **dict(mission_params))
+                mission = self.mission.replace(**dict(mission_params))
                 for spec in self.planners:
                     for params in _combinations(spec.grid):
                         out.append(
@@ -257,4 +257,4 @@ class ExperimentConfig:
                     f"{spec.name!r}; give them distinct labels"
                 )
         for mission_params in _combinations(self.mission_grid):
-            dataclasses.replace(self.mission, **dict(mission_params))
+            self.mission.replace(**dict(mission_params))

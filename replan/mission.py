@@ -129,6 +129,18 @@ class MissionConfig:
         if self.clearance_m is None:
             object.__setattr__(self, "clearance_m", self.profile.clearance_m)
 
+    def replace(self, **changes) -> MissionConfig:
+        """A copy with some options changed. A new ``profile`` brings its clearance unless
+        ``clearance_m`` is given or this config's was not its profile's (``dataclasses.replace``
+        would keep the old profile's)."""
+        if (
+            "profile" in changes
+            and "clearance_m" not in changes
+            and self.clearance_m == self.profile.clearance_m
+        ):
+            changes["clearance_m"] = None
+        return dataclasses.replace(self, **changes)
+
     @property
     def judging(self) -> Criteria:
         """The criteria images are judged by: ``criteria`` with the profile's imaging physics
