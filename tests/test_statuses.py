@@ -4,6 +4,7 @@ that nothing can reach, and a solver stopped early are never reported as ``ok``.
 from __future__ import annotations
 
 import dataclasses
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from test_stages import _problem
 import planners
 from planners.pipeline import Legs, Pipeline
 from planners.stages import StraightTransit
+from replan.validation import Real, RealTuple
 
 
 def _inside_start():
@@ -48,6 +50,31 @@ def test_a_leg_through_the_believed_mesh_makes_the_plan_infeasible():
     assert isinstance(bad, Pipeline)
     assert plan.status == "infeasible" and not plan.is_empty
     assert any("legs [0] pass through the believed mesh" in note for note in plan.notes)
+
+
+@dataclasses.dataclass(frozen=True)
+class _ThroughToOne(StraightTransit):
+    """Straight transit that reaches the way point at ``bad`` only through the mesh."""
+
+    bad: tuple = ()
+
+    _constraints: ClassVar = StraightTransit._constraints | {"bad": RealTuple(Real(), 0, 3)}
+
+    def legs(self, problem, poses, seed, budget, record):
+        legs = super().legs(problem, poses, seed, budget, record)
+        hit = np.all(np.isclose(poses[:, :3], self.bad), axis=1)
+        return Legs(legs.legs, np.where(hit, -0.1, legs.clearance))
+
+
+def test_a_way_point_reached_only_through_the_mesh_is_dropped():
+    paper = planners.make("paper", min_cover=6)
+    good = paper.plan(_problem())
+    bad = tuple(good.poses[2, :3])
+    plan = dataclasses.replace(paper, transit=_ThroughToOne(bad=bad)).plan(_problem())
+    assert plan.status == "ok" and plan.n_waypoints == good.n_waypoints - 1
+    assert not np.all(np.isclose(plan.poses[:, :3], bad), axis=1).any()
+    assert plan.stats["transit"]["dropped"] == 1
+    assert any("1 way points dropped" in note for note in plan.notes)
 
 
 @pytest.mark.parametrize("name", ["cost-benefit+resample", "paper"])
