@@ -326,9 +326,9 @@ class CostBenefit:
     What to image is the paper's rule, how to image it is priced: with ``match_screening``
     the greedy buys views (any view adding a face) until it has imaged the area Algorithm 1
     with the same M images from the paper's candidates (among pooled candidates, the paper's
-    rows; else all), so its coverage is at least the paper's planner's and only the path
-    differs; without it, it buys while a view adds more than M faces and at least
-    ``min_rate_m2_per_m``.
+    rows; else all), so it images at least the area of the believed mesh the paper's planner
+    would and only the path differs; without it, it buys while a view adds more than M faces
+    and at least ``min_rate_m2_per_m``.
 
     Attributes
     ----------
