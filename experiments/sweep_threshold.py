@@ -84,9 +84,7 @@ def config(
         terrains=QUICK_TERRAINS if quick else TERRAINS,
         planners=(
             PlannerSpec("paper", {"min_cover": QUICK_MIN_COVERS if quick else MIN_COVERS}),
-            PlannerSpec(
-                "cost-benefit", {"min_cover": QUICK_MIN_COVERS if quick else MIN_COVERS}
-            ),
+            PlannerSpec("cost-benefit", {"min_cover": QUICK_MIN_COVERS if quick else MIN_COVERS}),
             PlannerSpec(
                 "ilp+ortools", {"view_budget": QUICK_VIEW_BUDGETS if quick else VIEW_BUDGETS}
             ),

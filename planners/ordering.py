@@ -32,7 +32,7 @@ __all__ = [
 ]
 
 TOUR_METHODS = ("nn", "3opt", "2opt", "ortools", "pyvrp", "lkh")
-HEADING_METHODS = ("ortools", "3opt")
+HEADING_METHODS = ("ortools", "pyvrp", "3opt")
 
 #: Tour statuses: ``heuristic`` (a construction, no local optimality claimed),
 #: ``local_optimum`` (no improving move of the method's neighbourhood is left),
@@ -520,6 +520,30 @@ def pyvrp_iterations(n_nodes: int) -> int:
     return max(2_000, int(12.5 * n_nodes))
 
 
+def _pyvrp_params(n_nodes: int):
+    """PyVRP's search for tours (``replan bench solvers``): large perturbations, restarts
+    after 2,000 iterations without improvement, the relocate and swap operators."""
+    import pyvrp
+    import pyvrp.search as ls
+
+    return pyvrp.SolveParams(
+        ils=pyvrp.IteratedLocalSearchParams(num_iters_no_improvement=2_000),
+        neighbourhood=ls.NeighbourhoodParams(num_neighbours=max(1, min(50, n_nodes - 2))),
+        operators=[
+            ls.Relocate1,
+            ls.Relocate2,
+            ls.Relocate3,
+            ls.Swap11,
+            ls.Swap21,
+            ls.Swap22,
+            ls.Swap31,
+            ls.Swap32,
+            ls.Swap33,
+        ],
+        perturbation=ls.PerturbationParams(min_perturbations=1, max_perturbations=50),
+    )
+
+
 def _order_pyvrp(
     c: np.ndarray,
     start: int,
@@ -532,7 +556,6 @@ def _order_pyvrp(
     search (large perturbations, restarts after 2,000 iterations without improvement) for
     :func:`pyvrp_iterations` iterations: deterministic for a seed; the time limit is a cap."""
     import pyvrp
-    import pyvrp.search as ls
     from pyvrp.stop import MaxIterations, MaxRuntime, MultipleCriteria
 
     n = c.shape[0]
@@ -556,26 +579,15 @@ def _order_pyvrp(
     data = model.data().replace(distance_matrices=[arc], duration_matrices=[np.zeros_like(arc)])
     # a route lists client indices, location - 1
     warm = pyvrp.Solution(data, [[int(location[i]) - 1 for i in descent.order[1:]]])
-    params = pyvrp.SolveParams(
-        ils=pyvrp.IteratedLocalSearchParams(num_iters_no_improvement=2_000),
-        neighbourhood=ls.NeighbourhoodParams(num_neighbours=min(50, n - 2)),
-        operators=[
-            ls.Relocate1,
-            ls.Relocate2,
-            ls.Relocate3,
-            ls.Swap11,
-            ls.Swap21,
-            ls.Swap22,
-            ls.Swap31,
-            ls.Swap32,
-            ls.Swap33,
-        ],
-        perturbation=ls.PerturbationParams(min_perturbations=1, max_perturbations=50),
-    )
     left = max(1e-3, cap - (time.perf_counter() - began))
     stop = MultipleCriteria([MaxIterations(pyvrp_iterations(n)), MaxRuntime(left)])
     result = pyvrp.solve(
-        data, stop=stop, seed=int(seed), params=params, collect_stats=False, initial_solution=warm
+        data,
+        stop=stop,
+        seed=int(seed),
+        params=_pyvrp_params(n),
+        collect_stats=False,
+        initial_solution=warm,
     )
     visits = [a.idx + 1 for a in result.best.routes()[0] if a.is_client()]
     order = node[np.asarray([0, *visits], np.int64)]
@@ -658,6 +670,7 @@ def order_views_with_headings(
     distances_m: np.ndarray | None = None,
     solution_limit: int | None = None,
     budget_s: float | None = None,
+    seed: int = 0,
 ) -> HeadingTourResult:
     """Order view points whose heading is fixed (forward camera) or free (downward camera).
 
@@ -679,9 +692,13 @@ def order_views_with_headings(
         x, y, z, yaw of the vehicle where the tour starts.
     K : int
         Number of discrete headings for a free node (>= 1).
-    method : {"ortools", "3opt"}
-        ``ortools``: every free node becomes K heading copies in a mandatory OR-Tools
-        disjunction (exactly one copy visited), fixed nodes single nodes, the start a node
+    method : {"ortools", "pyvrp", "3opt"}
+        ``pyvrp``: the same copies, each free node's a required PyVRP client group, PyVRP's
+        iterated local search from the ``3opt`` tour (as :func:`order_views`' ``pyvrp``;
+        deterministic for ``seed``; on the invariant suite's scenes its tours were 7 % shorter
+        to 3 % longer than ``ortools``'s, so no planner uses it by default). ``ortools``: every
+        free node becomes K heading copies in a mandatory OR-Tools disjunction (exactly one
+        copy visited), fixed nodes single nodes, the start a node
         with the start yaw, and the open path ends at a dummy node reached for free; guided
         local search from the ``3opt`` method's tour, so never worse than it; integer scaling
         as in :func:`order_views`. ``3opt`` (a heuristic): nearest neighbour, then
@@ -701,6 +718,8 @@ def order_views_with_headings(
     budget_s : float, optional
         At most this long, whatever ``time_limit_s`` or its default say (the planner's
         remaining budget, :class:`planners.pipeline.Budget`).
+    seed : int
+        ``pyvrp``: its search's seed.
 
     Returns
     -------
@@ -759,6 +778,10 @@ def order_views_with_headings(
         # from the 3-opt tour, so never worse than it, whatever budget the search gets
         order, yaw, status = problem.solve_ortools(
             order, yaw, return_to_start, time_limit_s, solution_limit, budget_s
+        )
+    elif method == "pyvrp" and n > 1:
+        order, yaw, status = problem.solve_pyvrp(
+            order, yaw, return_to_start, _capped(time_limit_s, budget_s), seed
         )
     return HeadingTourResult(order, yaw, problem.cost(order, yaw, return_to_start), status)
 
@@ -848,21 +871,7 @@ class _HeadingProblem:
         solution_limit: int | None = None,
         budget_s: float | None = None,
     ) -> tuple[np.ndarray, np.ndarray, str]:
-        # routing node 0 is the start; then each node's copies (one for a fixed heading)
-        owner, node_yaw, groups = [-1], [self.start_yaw], []
-        for i in range(self.n):
-            copies = self.headings if self.free[i] else [self.fixed[i]]
-            first = len(owner)
-            owner += [i] * len(copies)
-            node_yaw += list(copies)
-            if self.free[i]:
-                groups.append(list(range(first, len(owner))))
-        owner_a = np.asarray(owner)
-        yaw_a = np.asarray(node_yaw)
-        stop = owner_a + 1  # row of self.dist: 0 for the start
-        arc = self.dist[stop[:, None], stop[None, :]] + self.W * np.abs(
-            wrap_angle(yaw_a[None, :] - yaw_a[:, None])
-        )
+        owner_a, yaw_a, groups, arc = self.copies()
         n_nodes = owner_a.size
         if closed:
             end = 0
@@ -874,16 +883,92 @@ class _HeadingProblem:
         if time_limit_s is None:
             time_limit_s = default_ortools_time_limit_s(n_nodes, solution_limit)
         time_limit_s = _capped(time_limit_s, budget_s)
-        warm = []
+        warm = self.copies_of(order, yaw, owner_a, yaw_a)
+        route, status = _solve_routing(int_arc, 0, end, groups, warm, time_limit_s, solution_limit)
+        return self.better(route, owner_a, yaw_a, order, yaw, closed, status)
+
+    def copies(self) -> tuple[np.ndarray, np.ndarray, list[list[int]], np.ndarray]:
+        """Routing nodes: 0 the start, then each node's heading copies (one for a fixed
+        heading). Returns each copy's owner (-1 for the start) and yaw, the groups of copies of
+        each free node, and the arc costs between copies."""
+        owner, node_yaw, groups = [-1], [self.start_yaw], []
+        for i in range(self.n):
+            copies = self.headings if self.free[i] else [self.fixed[i]]
+            first = len(owner)
+            owner += [i] * len(copies)
+            node_yaw += list(copies)
+            if self.free[i]:
+                groups.append(list(range(first, len(owner))))
+        owner_a, yaw_a = np.asarray(owner), np.asarray(node_yaw)
+        stop = owner_a + 1  # row of self.dist: 0 for the start
+        arc = self.dist[stop[:, None], stop[None, :]] + self.W * np.abs(
+            wrap_angle(yaw_a[None, :] - yaw_a[:, None])
+        )
+        return owner_a, yaw_a, groups, arc
+
+    def copies_of(self, order, yaw, owner_a, yaw_a) -> list[int]:
+        """The copy of each node of a tour (its owner at its yaw)."""
+        out = []
         for i in order:
             candidates = np.flatnonzero(owner_a == i)
             if self.free[i]:
                 candidates = candidates[np.isclose(yaw_a[candidates], yaw[i], atol=1e-12)]
-            warm.append(int(candidates[0]))
-        route, status = _solve_routing(int_arc, 0, end, groups, warm, time_limit_s, solution_limit)
+            out.append(int(candidates[0]))
+        return out
+
+    def better(self, route, owner_a, yaw_a, order, yaw, closed, status):
+        """The tour of copies ``route`` as (order, yaw, status), or the given tour if that is
+        cheaper (integer rounding must not make the float cost worse)."""
         new_order = owner_a[route].astype(np.int64)
         new_yaw = self.fixed.copy()
         new_yaw[new_order] = yaw_a[route]
         if self.cost(new_order, new_yaw, closed) > self.cost(order, yaw, closed):
             return order, yaw, status
         return new_order, new_yaw, status
+
+    def solve_pyvrp(
+        self, order: np.ndarray, yaw: np.ndarray, closed: bool, budget_s: float | None, seed: int
+    ) -> tuple[np.ndarray, np.ndarray, str]:
+        """PyVRP's iterated local search on the copies, a free node's copies one required
+        client group (exactly one visited), from the given tour, for
+        :func:`pyvrp_iterations` of the copies; deterministic for ``seed``, ``budget_s`` a
+        cap."""
+        import pyvrp
+        from pyvrp.stop import MaxIterations, MaxRuntime, MultipleCriteria
+
+        owner_a, yaw_a, groups, arc = self.copies()
+        n_nodes = owner_a.size
+        int_arc = _scaled_int_costs(arc)
+        np.fill_diagonal(int_arc, 0)
+        if not closed:
+            int_arc[:, 0] = 0  # the open path returns to the start for free
+        model = pyvrp.Model()
+        places = [model.add_location(0, 0) for _ in range(n_nodes)]
+        model.add_depot(places[0])
+        group_of = {}
+        for members in groups:
+            group = model.add_client_group(required=True)
+            group_of.update(dict.fromkeys(members, group))
+        for k in range(1, n_nodes):
+            if k in group_of:
+                model.add_client(places[k], required=False, group=group_of[k])
+            else:
+                model.add_client(places[k])
+        model.add_vehicle_type(1)
+        data = model.data().replace(
+            distance_matrices=[int_arc], duration_matrices=[np.zeros_like(int_arc)]
+        )
+        warm = [k - 1 for k in self.copies_of(order, yaw, owner_a, yaw_a)]  # client indices
+        iterations = pyvrp_iterations(n_nodes)
+        cap = SOLUTION_BUDGET_TIME_CAP_S if budget_s is None else budget_s
+        result = pyvrp.solve(
+            data,
+            stop=MultipleCriteria([MaxIterations(iterations), MaxRuntime(cap)]),
+            seed=int(seed),
+            params=_pyvrp_params(n_nodes),
+            collect_stats=False,
+            initial_solution=pyvrp.Solution(data, [warm]),
+        )
+        route = [a.idx + 1 for a in result.best.routes()[0] if a.is_client()]
+        status = "time_limit" if result.num_iterations < iterations else "heuristic"
+        return self.better(route, owner_a, yaw_a, order, yaw, closed, status)

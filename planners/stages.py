@@ -486,7 +486,7 @@ class HeadingTour:
 
     Attributes
     ----------
-    method : {"ortools", "3opt"}
+    method : {"ortools", "pyvrp", "3opt"}
         Fixed by the planner's definition.
     ordering_time_limit_s : float or None
         The search's limit; None: OR-Tools' default for the instance (capped by the budget).
@@ -502,7 +502,7 @@ class HeadingTour:
 
     FIXED: ClassVar[tuple[str, ...]] = ("method",)
     _constraints: ClassVar = {
-        "method": Options("ortools", "3opt"),
+        "method": Options("ortools", "pyvrp", "3opt"),
         "ordering_time_limit_s": OPTIONAL_TIME_LIMIT_S,
         "ordering_solution_limit": SOLUTION_LIMIT,
     }

@@ -154,7 +154,7 @@ def test_turning_reorders_the_visits():
     # first turns once (pi) instead of twice
     start = np.array([0.0, 0.0, 0.0, 0.0])
     pos = np.array([[1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
-    for method in ("ortools", "3opt"):
+    for method in ("ortools", "pyvrp", "3opt"):
         r = order_views_with_headings(
             pos, np.array([np.pi, 0.0]), 10.0, start, method=method, time_limit_s=0.3
         )
@@ -162,8 +162,9 @@ def test_turning_reorders_the_visits():
         assert r.cost == pytest.approx(3.0 + 10.0 * np.pi)
 
 
+@pytest.mark.parametrize("method", ["ortools", "pyvrp"])
 @pytest.mark.parametrize("closed", [False, True])
-def test_heading_copies_equal_brute_force(closed):
+def test_heading_copies_equal_brute_force(closed, method):
     rng = np.random.default_rng(21 if closed else 22)
     for _ in range(3):
         pos = rng.random((5, 3)) * 4
@@ -171,8 +172,8 @@ def test_heading_copies_equal_brute_force(closed):
         fixed[rng.choice(5, 2, replace=False)] = np.nan
         start = np.append(rng.random(3), rng.uniform(-np.pi, np.pi))
         W = float(rng.uniform(0.5, 3.0))
-        r = order_views_with_headings(pos, fixed, W, start, K=4, return_to_start=closed,
-                                      time_limit_s=0.3)  # fmt: skip
+        r = order_views_with_headings(pos, fixed, W, start, K=4, method=method,
+                                      return_to_start=closed, time_limit_s=0.3)  # fmt: skip
         assert sorted(r.order.tolist()) == list(range(5))
         fixed_nodes = ~np.isnan(fixed)
         assert np.array_equal(r.yaw[fixed_nodes], wrap_angle(fixed[fixed_nodes]))
@@ -254,3 +255,18 @@ def test_pyvrp_stopped_by_its_time_limit_says_so():
     c = np.linalg.norm(xy[:, None] - xy[None], axis=2)
     r = order_views(c, 0, "pyvrp", time_limit_s=0.05)
     assert r.status == "time_limit" and sorted(r.order.tolist()) == list(range(150))
+
+
+def test_pyvrp_heading_tour_is_deterministic_and_never_worse_than_three_opt():
+    rng = np.random.default_rng(23)
+    pos = rng.random((40, 3)) * 10
+    fixed = rng.uniform(-np.pi, np.pi, 40)
+    fixed[rng.choice(40, 20, replace=False)] = np.nan
+    start = np.array([0.0, 0.0, 0.0, 0.0])
+    a, b = (order_views_with_headings(pos, fixed, 1.1, start, K=4, method="pyvrp", seed=3)
+            for _ in range(2))  # fmt: skip
+    assert a.order.tolist() == b.order.tolist() and np.array_equal(a.yaw, b.yaw)
+    assert a.status == "heuristic"
+    three = order_views_with_headings(pos, fixed, 1.1, start, K=4, method="3opt")
+    assert a.cost <= three.cost + 1e-9
+    assert a.cost == pytest.approx(heading_cost(pos, a.yaw, a.order, start, 1.1, False))
