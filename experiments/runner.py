@@ -35,7 +35,7 @@ import pandas as pd
 
 from experiments.config import ExperimentConfig
 from experiments.executors import execute, interrupt_once_then_stop
-from experiments.store import commit_runs, git_revision, load_runs
+from experiments.store import commit_runs, git_revision, load_runs, prune_runs
 from experiments.worker import lost_worker_rows
 from replan.validation import Integer, arg_type
 
@@ -280,10 +280,15 @@ WORKERS = Integer(1, 4096)
 
 
 def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``--force``, ``--retry-failed``, ``--workers``, ``--serial``, ``--dask-local`` and
-    ``--scheduler`` and ``--out`` to an experiment's parser."""
+    """Add ``--force``, ``--retry-failed``, ``--prune``, ``--workers``, ``--serial``,
+    ``--dask-local`` and ``--scheduler`` and ``--out`` to an experiment's parser."""
     parser.add_argument("--force", action="store_true", help="run again the runs done already")
     parser.add_argument("--retry-failed", action="store_true", help="run failed runs again")
+    parser.add_argument(
+        "--prune",
+        action="store_true",
+        help="afterwards, drop from runs.csv the runs of other configurations (not with --quick)",
+    )
     parser.add_argument("--out", type=Path, default=Path("results"), help="results root")
     group = parser.add_mutually_exclusive_group()
     group.add_argument(
@@ -394,6 +399,10 @@ def experiment_command(
     add_profile_argument(parser, profile)
     add_executor_arguments(parser)
     args = parser.parse_args(argv)
+    if args.prune and args.quick:
+        parser.error(
+            "--prune keeps only this configuration's runs: with --quick it would drop the full runs"
+        )
     cfg = config(args)
     try:
         rows, wall_s = run_from_args(cfg, args)
@@ -401,6 +410,9 @@ def experiment_command(
         print(f"\n{stop}", file=sys.stderr)
         return 130
     folder = args.out / name
+    if args.prune:
+        dropped = prune_runs(folder, {r.run_id for r in cfg.runs()})
+        print(f"pruned {dropped} runs of other configurations from {folder}/runs.csv")
     written = report(rows, folder, args.quick, wall_s)
     n_failed = report_failures(rows, failed_columns)
     print(

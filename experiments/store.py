@@ -305,6 +305,22 @@ def commit_runs(
         write_runs(ordered_columns(frame), folder)
 
 
+def prune_runs(folder: Path, keep: Iterable[str]) -> int:
+    """Drop from ``folder/runs.csv``, under the folder's lock, the rows of every run whose id
+    is not in ``keep`` (e.g. the runs of an earlier configuration, whose ids differ from this
+    one's); return how many runs were dropped."""
+    keep = set(keep)
+    folder = Path(folder)
+    with locked(folder):
+        current = load_runs(folder, complete=False, warn=False)
+        if not len(current):
+            return 0
+        stale = set(current["run_id"]) - keep
+        if stale:
+            write_runs(current[current["run_id"].isin(keep)].reset_index(drop=True), folder)
+        return len(stale)
+
+
 def ordered_columns(frame: pd.DataFrame) -> pd.DataFrame:
     """Identity first, then the mission's figures, stage times, status, metadata."""
     head = [

@@ -430,3 +430,21 @@ def test_sigint_stops_a_running_experiment_within_seconds(tmp_path, how):
     for pid in sleepers:  # no worker is left running
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
+
+
+def test_prune_drops_only_the_runs_of_other_configurations(tmp_path):
+    context = {"experiment": "stub", "git_revision": ""}
+    a, b = CONFIG.runs()[:2]
+    store.commit_runs(tmp_path, fake_rows(a, context) + fake_rows(b, context))
+    assert store.prune_runs(tmp_path, {a.run_id}) == 1
+    assert _runs_on_disk(tmp_path) == {a.run_id}
+    assert store.prune_runs(tmp_path, {a.run_id}) == 0  # nothing left to drop
+    assert store.prune_runs(tmp_path / "absent", {a.run_id}) == 0
+
+
+def test_prune_refuses_quick_runs(capsys):
+    from experiments import compare
+
+    with pytest.raises(SystemExit):
+        compare.main(["--quick", "--prune"])
+    assert "with --quick it would drop the full runs" in capsys.readouterr().err
