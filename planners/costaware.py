@@ -24,8 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planners.ordering import heading_copies
 from planners.viewpoints import ViewCandidates
 from replan.cost import cross_cost
+from replan.geometry import wrap_angle
 
 __all__ = ["Nodes", "insertion_greedy", "resample", "path_cost"]
 
@@ -44,25 +46,23 @@ class Nodes:
 
     @classmethod
     def of(cls, cands: ViewCandidates) -> Nodes:
-        rows = np.arange(cands.n)
-        free = np.zeros(cands.n, bool) if cands.free_heading is None else cands.free_heading.copy()
-        fixed = rows[~free]
-        parts_row, parts_pose = [fixed], [cands.poses[fixed]]
-        if free.any():
-            for yaw in cands.headings:
-                pose = cands.poses[free].copy()
-                pose[:, 3] = yaw
-                parts_row.append(rows[free])
-                parts_pose.append(pose)
-        row = np.concatenate(parts_row)
-        order = np.argsort(row, kind="stable")  # nodes of a row together, in heading order
-        return cls(row[order], np.vstack(parts_pose)[order])
+        row, yaw = heading_copies(cands.fixed_yaw(np.arange(cands.n)), cands.headings)
+        pose = cands.poses[row].copy()
+        pose[:, 3] = yaw
+        return cls(row, pose)
+
+
+def leg_costs(poses: np.ndarray, W: float) -> np.ndarray:  # noqa: N803
+    """(m - 1,) float64: c_ij of each leg along the poses (m, 4), as :func:`cross_cost`."""
+    poses = np.asarray(poses, np.float64).reshape(-1, 4)
+    step = np.diff(poses, axis=0)
+    return np.linalg.norm(step[:, :3], axis=1) + W * np.abs(wrap_angle(step[:, 3]))
 
 
 def path_cost(start: np.ndarray, poses: np.ndarray, W: float) -> float:  # noqa: N803
     """Cost of the open path from ``start`` through ``poses`` (k, 4)."""
     seq = np.vstack([np.asarray(start, np.float64)[None, :4], poses])
-    return float(sum(cross_cost(seq[i], seq[i + 1], W)[0, 0] for i in range(len(seq) - 1)))
+    return float(leg_costs(seq, W).sum())
 
 
 def insertion_greedy(
@@ -153,7 +153,7 @@ def insertion_greedy(
         path.insert(slot, nodes.pose[node])
         column = cross_cost(nodes.pose, nodes.pose[node], W)
         to_path = np.hstack([to_path[:, :slot], column, to_path[:, slot:]])
-        legs = np.array([cross_cost(path[i], path[i + 1], W)[0, 0] for i in range(len(path) - 1)])
+        legs = leg_costs(np.asarray(path), W)
         row = int(nodes.row[node])
         cols = V.indices[V.indptr[row] : V.indptr[row + 1]]
         new = cols[~covered[cols]]

@@ -18,6 +18,7 @@ from replan.geometry import free_headings, wrap_angle
 
 __all__ = [
     "TourResult",
+    "heading_copies",
     "HeadingTourResult",
     "order_views",
     "order_views_with_headings",
@@ -786,6 +787,30 @@ def order_views_with_headings(
     return HeadingTourResult(order, yaw, problem.cost(order, yaw, return_to_start), status)
 
 
+def heading_copies(
+    fixed_yaw: np.ndarray, headings: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each node once per heading it may take, in node order: a fixed node once at its yaw, a
+    free one (NaN) once per heading of ``headings``, in their order.
+
+    Returns
+    -------
+    owner, yaw : (m,) int64, (m,) float64
+    """
+    fixed = np.asarray(fixed_yaw, np.float64)
+    free = np.isnan(fixed)
+    k_free = 0 if headings is None else len(headings)
+    if free.any() and not k_free:
+        raise ValueError("free headings need a heading set")
+    counts = np.where(free, k_free, 1)
+    owner = np.repeat(np.arange(fixed.size), counts)
+    k = np.arange(owner.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    yaw = fixed[owner]
+    if k_free:
+        yaw = np.where(free[owner], np.asarray(headings, np.float64)[k % k_free], yaw)
+    return owner.astype(np.int64), yaw
+
+
 class _HeadingProblem:
     """The nodes, their heading choices and the exact leg cost of a tour with free headings."""
 
@@ -891,15 +916,10 @@ class _HeadingProblem:
         """Routing nodes: 0 the start, then each node's heading copies (one for a fixed
         heading). Returns each copy's owner (-1 for the start) and yaw, the groups of copies of
         each free node, and the arc costs between copies."""
-        owner, node_yaw, groups = [-1], [self.start_yaw], []
-        for i in range(self.n):
-            copies = self.headings if self.free[i] else [self.fixed[i]]
-            first = len(owner)
-            owner += [i] * len(copies)
-            node_yaw += list(copies)
-            if self.free[i]:
-                groups.append(list(range(first, len(owner))))
-        owner_a, yaw_a = np.asarray(owner), np.asarray(node_yaw)
+        owner, yaw = heading_copies(self.fixed, self.headings)
+        owner_a, yaw_a = np.r_[-1, owner], np.r_[self.start_yaw, yaw]
+        bounds = np.searchsorted(owner, np.arange(self.n + 1)) + 1  # node i: [b_i, b_i+1)
+        groups = [list(range(bounds[i], bounds[i + 1])) for i in np.flatnonzero(self.free)]
         stop = owner_a + 1  # row of self.dist: 0 for the start
         arc = self.dist[stop[:, None], stop[None, :]] + self.W * np.abs(
             wrap_angle(yaw_a[None, :] - yaw_a[:, None])

@@ -164,3 +164,12 @@ def test_greedy_leaves_out_a_view_that_later_views_cover_whole():
     rows, _, _ = insertion_greedy(cands, np.arange(80), np.ones(80), START, 0.5, 10)
     covered = np.unique(cands.visibility[rows].indices)
     assert covered.size == 80 and 0 not in rows.tolist()
+
+
+def test_heading_copies_list_each_free_node_once_per_heading():
+    from planners.ordering import heading_copies
+
+    owner, yaw = heading_copies(np.array([0.5, np.nan, -1.0]), np.array([0.0, np.pi]))
+    assert owner.tolist() == [0, 1, 1, 2] and yaw.tolist() == [0.5, 0.0, np.pi, -1.0]
+    with pytest.raises(ValueError, match="free headings need a heading set"):
+        heading_copies(np.array([np.nan]), None)
