@@ -697,7 +697,8 @@ def order_views_with_headings(
         ``pyvrp``: the same copies, each free node's a required PyVRP client group, PyVRP's
         iterated local search from the ``3opt`` tour (as :func:`order_views`' ``pyvrp``;
         deterministic for ``seed``; on the invariant suite's scenes its tours were 7 % shorter
-        to 3 % longer than ``ortools``'s, so no planner uses it by default). ``ortools``: every
+        to 3 % longer than ``ortools``'s, ``replan bench tours``, so no planner uses it by
+        default). ``ortools``: every
         free node becomes K heading copies in a mandatory OR-Tools disjunction (exactly one
         copy visited), fixed nodes single nodes, the start a node
         with the start yaw, and the open path ends at a dummy node reached for free; guided

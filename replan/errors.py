@@ -248,9 +248,9 @@ SEA = ErrorProfile(
     # 50-100 m between mapping a place and coming back to it (sigma 0.2-0.3 m; the heading and
     # scale errors are common to map and flight and largely cancel), the control error
     # (tracking and current, 0.21 m) and the acceptance radius (0.25 m): about 0.35-0.4 m
-    # together, and 0.9 m is about 2.5 sigma. Measured (scratch runs, `paper`, 3 seeds): 0.3 m
-    # collided on tank in 2 of 3 and on vents in 5 of 5 compare runs; 0.9 m in none on tank
-    # and vents; 1.2 m leaves vents' chimneys unreachable (truth coverage 0.81 -> 0.66)
+    # together, and 0.9 m is about 2.5 sigma. At 0.3 m the compare (commit b6495d4's
+    # results/compare) collided in 3-5 of 5 runs for 33 of its 35 planner-terrain pairs; at 0.9 m
+    # (results/compare, results/error_sources) in 0-1 of 5 on four terrains, 0-4 on vents
     clearance_m=0.9,
 )
 
