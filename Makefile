@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test lint clean
+.PHONY: demo test lint clean chromium
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -21,8 +21,21 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 demo: $(VENV)/.installed
 	$(BIN)/replan demo
 
-test: $(VENV)/.installed-test
+test: $(VENV)/.installed-test chromium
 	$(BIN)/python -m pytest -q
+
+# The browser test of `replan view` renders the page in headless Chromium: install Debian's
+# when it is missing and we may (root, apt-get); otherwise say so (the test then skips, or
+# fails under CI).
+chromium:
+	@if ! command -v chromium >/dev/null 2>&1; then \
+		if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+			apt-get update && apt-get install -y --no-install-recommends chromium; \
+		else \
+			echo "chromium is not on PATH and cannot be installed here (not root, or no apt-get):" \
+				"the browser test will be skipped (sudo apt-get install chromium)"; \
+		fi; \
+	fi
 
 lint: $(VENV)/.installed-test
 	$(BIN)/ruff check replan planners experiments tests

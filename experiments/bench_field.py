@@ -1,9 +1,9 @@
 """The calculation phase on a field-size site: where time and memory go.
 
 A GEBCO 2022 patch from ``../shared/benchmarks/terrains/`` is scaled to a square of side L
-(relief L / 6) and surveyed by Tri-TON with its horizontal limits widened to the site (the
-vehicle's own limits are the tank's: issue 12). Printed: the survey simulation, the
-reconstruction and evaluation (per step), the `paper` plan (per stage), peak memory, and the
+(relief L / 6) and surveyed by Tri-TON (its limits: the site's area with the vehicle's altitude
+window). Printed: the survey simulation, the reconstruction and evaluation (per step), the
+`paper` plan (per stage), peak memory, and the
 `paper` plan with the believed mesh's clearance index (fcl hierarchy, centres' tree) and its
 face grids (for a subset of faces) built once per mesh and subset (now) against once per
 clearance field and per visibility call (before), side by side in this process.
@@ -14,7 +14,6 @@ Run: ``replan bench field [--size L] [--repeats N]``.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import platform
 import resource
 import time
@@ -26,7 +25,7 @@ import replan.coverage as coverage
 from replan.benchmark_terrains import load_shared_terrain
 from replan.mission import MissionConfig, observe_initial
 from replan.planning import PlanningProblem
-from replan.vehicle import TRI_TON, Limits
+from replan.vehicle import TRI_TON
 
 PATCH = Path("../shared/benchmarks/terrains/gebco_100_100_6361.asc")
 
@@ -49,8 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     site = load_shared_terrain(
         PATCH, size_xy_m=(args.size, args.size), relief_m=args.size / 6, deepest_z_m=-5.5
     )
-    x0, x1, y0, y1 = site.bounds_xy_m
-    vehicle = dataclasses.replace(TRI_TON, limits=Limits(x0, x1, y0, y1, 1.0, 3.5))
+    vehicle = TRI_TON
     config = MissionConfig()
     clock = time.perf_counter()
     onsite = observe_initial(site, vehicle, config, seed=0)
@@ -69,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         vehicle=vehicle,
         start=onsite.start,
         criteria=config.criteria,
+        limits=site.limits(vehicle),
     )
     shared_index, shared_grid = clearance._index, coverage._face_grid
 

@@ -35,7 +35,12 @@ def calculation_phase(seed: int = 0, repeats: int = 3) -> pd.DataFrame:
     for _ in range(repeats):
         onsite = observe_initial(tank, TRI_TON, config, seed=seed)
         problem = PlanningProblem(
-            onsite.mesh, onsite.report, TRI_TON, onsite.start, config.criteria
+            onsite.mesh,
+            onsite.report,
+            TRI_TON,
+            onsite.start,
+            config.criteria,
+            limits=tank.limits(TRI_TON),
         )
         clock = time.perf_counter()
         plan = planners.make("paper").plan(problem, seed=seed)

@@ -63,13 +63,14 @@ def onsite(scene: str, time_limit_s: float = 10.0):
 
 def problem(scene: str, time_limit_s: float = 10.0) -> PlanningProblem:
     """The scene's planning problem (the invariant suite's, and the stage checks')."""
-    _, config, known = onsite(scene, time_limit_s)
+    terrain, config, known = onsite(scene, time_limit_s)
     return PlanningProblem(
         mesh=known.mesh,
         report=known.report,
         vehicle=TRI_TON,
         start=known.start,
         criteria=config.criteria,
+        limits=terrain.limits(TRI_TON),
         time_limit_s=config.planner_time_limit_s,
     )
 

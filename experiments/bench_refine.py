@@ -50,9 +50,15 @@ def bench(seed: int = 0) -> pd.DataFrame:
     for name, on_truth in SCENES.items():
         try:
             config = MissionConfig(plan_on_truth=on_truth)
-            onsite = observe_initial(terrains.load(name), TRI_TON, config, seed=seed)
+            terrain = terrains.load(name)
+            onsite = observe_initial(terrain, TRI_TON, config, seed=seed)
             problem = PlanningProblem(
-                onsite.mesh, onsite.report, TRI_TON, onsite.start, config.criteria
+                onsite.mesh,
+                onsite.report,
+                TRI_TON,
+                onsite.start,
+                config.criteria,
+                limits=terrain.limits(TRI_TON),
             )
             plan = planners.make("paper", min_cover=6).plan(problem, seed=seed)
             before = plan_cost(plan, problem.W)

@@ -1,5 +1,5 @@
-"""The `replan` command: list and draw terrains, simulate a survey, run a mission, run an
-experiment or a benchmark, the demo."""
+"""The `replan` command: list and draw terrains, simulate a survey, run a mission, view it in
+the browser, run an experiment or a benchmark, the demo."""
 
 from __future__ import annotations
 
@@ -42,11 +42,11 @@ BENCHES: dict[str, str] = {
 }
 
 
-def _terrain_table() -> pd.DataFrame:
+def _terrain_table(family: str | None = None) -> pd.DataFrame:
     from replan import terrain as terrains
 
     rows = []
-    for name in terrains.available():
+    for name in terrains.available(family):
         clock = time.perf_counter()
         t = terrains.load(name)
         build_s = time.perf_counter() - clock
@@ -54,6 +54,7 @@ def _terrain_table() -> pd.DataFrame:
         rows.append(
             {
                 "terrain": name,
+                "family": terrains.family_of(name),
                 "faces": t.mesh.n_faces,
                 "extent_x_m": round(float(ext[0]), 2),
                 "extent_y_m": round(float(ext[1]), 2),
@@ -68,7 +69,7 @@ def _terrain_table() -> pd.DataFrame:
 
 
 def cmd_terrains(args: argparse.Namespace) -> int:
-    table = _terrain_table()
+    table = _terrain_table(args.family)
     print(table.drop(columns="description").to_string(index=False))
     return 0
 
@@ -153,6 +154,46 @@ def cmd_mission(args: argparse.Namespace) -> int:
     print(result.plan.summary())
     with pd.option_context("display.width", 200, "display.max_columns", 40):
         print(result.table().round(3).to_string(index=False))
+    if args.out:
+        _write_mission(result, t, Path(args.out))
+    return 0
+
+
+def _write_mission(result, terrain, out: Path) -> None:
+    """``mission --out``: ``table.csv`` (one row per phase), ``waypoints.csv`` (the last
+    round's plan) and ``scene.npz`` (for ``replan view``) in ``out``."""
+    import math
+
+    from replan.atomic import atomic_write
+    from replan.vehicle import TRI_TON
+    from replan.view import scene_from_mission
+
+    scene = scene_from_mission(result, terrain, TRI_TON)  # before writing: fails whole
+    with atomic_write(out / "table.csv") as tmp:
+        result.table().to_csv(tmp, index=False)
+    plan = result.plan
+    waypoints = pd.DataFrame(
+        {
+            "x_m": [w.x for w in plan.waypoints],
+            "y_m": [w.y for w in plan.waypoints],
+            "z_m": [w.z for w in plan.waypoints],
+            "yaw_deg": [math.degrees(w.yaw) for w in plan.waypoints],
+            "camera": [w.camera for w in plan.waypoints],
+        }
+    )
+    with atomic_write(out / "waypoints.csv") as tmp:
+        waypoints.to_csv(tmp, index=False)
+    scene.save(out)
+    print(f"wrote {out}/ (table.csv, waypoints.csv, scene.npz; `replan view {out}` draws it)")
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    from replan.view import Scene, write_html
+
+    scene = Scene.load(args.result)
+    out = Path(args.html) if args.html else Path(args.result) / "view.html"
+    write_html(scene, out)
+    print(f"wrote {out}")
     return 0
 
 
@@ -337,6 +378,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("terrains", help="list the benchmark terrains")
+    p.add_argument(
+        "--family",
+        help="only this family: tank | field (the field sites need the "
+        "shared GEBCO grid and take a few seconds each to build)",
+    )
     p.set_defaults(func=cmd_terrains)
 
     p = sub.add_parser("show", help="write a PNG of a terrain")
@@ -360,7 +406,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help="planner parameter")
     p.add_argument("--profile", default="sea", help="error profile: ideal | tank | sea")
     p.add_argument("--survey", default="credited", help="survey pattern: paper | credited")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="also write DIR/table.csv, DIR/waypoints.csv and DIR/scene.npz (for replan view)",
+    )
     p.set_defaults(func=cmd_mission)
+
+    p = sub.add_parser(
+        "view",
+        help="write a 3-D HTML view of a mission",
+        description="Write one self-contained HTML page (turnable, zoomable) of the mission "
+        "that `replan mission --out RESULT` wrote.",
+    )
+    p.add_argument("result", metavar="RESULT", help="a folder holding scene.npz")
+    p.add_argument("--html", metavar="OUT", help="the page (default RESULT/view.html)")
+    p.set_defaults(func=cmd_view)
 
     p = sub.add_parser(
         "experiment",

@@ -81,7 +81,7 @@ def config(quick: bool = False, profile: str = "sea") -> ExperimentConfig:
 
     return ExperimentConfig(
         name=NAME,
-        terrains=QUICK_TERRAINS if quick else tuple(terrains.available()),
+        terrains=QUICK_TERRAINS if quick else tuple(terrains.available("tank")),
         planners=planner_specs(),
         seeds=QUICK_SEEDS if quick else SEEDS,
         mission=MissionConfig(profile=profile, **SURVEY),

@@ -264,7 +264,7 @@ def diagnostics(missions: dict[str, MissionResult]) -> dict[str, float]:
         if plan.is_empty:
             continue
         poses = plan.poses
-        clipped = clip_waypoints(tank, TRI_TON.limits, poses)
+        clipped = clip_waypoints(tank, tank.limits(TRI_TON), poses)
         moved = np.linalg.norm(clipped[:, :3] - poses[:, :3], axis=1)
         out[f"{label}_moved"] = int((moved > 0.01).sum())
         out[f"{label}_moved_max_m"] = float(moved.max())
@@ -525,7 +525,7 @@ def _raised_tilt_deg() -> float:
     """How far off the image centre a forward view of a face at the floor's foot moves when
     clipping raises it from D sin(13.2 deg) to the 1 m altitude limit, degrees."""
     depression = np.deg2rad(13.2)
-    rise = max(TRI_TON.limits.altitude_min_m - VIEW_DISTANCE_M * np.sin(depression), 0.0)
+    rise = max(TRI_TON.altitude_min_m - VIEW_DISTANCE_M * np.sin(depression), 0.0)
     up = VIEW_DISTANCE_M * np.sin(depression) + rise
     return float(np.degrees(np.arctan2(up, VIEW_DISTANCE_M * np.cos(depression)) - depression))
 

@@ -250,6 +250,7 @@ def time_size(
         TRI_TON,
         log.trajectory[-1, 1:5],
         Criteria(),
+        limits=terrain.limits(TRI_TON),
         time_limit_s=time_limit_s,
     )
     for name in planner_names:

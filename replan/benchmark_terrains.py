@@ -1,10 +1,12 @@
 """Named benchmark terrains, each deterministic for a seed (see :func:`replan.terrain.load`).
 
-Every terrain images the tank's area (x 0-12 m, y -3.4-3.4 m, the vehicle's default limits),
-lies around 5 m deep, has faces no more than 0.2 m along any edge, no degenerate face, normals
-pointing into the water, and parts a downward camera cannot see (vertical walls, steep flanks,
-overhangs). Registered (by import path, in :mod:`replan.terrain`) in this order: ``tank``,
-``rough``, ``vents``, ``canyon``, ``topobathy``.
+Two families. The ``tank`` family images the tank's area (x 0-12 m, y -3.4-3.4 m) about 5 m deep,
+with faces no more than 0.2 m along any edge: ``tank``, ``rough``, ``vents``, ``canyon``,
+``topobathy`` (registered in that order, by import path, in :mod:`replan.terrain`). The
+``field`` family (``field20``, ``field50``, ``field100``, ``field200``: squares of that side,
+metres) is real GEBCO bathymetry with rocks and chimneys on it, faces no more than 0.4 m along
+an edge (:func:`build_field`). Every terrain has no degenerate face, normals pointing into the
+water, and parts a downward camera cannot see (vertical walls, steep flanks, overhangs).
 
 Each is one surface, open only at the rim of the imaging area. Objects standing on a heightmap
 floor (rocks, chimneys) are not left intersecting it: the floor gets a hole under each one and
@@ -15,6 +17,8 @@ leaving any face along its normal first meets the surface, if at all, from the w
 
 from __future__ import annotations
 
+import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -472,22 +476,28 @@ def _crosses_loops(p: np.ndarray, q: np.ndarray, loops: list[np.ndarray]) -> boo
     return False
 
 
-def _floor_with_objects(floor: _Floor, objects: list[_Standing], margin_m: float = 0.09) -> Mesh:
+def _floor_with_objects(
+    floor: _Floor, objects: list[_Standing], margin_m: float = 0.09, max_edge_m: float = MAX_EDGE_M
+) -> Mesh:
     """The floor with a hole under each object, the hole's rim joined to the object's foot.
 
     The result is one surface, closed except at the floor's outer rim: nothing of the floor is
     left inside an object and nothing of an object below the floor. The band between the
     hole's staircase rim and the foot is triangulated afresh (it follows the floor closely).
+    Each hole is found in a window of cells round its object's foot, so the cost grows with
+    the floor plus the objects, not with their product (field sites carry hundreds); edges
+    are then split to at most ``max_edge_m``.
     """
     ny, nx = floor.z.shape
     idx = np.arange(ny * nx).reshape(ny, nx)
     x2, y2 = np.meshgrid(floor.xs, floor.ys)
-    parts_v = [np.column_stack([x2.ravel(), y2.ravel(), floor.z.ravel()])]
+    floor_v = np.column_stack([x2.ravel(), y2.ravel(), floor.z.ravel()])
+    parts_v = [floor_v]
     parts_f = []
     n = ny * nx
     keep = np.ones((ny - 1, nx - 1), bool)
     h = floor.xs[1] - floor.xs[0]
-    cx, cy = np.meshgrid(floor.xs[:-1] + h / 2, floor.ys[:-1] + h / 2)
+    cell_x, cell_y = floor.xs[:-1] + h / 2, floor.ys[:-1] + h / 2
     up = np.array([0.0, 0.0, 1.0])
     for obj in objects:
         parts_v.append(obj.vertices)
@@ -497,6 +507,13 @@ def _floor_with_objects(floor: _Floor, objects: list[_Standing], margin_m: float
         angle = np.arctan2(foot[:, 1] - centre[1], foot[:, 0] - centre[0])
         radius = np.linalg.norm(foot - centre, axis=1)
         order = np.argsort(angle)
+        # the window: every cell the hole can reach (within the foot's largest radius), and one
+        # more on each side so that filling rows and columns sees the same ends
+        r = radius.max() + margin_m + 2 * h
+        i0, i1 = np.searchsorted(cell_x, [centre[0] - r, centre[0] + r])
+        j0, j1 = np.searchsorted(cell_y, [centre[1] - r, centre[1] + r])
+        i0, j0, i1, j1 = max(i0 - 1, 0), max(j0 - 1, 0), min(i1 + 1, nx - 1), min(j1 + 1, ny - 1)
+        cx, cy = np.meshgrid(cell_x[i0:i1], cell_y[j0:j1])
         reach = np.interp(
             np.arctan2(cy - centre[1], cx - centre[0]),
             angle[order],
@@ -509,12 +526,22 @@ def _floor_with_objects(floor: _Floor, objects: list[_Standing], margin_m: float
             for axis in (0, 1):
                 run = np.cumsum(hole, axis=axis)
                 hole |= (run > 0) & (run < run.max(axis=axis, keepdims=True))
-        if (hole & ~keep).any() or hole[0].any() or hole[-1].any() or hole[:, [0, -1]].any():
+        on_rim = (
+            (j0 == 0 and hole[0].any())
+            or (j1 == ny - 1 and hole[-1].any())
+            or (i0 == 0 and hole[:, 0].any())
+            or (i1 == nx - 1 and hole[:, -1].any())
+        )
+        if (hole & ~keep[j0:j1, i0:i1]).any() or on_rim:
             raise ValueError("objects too close to each other or to the rim of the floor")
-        keep &= ~hole
-        all_v = np.concatenate(parts_v)
-        collar = _join_loops(all_v, _hole_boundary(hole, idx), obj.base + n)
-        parts_f.append(_orient(all_v, collar, up))
+        keep[j0:j1, i0:i1] &= ~hole
+        outer = _hole_boundary(hole, idx[j0 : j1 + 1, i0 : i1 + 1])
+        # the band between the hole's rim and the foot, in local indices: rim, then foot
+        local = np.vstack([floor_v[outer], obj.vertices[obj.base]])
+        inner = np.arange(len(outer), len(local))
+        collar = _orient(local, _join_loops(local, np.arange(len(outer)), inner), up)
+        to_global = np.concatenate([outer, obj.base + n])
+        parts_f.append(to_global[collar])
         n += len(obj.vertices)
     j, i = np.nonzero(keep)
     a, b, c, d = idx[j, i], idx[j, i + 1], idx[j + 1, i], idx[j + 1, i + 1]
@@ -522,7 +549,7 @@ def _floor_with_objects(floor: _Floor, objects: list[_Standing], margin_m: float
     vertices = np.concatenate(parts_v)
     faces = np.concatenate([floor_faces, *parts_f])
     used, inverse = np.unique(faces, return_inverse=True)
-    return Mesh(vertices[used], inverse.reshape(-1, 3)).subdivided(MAX_EDGE_M)
+    return Mesh(vertices[used], inverse.reshape(-1, 3)).subdivided(max_edge_m)
 
 
 def _place(
@@ -531,10 +558,13 @@ def _place(
     margin_m: float,
     spacing_m: float,
     avoid: list[tuple[float, float, float]] | None = None,
+    bounds_xy_m: tuple[float, float, float, float] = TANK_BOUNDS_XY_M,
+    allowed: Callable[[np.ndarray], bool] | None = None,
 ) -> np.ndarray:
-    """Centres (n, 2) inside the tank area for discs of the given radii that do not overlap
-    (each other or the ``avoid`` discs (x, y, r)) and keep ``margin_m`` from the rim."""
-    x0, x1, y0, y1 = TANK_BOUNDS_XY_M
+    """Centres (n, 2) inside ``bounds_xy_m`` for discs of the given radii that do not overlap
+    (each other or the ``avoid`` discs (x, y, r)), keep ``margin_m`` from the rim and, if given,
+    satisfy ``allowed(centre)``."""
+    x0, x1, y0, y1 = bounds_xy_m
     placed: list[tuple[float, float, float]] = list(avoid or [])
     out = []
     for r in radii_m:
@@ -542,7 +572,10 @@ def _place(
             c = rng.uniform(
                 [x0 + margin_m + r, y0 + margin_m + r], [x1 - margin_m - r, y1 - margin_m - r]
             )
-            if all(np.hypot(c[0] - px, c[1] - py) > r + pr + spacing_m for px, py, pr in placed):
+            clear = all(
+                np.hypot(c[0] - px, c[1] - py) > r + pr + spacing_m for px, py, pr in placed
+            )
+            if clear and (allowed is None or allowed(c)):
                 break
         else:
             raise RuntimeError(f"could not place {len(radii_m)} objects without overlap")
@@ -1028,3 +1061,168 @@ def load_shared_terrain(
         f"{path.name} rescaled to {size_xy_m[0]} m x {size_xy_m[1]} m, {relief_m} m relief"
     )
     return Terrain(path.stem, mesh, bounds, description)
+
+
+# -- field ----------------------------------------------------------------------------------
+
+#: Where the shared benchmark data lie: ``$REPLAN_BENCHMARKS``, else ``../shared/benchmarks``
+#: from the project's root.
+BENCHMARKS_DIR = Path(
+    os.environ.get(
+        "REPLAN_BENCHMARKS", Path(__file__).resolve().parents[2] / "shared" / "benchmarks"
+    )
+)
+#: The GEBCO 2022 grid the field sites are cut from: 100 x 100 cells of 15 arc-seconds off
+#: south-western Crete (35.37-35.78 N, 23.46-23.88 E), 2,393 m deep at most (a continental slope).
+FIELD_GEBCO = "terrains/gebco_100_100_6361.asc"
+#: Sides of the registered field sites, metres.
+FIELD_SIZES_M = (20, 50, 100, 200)
+#: Sample spacing of the field floors, metres: a 100 m site has about 500 k faces.
+FIELD_GRID_M = 0.2
+#: The longest edge a field terrain may have, metres (a cell's diagonal is 0.28 m).
+FIELD_MAX_EDGE_M = 0.4
+#: Cells of the GEBCO grid in a field patch (about 15 km of seafloor, stretched to the site).
+_FIELD_PATCH_CELLS = 32
+#: Least share of a field patch's cells below sea level.
+_FIELD_WET_SHARE = 0.9
+#: Share of the field floor left steeper than 45 deg by the choice of its relief.
+_FIELD_STEEP_SHARE = 0.08
+#: Objects per square metre: rocks and vent chimneys.
+_FIELD_ROCKS_PER_M2 = 0.004
+_FIELD_CHIMNEYS_PER_M2 = 0.0015
+#: Objects stand only where the floor is less steep than this, degrees.
+_FIELD_OBJECT_MAX_SLOPE_DEG = 20.0
+
+
+def _field_patch(seed: int) -> tuple[np.ndarray, tuple[int, int]]:
+    """A seeded patch of :data:`FIELD_GEBCO`: mostly seafloor, from the more rugged half."""
+    path = BENCHMARKS_DIR / FIELD_GEBCO
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"the field terrains need the shared GEBCO grid at {path} (set REPLAN_BENCHMARKS "
+            "to the folder that holds terrains/)"
+        )
+    grid = _read_esri_ascii(path)[::-1]  # rows along +y
+    n = _FIELD_PATCH_CELLS
+    starts = [(j, i) for j in range(grid.shape[0] - n) for i in range(grid.shape[1] - n)]
+    patches = [grid[j : j + n, i : i + n] for j, i in starts]
+    wet = np.array([(p < 0).mean() for p in patches])
+    rugged = np.array(
+        [np.abs(np.diff(p, axis=1)).mean() + np.abs(np.diff(p, axis=0)).mean() for p in patches]
+    )
+    seafloor = wet >= _FIELD_WET_SHARE
+    candidates = np.flatnonzero(seafloor & (rugged >= np.median(rugged[seafloor])))
+    k = int(np.random.default_rng(seed).choice(candidates))
+    return patches[k], starts[k]
+
+
+def build_field(size_m: float, seed: int = 0) -> Terrain:
+    """A field site: a square of side ``size_m`` of real bathymetry with rocks and chimneys.
+
+    A 32 x 32-cell patch of the GEBCO 2022 grid :data:`FIELD_GEBCO` (about 15 km of seafloor,
+    at least 90 % of it below sea level, from the more rugged half of such patches; the seed
+    picks it) is stretched to the site and resampled with a bicubic spline every
+    :data:`FIELD_GRID_M`; its relief is chosen to leave 8 % of the floor steeper than 45 deg
+    (steep flanks), within 0.05-0.12 of the side, and an fBm texture of 0.05 m rms is added. On
+    the gentler floor (under 20 deg) stand rocks wider at the top than at the foot (radii
+    0.3-0.9 m, 4 per 1,000 m^2) and hydrothermal chimneys 0.9-2 m tall,
+    half of them with overhanging flanges (1.5 per 1,000 m^2), welded to the floor as on
+    ``rough`` and ``vents``. The site lies at x in [0, L], y in [-L/2, L/2], its lowest point
+    ``relief + 4`` m deep.
+
+    Raises
+    ------
+    FileNotFoundError
+        If the shared GEBCO grid is absent (it lives outside the project).
+    ValueError
+        If ``size_m`` is not in [10, 1000] m.
+    """
+    if not (np.isfinite(size_m) and 10.0 <= size_m <= 1000.0):
+        raise ValueError(f"size_m={size_m} must be in [10, 1000] m")
+    rng = np.random.default_rng(seed)
+    patch, (j0, i0) = _field_patch(seed)
+    h = FIELD_GRID_M
+    count = _count(size_m, h)
+    xs = np.linspace(0.0, size_m, count + 1)
+    ys = np.linspace(-size_m / 2, size_m / 2, count + 1)
+    n = patch.shape[0]
+    spline = RectBivariateSpline(
+        np.linspace(ys[0], ys[-1], n),
+        np.linspace(xs[0], xs[-1], n),
+        (patch - patch.min()) / (patch.max() - patch.min()),
+        kx=3,
+        ky=3,
+    )
+    unit = spline(ys, xs)
+    gy, gx = np.gradient(unit, h)
+    grade = np.quantile(np.hypot(gx, gy), 1.0 - _FIELD_STEEP_SHARE)
+    relief_m = float(np.clip(1.0 / grade, 0.05 * size_m, 0.12 * size_m))
+    z = -(relief_m + 4.0) + relief_m * unit + _fbm(unit.shape, h, rng, 0.05, min_wavelength_m=1.5)
+    x2, y2 = np.meshgrid(xs, ys)
+    slope_deg = np.degrees(np.arctan(np.hypot(*np.gradient(z, h))))
+    bounds = (0.0, float(size_m), -size_m / 2, size_m / 2)
+
+    def gentle(c: np.ndarray, r: float = 1.0) -> bool:
+        near = (np.abs(x2 - c[0]) <= r) & (np.abs(y2 - c[1]) <= r)
+        return bool(slope_deg[near].max() < _FIELD_OBJECT_MAX_SLOPE_DEG)
+
+    area = size_m**2
+    n_rocks = max(1, int(round(_FIELD_ROCKS_PER_M2 * area)))
+    n_chimneys = max(1, int(round(_FIELD_CHIMNEYS_PER_M2 * area)))
+    r_rock = rng.uniform(0.3, 0.9, n_rocks)
+    flanges = (rng.random(n_chimneys) < 0.5) * rng.integers(1, 3, n_chimneys)
+    reach = np.concatenate([1.6 * r_rock, np.where(flanges > 0, 0.8, 0.45)])
+    centres = _place(rng, reach, 1.0, 0.3, bounds_xy_m=bounds, allowed=gentle)
+    for c, r in zip(centres, reach, strict=True):
+        # a planar seat under each object (see _seat), computed in its window only
+        w = (np.abs(x2[0] - c[0]) <= r + 0.6, np.abs(ys - c[1]) <= r + 0.6)
+        jj, ii = np.flatnonzero(w[1]), np.flatnonzero(w[0])
+        win = np.s_[jj[0] : jj[-1] + 1, ii[0] : ii[-1] + 1]
+        z[win] = _seat(x2[win], y2[win], z[win], c, r + 0.1)
+    floor = _Floor(xs, ys, z)
+    objects = [
+        _rock(
+            rng,
+            floor,
+            c,
+            r,
+            squash=rng.uniform(0.55, 0.85),
+            taper=rng.uniform(0.25, 0.45),
+            sink=rng.uniform(0.1, 0.25),
+        )
+        for c, r in zip(centres[:n_rocks], r_rock, strict=True)
+    ]
+    objects += [
+        _chimney(rng, floor, c, rng.uniform(0.9, 2.0), int(k))
+        for c, k in zip(centres[n_rocks:], flanges, strict=True)
+    ]
+    # the hole's margin must exceed a cell's half-diagonal (0.14 m), or a foot pokes out of it
+    mesh = _floor_with_objects(floor, objects, margin_m=0.2, max_edge_m=FIELD_MAX_EDGE_M)
+    lat0, lon0 = 35.366666666667 + j0 / 240, 23.4625 + i0 / 240
+    description = (
+        f"Field site {size_m:g} m x {size_m:g} m (seed {seed}): GEBCO 2022 bathymetry, patch "
+        f"{lat0:.3f}-{lat0 + n / 240:.3f} N, {lon0:.3f}-{lon0 + n / 240:.3f} E, stretched to the "
+        f"site with {relief_m:.1f} m of relief; {n_rocks} overhanging rocks and {n_chimneys} "
+        f"chimneys ({int((flanges > 0).sum())} with flanges)."
+    )
+    return Terrain(f"field{size_m:g}", mesh, bounds, description)
+
+
+def build_field20(seed: int = 0) -> Terrain:
+    """:func:`build_field` at 20 m (about 20 k faces; for tests)."""
+    return build_field(20.0, seed)
+
+
+def build_field50(seed: int = 0) -> Terrain:
+    """:func:`build_field` at 50 m (about 125 k faces)."""
+    return build_field(50.0, seed)
+
+
+def build_field100(seed: int = 0) -> Terrain:
+    """:func:`build_field` at 100 m (about 500 k faces)."""
+    return build_field(100.0, seed)
+
+
+def build_field200(seed: int = 0) -> Terrain:
+    """:func:`build_field` at 200 m (about 2 M faces; plans in tiles)."""
+    return build_field(200.0, seed)

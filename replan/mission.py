@@ -426,8 +426,9 @@ def reobserve(
     handling = config.waypoint_handling
     if plan.is_empty:
         return Reobservation(plan, [], plan.start, t0_s, float("inf"), nav=nav)
+    limits = terrain.limits(vehicle)
     if handling == "check" and believed is not None:
-        bad = vehicle.limits.violations(plan.poses, believed.below(plan.poses[:, :3])[1])
+        bad = limits.violations(plan.poses, believed.below(plan.poses[:, :3])[1])
         if bad:
             raise ValueError(
                 f"plan of {plan.planner!r} breaks the limits over the believed mesh: "
@@ -436,7 +437,7 @@ def reobserve(
     seq, leg_of_move = leg_sequence(plan.start, plan.legs, plan.poses[:, 3])
     mask = np.r_[False, np.r_[leg_of_move[1:] != leg_of_move[:-1], True]]
     if handling != "ignore_limits":
-        seq[1:] = clip_waypoints(terrain, vehicle.limits, seq[1:])
+        seq[1:] = clip_waypoints(terrain, limits, seq[1:])
     flown_plan = _plan_from_sequence(plan, seq, mask)
     moved = np.linalg.norm(flown_plan.poses[:, :3] - plan.poses[:, :3], axis=1) > 1e-9
     field_ = truth_field or ClearanceField(terrain.mesh)
@@ -454,7 +455,7 @@ def reobserve(
     )
     true = flight.trajectory
     altitude = terrain.altitude(true[:, 1:4])
-    outside = vehicle.limits.violations(true[:, 1:5], np.where(np.isfinite(altitude), altitude, 0))
+    outside = limits.violations(true[:, 1:5], np.where(np.isfinite(altitude), altitude, 0))
     return Reobservation(
         flown_plan=flown_plan,
         images=list(flight.images),
@@ -540,6 +541,7 @@ def run_mission(
             start=start,
             criteria=judging,
             turn_weight_m_per_rad=config.turn_weight_m_per_rad,
+            limits=terrain.limits(vehicle),
             clearance_m=config.clearance_m,
             time_limit_s=config.planner_time_limit_s,
         )

@@ -43,7 +43,10 @@ class PlanningProblem:
         W of the paper's cost a_ij + W b_ij. None: the vehicle's speed over its yaw rate, so that
         the cost is the duration in metres of surge.
     limits : Limits or None
-        Where way points may be; None: the vehicle's limits.
+        Where way points may be: the site's area with the vehicle's altitude window. None: the
+        mesh's horizontal extent (the data's) with the vehicle's window
+        (:meth:`replan.vehicle.Limits.of`); a mission passes its terrain's
+        (:meth:`replan.terrain.Terrain.limits`).
     clearance_m : float
         Distance to keep between the vehicle's hull (``vehicle.hull``, the box at the pose's
         yaw, not the reference point) and the believed mesh, metres: at every view pose, along
@@ -82,7 +85,9 @@ class PlanningProblem:
     def __post_init__(self) -> None:
         validate(self)
         if self.limits is None:
-            object.__setattr__(self, "limits", self.vehicle.limits)
+            b = self.mesh.bounds
+            area = (b[0, 0], b[1, 0], b[0, 1], b[1, 1])
+            object.__setattr__(self, "limits", Limits.of(area, self.vehicle))
         if self.turn_weight_m_per_rad is None:
             w = self.vehicle.speed_mps / self.vehicle.yaw_rate_rps
             object.__setattr__(self, "turn_weight_m_per_rad", float(w))

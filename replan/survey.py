@@ -226,7 +226,7 @@ def lawnmower(
 ) -> np.ndarray:
     """Way points of a lawn-mower survey at constant altitude over the terrain.
 
-    The area is the terrain's ``bounds_xy_m`` clipped to the vehicle's x-y limits. Tracks run
+    The area is the terrain's ``bounds_xy_m`` (:meth:`Terrain.limits`). Tracks run
     along ``heading``, alternately forwards and backwards, joined by transits at their ends.
     Each track is inset by half the downward camera's footprint so that the footprint's edge
     meets the area's edge (along and across the tracks). Across the tracks, the count is chosen
@@ -280,11 +280,10 @@ def lawnmower(
     ValueError
         On a parameter out of range (named with its value) or an area outside the limits.
     """
-    lim = vehicle.limits
-    if not (np.isfinite(altitude_m) and lim.altitude_min_m <= altitude_m <= lim.altitude_max_m):
+    lo, hi = vehicle.altitude_min_m, vehicle.altitude_max_m
+    if not (np.isfinite(altitude_m) and lo <= altitude_m <= hi):
         raise ValueError(
-            f"altitude_m={altitude_m} must lie in the vehicle's altitude window "
-            f"[{lim.altitude_min_m}, {lim.altitude_max_m}]"
+            f"altitude_m={altitude_m} must lie in the vehicle's altitude window [{lo}, {hi}]"
         )
     if not (np.isfinite(overlap) and 0.0 <= overlap < 1.0):
         raise ValueError(f"overlap={overlap} must be in [0, 1)")
@@ -314,20 +313,8 @@ def lawnmower(
         width_m = min(width_m, 2.0 * altitude_m * credited_by.v_max) if camera else width_m
         length_m = min(length_m, 2.0 * altitude_m * credited_by.h_max) if camera else length_m
 
-    bx = (max(terrain.bounds_xy_m[0], lim.x_min_m), min(terrain.bounds_xy_m[1], lim.x_max_m))
-    by = (max(terrain.bounds_xy_m[2], lim.y_min_m), min(terrain.bounds_xy_m[3], lim.y_max_m))
-    if not (bx[0] < bx[1] and by[0] < by[1]):
-        raise ValueError(
-            f"terrain {terrain.name!r}: its area x {terrain.bounds_xy_m[:2]}, "
-            f"y {terrain.bounds_xy_m[2:]} lies outside the vehicle's limits {lim}"
-        )
-    side = min(bx[1] - bx[0], by[1] - by[0])
-    if 2.0 * vehicle.hull.turn_radius_m > side:
-        raise ValueError(
-            f"vehicle {vehicle.name!r}: its hull turns in a circle "
-            f"{2.0 * vehicle.hull.turn_radius_m:.2f} m across, wider than terrain "
-            f"{terrain.name!r}'s imaging area ({side:.2f} m across)"
-        )
+    lim = terrain.limits(vehicle)  # the area, and a hull that can turn in it
+    bx, by = (lim.x_min_m, lim.x_max_m), (lim.y_min_m, lim.y_max_m)
     along, across = (bx, by) if heading == "x" else (by, bx)
     u0, u1 = _inset(along, length_m)
     v0, v1 = _inset(across, width_m)
@@ -476,7 +463,7 @@ def check_waypoints(terrain: Terrain, vehicle: Vehicle, waypoints: np.ndarray) -
     wp = as_poses(waypoints, name="waypoints")
     if wp.shape[0] == 0:
         raise ValueError("waypoints is empty; give at least one way point")
-    bad = vehicle.limits.violations(wp, terrain.altitude(wp[:, :3]))
+    bad = terrain.limits(vehicle).violations(wp, terrain.altitude(wp[:, :3]))
     if bad:
         more = f" (and {len(bad) - 10} more)" if len(bad) > 10 else ""
         raise ValueError(

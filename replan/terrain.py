@@ -13,6 +13,7 @@ import numpy as np
 
 from replan.mesh import Mesh
 from replan.validation import read_mesh_file
+from replan.vehicle import Limits, Vehicle
 
 __all__ = [
     "Terrain",
@@ -67,6 +68,11 @@ class Terrain:
         p = np.array(positions, np.float64)
         p[..., :3] += self.origin_m
         return p
+
+    def limits(self, vehicle: Vehicle) -> Limits:
+        """Where ``vehicle`` may go here: this terrain's area with the vehicle's altitude window
+        (:meth:`replan.vehicle.Limits.of`)."""
+        return Limits.of(self.bounds_xy_m, vehicle)
 
     @property
     def water_depth_m(self) -> float:
@@ -231,16 +237,29 @@ _BUILDERS: dict[str, str | Callable[[int], Terrain]] = {
     "vents": "replan.benchmark_terrains:build_vents",
     "canyon": "replan.benchmark_terrains:build_canyon",
     "topobathy": "replan.benchmark_terrains:build_topobathy",
+    "field20": "replan.benchmark_terrains:build_field20",
+    "field50": "replan.benchmark_terrains:build_field50",
+    "field100": "replan.benchmark_terrains:build_field100",
+    "field200": "replan.benchmark_terrains:build_field200",
+}
+#: The family of each registered benchmark terrain: ``tank`` (the tank's area, the default
+#: set of the comparisons) or ``field`` (field sites of 20-200 m).
+_FAMILIES: dict[str, str] = {
+    **dict.fromkeys(("tank", "rough", "vents", "canyon", "topobathy"), "tank"),
+    **dict.fromkeys(("field20", "field50", "field100", "field200"), "field"),
 }
 
 
-def register(name: str) -> Callable[[Callable[[int], Terrain]], Callable[[int], Terrain]]:
-    """Decorator: register ``builder(seed) -> Terrain`` under ``name``."""
+def register(
+    name: str, family: str = "tank"
+) -> Callable[[Callable[[int], Terrain]], Callable[[int], Terrain]]:
+    """Decorator: register ``builder(seed) -> Terrain`` under ``name`` in ``family``."""
 
     def decorate(builder: Callable[[int], Terrain]) -> Callable[[int], Terrain]:
         if name in _BUILDERS:
             raise ValueError(f"a terrain called {name!r} is registered already")
         _BUILDERS[name] = builder
+        _FAMILIES[name] = family
         return builder
 
     return decorate
@@ -254,9 +273,29 @@ def _builder(name: str) -> Callable[[int], Terrain]:
     return target
 
 
-def available() -> list[str]:
-    """Names of the registered benchmark terrains, in registration order."""
-    return list(_BUILDERS)
+def available(family: str | None = None) -> list[str]:
+    """Names of the registered benchmark terrains, in registration order; with ``family``
+    (``tank`` or ``field``) only those of it (a terrain registered with :func:`register` is of
+    the ``tank`` family unless it says otherwise).
+
+    Raises
+    ------
+    KeyError
+        For an unknown family.
+    """
+    if family is None:
+        return list(_BUILDERS)
+    known = sorted(set(_FAMILIES.values()))
+    if family not in known:
+        raise KeyError(f"unknown terrain family {family!r}; known: {', '.join(known)}")
+    return [name for name in _BUILDERS if family_of(name) == family]
+
+
+def family_of(name: str) -> str:
+    """The family of a registered terrain (``tank`` or ``field``)."""
+    if name not in _BUILDERS:
+        raise KeyError(f"unknown terrain {name!r}; known terrains: {', '.join(_BUILDERS)}")
+    return _FAMILIES.get(name, "tank")
 
 
 def load(name: str, seed: int = 0) -> Terrain:

@@ -1,4 +1,9 @@
-"""The vehicle: cameras, sheet lasers, speeds and the limits it must keep; Tri-TON's values."""
+"""The vehicle: cameras, sheet lasers, speeds, hull and altitude window; Tri-TON's values.
+
+What is the vehicle's stays here; where it may go at a site (:class:`Limits`) joins the site's
+area (a terrain's ``bounds_xy_m``, or the extent of a survey's data) to the vehicle's altitude
+window, with :meth:`Limits.of`.
+"""
 
 from __future__ import annotations
 
@@ -147,17 +152,42 @@ TRI_TON_HULL = Hull(length_m=1.4, width_m=0.6, height_m=0.75)
 
 @dataclass(frozen=True)
 class Limits:
-    """Where the vehicle may be: a horizontal box and an altitude window above the terrain.
-
-    Defaults are the tank experiment's (section VI-B): x 0-12 m, y -3.4-3.4 m, altitude 1.0-3.5 m.
+    """Where the vehicle may be at one site: a horizontal box (the site's area) and an altitude
+    window above the terrain (the vehicle's). :meth:`of` builds them from a site and a vehicle.
     """
 
-    x_min_m: float = 0.0
-    x_max_m: float = 12.0
-    y_min_m: float = -3.4
-    y_max_m: float = 3.4
-    altitude_min_m: float = 1.0
-    altitude_max_m: float = 3.5
+    x_min_m: float
+    x_max_m: float
+    y_min_m: float
+    y_max_m: float
+    altitude_min_m: float
+    altitude_max_m: float
+
+    @classmethod
+    def of(cls, bounds_xy_m, vehicle: Vehicle) -> Limits:
+        """The site's area ``bounds_xy_m`` (x_min, x_max, y_min, y_max) with ``vehicle``'s
+        altitude window.
+
+        Raises
+        ------
+        ValueError
+            If the area is not four finite numbers with min < max, or is narrower than the
+            circle the vehicle's hull sweeps in a pivot turn.
+        """
+        b = np.asarray(bounds_xy_m, np.float64).reshape(-1)
+        if b.shape != (4,) or not np.isfinite(b).all() or not (b[0] < b[1] and b[2] < b[3]):
+            raise ValueError(
+                f"a site's area must be (x_min, x_max, y_min, y_max) with min < max; "
+                f"got {bounds_xy_m}"
+            )
+        span = float(min(b[1] - b[0], b[3] - b[2]))
+        if 2 * vehicle.hull.turn_radius_m > span:
+            raise ValueError(
+                f"vehicle {vehicle.name!r}: its hull turns in a circle "
+                f"{2 * vehicle.hull.turn_radius_m:.2f} m across, wider than the site's area "
+                f"({span:.2f} m across)"
+            )
+        return cls(*(float(v) for v in b), vehicle.altitude_min_m, vehicle.altitude_max_m)
 
     def __post_init__(self) -> None:
         values = [self.x_min_m, self.x_max_m, self.y_min_m, self.y_max_m]
@@ -234,7 +264,8 @@ class Limits:
         return out
 
 
-TANK_LIMITS = Limits()
+#: The tank experiment's limits (section VI-B): x 0-12 m, y -3.4-3.4 m, altitude 1.0-3.5 m.
+TANK_LIMITS = Limits(0.0, 12.0, -3.4, 3.4, 1.0, 3.5)
 
 
 @dataclass(frozen=True)
@@ -253,7 +284,8 @@ class Vehicle:
         Turning rate of a pivot turn, degrees per second.
     terrain_sample_s, image_sample_s : float
         Sampling cycles of the ranging system and of the cameras, seconds.
-    limits : Limits
+    altitude_min_m, altitude_max_m : float
+        The altitude window the vehicle keeps above the terrain, metres (0 <= min < max).
     hull : Hull
         The body whose distance to the terrain every clearance measures.
     """
@@ -265,7 +297,8 @@ class Vehicle:
     yaw_rate_dps: float = 5.0
     terrain_sample_s: float = 1.0
     image_sample_s: float = 10.0
-    limits: Limits = Limits()
+    altitude_min_m: float = 1.0
+    altitude_max_m: float = 3.5
     hull: Hull = TRI_TON_HULL
 
     def __post_init__(self) -> None:
@@ -282,13 +315,11 @@ class Vehicle:
                 raise ValueError(f"vehicle {self.name!r}: {label}={value} must be positive")
         if not isinstance(self.hull, Hull):
             raise ValueError(f"vehicle {self.name!r}: hull must be a Hull; got {self.hull!r}")
-        lim = self.limits
-        span = min(lim.x_max_m - lim.x_min_m, lim.y_max_m - lim.y_min_m)
-        if 2 * self.hull.turn_radius_m > span:
+        lo, hi = self.altitude_min_m, self.altitude_max_m
+        if not (np.isfinite([lo, hi]).all() and 0.0 <= lo < hi):
             raise ValueError(
-                f"vehicle {self.name!r}: its hull turns in a circle "
-                f"{2 * self.hull.turn_radius_m:.2f} m across, wider than its limits' area "
-                f"({span:.2f} m across)"
+                f"vehicle {self.name!r}: altitude window altitude_min_m={lo}, "
+                f"altitude_max_m={hi} must be finite with 0 <= min < max"
             )
 
     def camera(self, name: str) -> Camera:
@@ -323,6 +354,7 @@ TRI_TON = Vehicle(
     yaw_rate_dps=5.0,
     terrain_sample_s=1.0,
     image_sample_s=10.0,
-    limits=TANK_LIMITS,
+    altitude_min_m=1.0,
+    altitude_max_m=3.5,
     hull=TRI_TON_HULL,
 )

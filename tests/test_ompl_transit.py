@@ -18,7 +18,7 @@ from replan import terrain
 from replan.clearance import ClearanceField
 from replan.mesh import Mesh
 from replan.terrain import heightmap_mesh
-from replan.vehicle import TRI_TON_HULL, Hull, Limits
+from replan.vehicle import TRI_TON, TRI_TON_HULL, Hull, Limits
 
 SPACING_M = 0.1
 LIMITS = Limits(0.0, 10.0, -3.0, 3.0, altitude_min_m=0.5, altitude_max_m=3.0)
@@ -287,7 +287,7 @@ def _hull_sweeps(field: ClearanceField, path: np.ndarray) -> np.ndarray:
 
 def test_free_states_keep_the_hull_clear_at_every_yaw_and_the_report_is_a_lower_bound():
     t = terrain.load("vents", seed=0)
-    limits = Limits()
+    limits = t.limits(TRI_TON)
     space = FreeSpace(t.mesh, limits, 0.3)
     rng = np.random.default_rng(4)
     n = 4000

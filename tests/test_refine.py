@@ -126,7 +126,14 @@ def _tank():
     terrain = load("tank", seed=0)
     config = MissionConfig()
     onsite = observe_initial(terrain, TRI_TON, config, seed=0)
-    problem = PlanningProblem(onsite.mesh, onsite.report, TRI_TON, onsite.start, config.criteria)
+    problem = PlanningProblem(
+        onsite.mesh,
+        onsite.report,
+        TRI_TON,
+        onsite.start,
+        config.criteria,
+        limits=terrain.limits(TRI_TON),
+    )
     return problem, planners.make("paper", min_cover=6).plan(problem)
 
 

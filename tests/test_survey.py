@@ -42,7 +42,7 @@ def flat():
 # -- lawnmower ------------------------------------------------------------------------------------
 def test_tank_lawnmower_has_three_tracks_along_x_within_limits(tank):
     wp = lawnmower(tank)
-    assert TRI_TON.limits.violations(wp, tank.altitude(wp[:, :3])) == []
+    assert tank.limits(TRI_TON).violations(wp, tank.altitude(wp[:, :3])) == []
     track_y = np.unique(np.round(wp[:, 1], 6))
     assert len(track_y) == 3
     np.testing.assert_allclose(np.diff(track_y), 2.1013, atol=1e-3)  # 6.8 m less a 2.6 m footprint
@@ -50,7 +50,7 @@ def test_tank_lawnmower_has_three_tracks_along_x_within_limits(tank):
     # altitude control: never below the survey altitude, never above the limit
     alt = tank.altitude(wp[:, :3])
     assert alt.min() >= 2.0 - 1e-6
-    assert alt.max() <= TRI_TON.limits.altitude_max_m
+    assert alt.max() <= TRI_TON.altitude_max_m
     assert leg_tracks(wp).max() == 2
 
 

@@ -5,22 +5,27 @@ from __future__ import annotations
 import subprocess
 import sys
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from replan import terrain
+from replan import benchmark_terrains, terrain
 from replan.benchmark_terrains import (
+    BENCHMARKS_DIR,
+    FIELD_GEBCO,
+    FIELD_MAX_EDGE_M,
     MAX_EDGE_M,
     TANK_BOUNDS_XY_M,
     TANK_SPEC,
     load_shared_terrain,
     tank_target_footprints,
 )
+from replan.survey import lawnmower
 from replan.terrain import Terrain, from_file, from_heightmap, heightmap_mesh
-from replan.vehicle import TANK_LIMITS
+from replan.vehicle import TANK_LIMITS, TRI_TON, Limits
 
-NAMES = terrain.available()
+NAMES = terrain.available("tank")
 #: Terrains that ignore their seed.
 SEEDLESS = {"tank"}
 Loader = Callable[[str, int], Terrain]
@@ -28,6 +33,11 @@ Loader = Callable[[str, int], Terrain]
 
 def test_registered_in_documented_order() -> None:
     assert NAMES[:5] == ["tank", "rough", "vents", "canyon", "topobathy"]
+    assert terrain.available("field") == ["field20", "field50", "field100", "field200"]
+    assert terrain.available() == NAMES + terrain.available("field")
+    assert terrain.family_of("vents") == "tank" and terrain.family_of("field100") == "field"
+    with pytest.raises(KeyError, match="unknown terrain family 'reef'; known: field, tank"):
+        terrain.available("reef")
 
 
 def test_the_registry_does_not_import_the_benchmark_terrains() -> None:
@@ -244,3 +254,70 @@ def test_terrain_figure_is_written(load_terrain: Loader, tmp_path) -> None:
     plot_terrain_top(t, face_colors=colors)
     with pytest.raises(ValueError, match=rf"face_colors must have shape \({t.mesh.n_faces}, 3\)"):
         plot_terrain_3d(t, face_colors=colors[:10])
+
+
+# -- field sites ----------------------------------------------------------------------------------
+needs_gebco = pytest.mark.skipif(
+    not (BENCHMARKS_DIR / FIELD_GEBCO).is_file(), reason="shared GEBCO grid absent"
+)
+
+
+@needs_gebco
+def test_field20_is_a_clean_20_m_site_open_only_at_its_rim(load_terrain: Loader) -> None:
+    t = load_terrain("field20", 0)
+    m = t.mesh
+    assert t.name == "field20" and "GEBCO 2022" in t.description
+    assert t.bounds_xy_m == (0.0, 20.0, -10.0, 10.0)
+    np.testing.assert_allclose(m.bounds[:, :2], [[0.0, -10.0], [20.0, 10.0]], atol=1e-9)
+    assert not m.degenerate.any()
+    assert m.edge_lengths.max() <= FIELD_MAX_EDGE_M + 1e-9
+    assert 15_000 <= m.n_faces <= 40_000
+    edges = np.sort(m.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    unique, counts = np.unique(edges, axis=0, return_counts=True)
+    assert counts.max() == 2
+    rim = m.vertices[unique[counts == 1]]
+    x, y = rim[..., 0], rim[..., 1]
+    assert (np.isclose(x, 0) | np.isclose(x, 20) | np.isclose(y, -10) | np.isclose(y, 10)).all()
+    # rocks and chimneys: faces a downward camera cannot see, some facing down
+    assert m.areas[m.normals[:, 2] < np.cos(np.deg2rad(45))].sum() / m.area > 0.02
+    assert m.areas[m.normals[:, 2] < -0.3].sum() > 0.2
+    face, _ = m.first_hit(m.centres + 1e-4 * m.normals, m.normals, max_dist_m=2.0)
+    hit = face >= 0
+    assert not (np.einsum("ij,ij->i", m.normals[face[hit]], m.normals[hit]) > 0).any()
+
+
+@needs_gebco
+def test_field_sites_are_deterministic_and_the_seed_picks_another_patch(
+    load_terrain: Loader,
+) -> None:
+    a, again, b = load_terrain("field20", 0), terrain.load("field20", 0), load_terrain("field20", 1)
+    np.testing.assert_array_equal(a.mesh.vertices, again.mesh.vertices)
+    assert a.mesh.vertices.shape != b.mesh.vertices.shape or not np.array_equal(
+        a.mesh.vertices, b.mesh.vertices
+    )
+
+
+@needs_gebco
+def test_field_limits_are_the_site_with_the_vehicles_altitude_window(load_terrain: Loader) -> None:
+    t = load_terrain("field20", 0)
+    lim = t.limits(TRI_TON)
+    assert (lim.x_min_m, lim.x_max_m, lim.y_min_m, lim.y_max_m) == t.bounds_xy_m
+    assert (lim.altitude_min_m, lim.altitude_max_m) == (1.0, 3.5)
+    wp = lawnmower(t)
+    assert lim.violations(wp, t.altitude(wp[:, :3])) == []
+    assert wp[:, 0].max() - wp[:, 0].min() > 15.0  # the survey spans the site, not the tank
+
+
+def test_field_sites_without_the_shared_grid_say_where_it_was_looked_for(monkeypatch) -> None:
+    monkeypatch.setattr(benchmark_terrains, "BENCHMARKS_DIR", Path("/nonexistent"))
+    with pytest.raises(FileNotFoundError, match="/nonexistent/terrains/gebco_100_100_6361.asc"):
+        terrain.load("field20")
+    with pytest.raises(ValueError, match="size_m=5.0 must be in"):
+        benchmark_terrains.build_field(5.0)
+
+
+def test_a_site_narrower_than_the_hulls_turning_circle_is_refused() -> None:
+    with pytest.raises(ValueError, match=r"turns in a circle 1.52 m across, wider than the site"):
+        Limits.of((0.0, 1.5, 0.0, 10.0), TRI_TON)
+    with pytest.raises(ValueError, match=r"x_min, x_max, y_min, y_max\) with min < max; got"):
+        Limits.of((0.0, -1.0, 0.0, 10.0), TRI_TON)
