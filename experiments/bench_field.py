@@ -1,19 +1,22 @@
 """The calculation phase on a field-size site: where time and memory go.
 
-A GEBCO 2022 patch from ``../shared/benchmarks/terrains/`` is scaled to a square of side L
-(relief L / 6) and surveyed by Tri-TON (its limits: the site's area with the vehicle's altitude
-window). Printed: the survey simulation, the reconstruction and evaluation (per step), the
+A field site (``field20``, ``field50``, ``field100``, ``field200``: real GEBCO 2022 bathymetry with
+rocks and chimneys, :func:`replan.benchmark_terrains.build_field`) is surveyed by Tri-TON (its
+limits: the site's area with the vehicle's altitude window). Printed: the survey simulation,
+the reconstruction and evaluation (per step), the
 `paper` plan (per stage), peak memory, and the
 `paper` plan with the believed mesh's clearance index (fcl hierarchy, centres' tree) and its
 face grids (for a subset of faces) built once per mesh and subset (now) against once per
 clearance field and per visibility call (before), side by side in this process.
 
-Run: ``replan bench field [--size L] [--repeats N]``.
+Run: ``replan bench field [--terrain field50] [--repeats N] [--profile-out FILE]`` (the last
+writes a cProfile of the survey and calculation phase, for ``python -m pstats``).
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
 import platform
 import resource
 import time
@@ -22,12 +25,10 @@ from pathlib import Path
 import planners
 import replan.clearance as clearance
 import replan.coverage as coverage
-from replan.benchmark_terrains import load_shared_terrain
+from replan import terrain as terrains
 from replan.mission import MissionConfig, observe_initial
 from replan.planning import PlanningProblem
 from replan.vehicle import TRI_TON
-
-PATCH = Path("../shared/benchmarks/terrains/gebco_100_100_6361.asc")
 
 
 def _peak_rss_gb() -> float:
@@ -36,26 +37,31 @@ def _peak_rss_gb() -> float:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--size", type=float, default=30.0, help="side of the site, m (30)")
+    parser.add_argument("--terrain", default="field50", help="a field site (field50)")
+    parser.add_argument("--profile-out", type=Path, help="write a cProfile of the survey here")
     parser.add_argument("--repeats", type=int, default=2, help="plans per variant (2)")
     args = parser.parse_args(argv)
-    if not PATCH.is_file():
-        print(f"no GEBCO patch at {PATCH}; nothing to measure")
-        return 1
-    if not (10.0 <= args.size <= 200.0) or args.repeats < 1:
-        parser.error(f"--size {args.size} must be in [10, 200] m and --repeats at least 1")
+    if args.terrain not in terrains.available("field") or args.repeats < 1:
+        parser.error(
+            f"--terrain {args.terrain} must be one of {terrains.available('field')} and "
+            f"--repeats at least 1"
+        )
     print(f"host: {platform.node()} {platform.machine()}, python {platform.python_version()}")
-    site = load_shared_terrain(
-        PATCH, size_xy_m=(args.size, args.size), relief_m=args.size / 6, deepest_z_m=-5.5
-    )
+    site = terrains.load(args.terrain)
     vehicle = TRI_TON
     config = MissionConfig()
+    profiler = cProfile.Profile() if args.profile_out else None
     clock = time.perf_counter()
+    if profiler:
+        profiler.enable()
     onsite = observe_initial(site, vehicle, config, seed=0)
+    if profiler:
+        profiler.disable()
+        profiler.dump_stats(args.profile_out)
     total_s = time.perf_counter() - clock
     steps = onsite.stage_times_s
     print(
-        f"site {args.size:.0f} m: truth {site.mesh.n_faces} faces, believed {onsite.mesh.n_faces}"
+        f"site {site.name}: truth {site.mesh.n_faces} faces, believed {onsite.mesh.n_faces}"
         f"; survey + calculation {total_s:.1f} s (survey simulation "
         f"{total_s - sum(steps.values()):.1f} s, "
         + ", ".join(f"{k} {v:.1f} s" for k, v in steps.items())

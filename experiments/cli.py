@@ -10,6 +10,13 @@ from pathlib import Path
 
 import pandas as pd
 
+from experiments.cli_vehicle import (
+    add_vehicle_commands,
+    add_vehicle_option,
+    resolve_profile,
+    vehicle_from_args,
+)
+
 RESULTS = Path("results")
 #: The demo's outputs: computed on this machine, outside the tracked tree (.gitignore).
 DEMO_OUT = Path("demo")
@@ -104,11 +111,11 @@ def cmd_survey(args: argparse.Namespace) -> int:
     from replan.reconstruct import reconstruct_mesh_timed, reconstruction_error, tank_tables
     from replan.survey import lawnmower, simulate_survey
     from replan.terrain import Terrain
-    from replan.vehicle import TRI_TON
 
+    vehicle = vehicle_from_args(args).vehicle
     t = terrains.load(args.terrain, seed=args.seed)
     clock = time.perf_counter()
-    log = simulate_survey(t, TRI_TON, lawnmower(t, TRI_TON), seed=args.seed)
+    log = simulate_survey(t, vehicle, lawnmower(t, vehicle), seed=args.seed)
     survey_s = time.perf_counter() - clock
     rec = reconstruct_mesh_timed(log.points)
     out = Path(args.out) if args.out else RESULTS / "survey" / t.name
@@ -142,33 +149,33 @@ def cmd_mission(args: argparse.Namespace) -> int:
     from replan.mission import MissionConfig, run_mission
 
     planner = planners.make(args.planner, **_params(args.param, args.planner))
+    vf = vehicle_from_args(args)
     config = MissionConfig(
         rounds=args.rounds,
         waypoint_handling=args.waypoints,
-        profile=args.profile,
+        profile=resolve_profile(args.profile, vf, "sea"),
         survey_pattern=args.survey,
     )
     t = terrains.load(args.terrain, seed=args.seed)
-    result = run_mission(t, planner, config=config, seed=args.seed)
+    result = run_mission(t, planner, vf.vehicle, config=config, seed=args.seed)
     print(f"profile {config.profile.name}: {config.profile.description}")
     print(result.plan.summary())
     with pd.option_context("display.width", 200, "display.max_columns", 40):
         print(result.table().round(3).to_string(index=False))
     if args.out:
-        _write_mission(result, t, Path(args.out))
+        _write_mission(result, t, Path(args.out), vf.vehicle)
     return 0
 
 
-def _write_mission(result, terrain, out: Path) -> None:
+def _write_mission(result, terrain, out: Path, vehicle) -> None:
     """``mission --out``: ``table.csv`` (one row per phase), ``waypoints.csv`` (the last
     round's plan) and ``scene.npz`` (for ``replan view``) in ``out``."""
     import math
 
     from replan.atomic import atomic_write
-    from replan.vehicle import TRI_TON
     from replan.view import scene_from_mission
 
-    scene = scene_from_mission(result, terrain, TRI_TON)  # before writing: fails whole
+    scene = scene_from_mission(result, terrain, vehicle)  # before writing: fails whole
     with atomic_write(out / "table.csv") as tmp:
         result.table().to_csv(tmp, index=False)
     plan = result.plan
@@ -269,16 +276,21 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(table.to_string(index=False))
     print(f"\nwrote {out}/ (table.csv, table.md, figures)")
 
-    print(
-        f"\nEvery planner on tank, one seed, profile {args.profile} (the full comparison: "
-        "replan experiment compare) ..."
+    vf = vehicle_from_args(args)
+    profile = resolve_profile(args.profile, vf, "sea")
+    config = runner.with_vehicle(
+        ExperimentConfig(
+            name="demo_compare",
+            terrains=("tank",),
+            planners=tuple(PlannerSpec(name) for name in planners.available()),
+            seeds=(args.seed,),
+            mission=MissionConfig(profile=profile, **compare.SURVEY),
+        ),
+        vf.vehicle,
     )
-    config = ExperimentConfig(
-        name="demo_compare",
-        terrains=("tank",),
-        planners=tuple(PlannerSpec(name) for name in planners.available()),
-        seeds=(args.seed,),
-        mission=MissionConfig(profile=args.profile, **compare.SURVEY),
+    print(
+        f"\nEvery planner on tank, one seed, profile {config.mission.profile.name}, vehicle "
+        f"{vf.vehicle.name} (the full comparison: replan experiment compare) ..."
     )
     rows = runner.run(config, out_dir=root, progress=True)
     metrics = list(compare.METRICS)
@@ -288,7 +300,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     with pd.option_context("display.width", 200, "display.max_columns", 40):
         print(short.rename(columns=compare.HEADERS).to_string(index=False))
     print(
-        f"\nwrote {root}/demo_compare/runs.csv (a later demo reuses these runs; delete {root}/ "
+        f"\nwrote {root}/{config.name}/runs.csv (a later demo reuses these runs; delete {root}/ "
         "to compute them again)"
     )
     return 0
@@ -393,6 +405,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("survey", help="simulate the initial survey and reconstruct the mesh")
     p.add_argument("terrain")
+    add_vehicle_option(p)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="folder (default results/survey/TERRAIN)")
     p.set_defaults(func=cmd_survey)
@@ -404,7 +417,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rounds", type=int, default=1)
     p.add_argument("--waypoints", default="check", help="check | clip | ignore_limits")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help="planner parameter")
-    p.add_argument("--profile", default="sea", help="error profile: ideal | tank | sea")
+    p.add_argument(
+        "--profile",
+        help="error profile: ideal | tank | sea (default: the vehicle file's, else sea)",
+    )
+    add_vehicle_option(p)
     p.add_argument("--survey", default="credited", help="survey pattern: paper | credited")
     p.add_argument(
         "--out",
@@ -445,7 +462,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="the main job: reproduce the paper's tank experiment")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--profile", default="sea", help="error profile of the short comparison")
+    p.add_argument(
+        "--profile",
+        help="error profile of the short comparison (default: the vehicle file's, else sea)",
+    )
+    add_vehicle_option(p)
     p.add_argument(
         "--out",
         default=str(DEMO_OUT),
@@ -453,6 +474,7 @@ def build_parser() -> argparse.ArgumentParser:
         "beside the committed results)",
     )
     p.set_defaults(func=cmd_demo)
+    add_vehicle_commands(sub)
     return parser
 
 

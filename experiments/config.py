@@ -14,8 +14,9 @@ from typing import Any
 import numpy as np
 
 from replan.mission import MissionConfig
+from replan.vehicle import TRI_TON, Vehicle
 
-__all__ = ["ExperimentConfig", "PlannerSpec", "RunSpec", "canonical_json"]
+__all__ = ["ExperimentConfig", "PlannerSpec", "RunSpec", "canonical_json", "vehicle_digest"]
 
 #: MissionConfig fields that :func:`replan.mission.observe_initial` reads: runs that agree on
 #: them (and on terrain and seed) share one survey and mesh.
@@ -45,6 +46,23 @@ def _json_default(value: Any) -> Any:
     if isinstance(value, tuple | set | frozenset):
         return list(value)
     raise TypeError(f"cannot write {type(value).__name__} {value!r} as JSON")
+
+
+def vehicle_digest(vehicle: Vehicle) -> str:
+    """16 hex digits that change with any value of ``vehicle`` (its fields, hull, cameras and
+    lasers): what identifies a run's vehicle when it is not Tri-TON."""
+    return hashlib.sha256(canonical_json(vehicle).encode()).hexdigest()[:16]
+
+
+def _other_vehicle(vehicle: Vehicle | None) -> Vehicle | None:
+    """``vehicle`` unless it is Tri-TON's (None, or equal to :data:`TRI_TON`): the runs of
+    Tri-TON keep the ids they had before runs named a vehicle."""
+    return None if vehicle is None or vehicle == TRI_TON else vehicle
+
+
+def _check_vehicle(vehicle: Any, owner: str) -> None:
+    if vehicle is not None and not isinstance(vehicle, Vehicle):
+        raise ValueError(f"{owner}: vehicle must be a Vehicle or None; got {vehicle!r}")
 
 
 def _freeze_grid(grid: Mapping[str, Sequence] | Sequence[tuple[str, Sequence]]) -> tuple:
@@ -113,6 +131,8 @@ class RunSpec:
     mission : MissionConfig
         The whole mission configuration (the experiment's, with ``mission_params`` applied).
     seed : int
+    vehicle : Vehicle or None
+        The vehicle flown; None: :data:`replan.vehicle.TRI_TON`.
     """
 
     terrain: str
@@ -122,10 +142,21 @@ class RunSpec:
     mission_params: tuple[tuple[str, Any], ...]
     mission: MissionConfig
     seed: int
+    vehicle: Vehicle | None = None
+
+    def __post_init__(self) -> None:
+        _check_vehicle(self.vehicle, f"run of {self.planner!r} on {self.terrain!r}")
+
+    @property
+    def flown_vehicle(self) -> Vehicle:
+        """The vehicle the run flies: :attr:`vehicle`, or Tri-TON."""
+        return TRI_TON if self.vehicle is None else self.vehicle
 
     @property
     def run_id(self) -> str:
-        """A stable hash of everything that determines the run's result (and its label)."""
+        """A stable hash of everything that determines the run's result (and its label); the
+        vehicle (:func:`vehicle_digest`) enters only when it is not Tri-TON, so that Tri-TON's
+        runs keep their ids."""
         spec = {
             "terrain": self.terrain,
             "planner": self.planner,
@@ -134,13 +165,18 @@ class RunSpec:
             "mission": dataclasses.asdict(self.mission),
             "seed": self.seed,
         }
+        if (other := _other_vehicle(self.vehicle)) is not None:
+            spec["vehicle"] = vehicle_digest(other)
         return hashlib.sha256(canonical_json(spec).encode()).hexdigest()[:16]
 
     @property
     def survey_key(self) -> str:
         """Runs with the same key share the same survey and mesh."""
         fields = {name: getattr(self.mission, name) for name in _SURVEY_FIELDS}
-        return canonical_json({"terrain": self.terrain, "seed": self.seed, "mission": fields})
+        key = {"terrain": self.terrain, "seed": self.seed, "mission": fields}
+        if (other := _other_vehicle(self.vehicle)) is not None:
+            key["vehicle"] = vehicle_digest(other)
+        return canonical_json(key)
 
 
 @dataclass(frozen=True)
@@ -160,6 +196,9 @@ class ExperimentConfig:
     mission_grid : mapping of str to sequence
         Grid over MissionConfig fields (e.g. ``turn_weight_m_per_rad``); each combination is
         run with each planner combination. Stored as a tuple of ``(name, tuple(values))``.
+    vehicle : Vehicle or None
+        The vehicle every run flies (e.g. from a vehicle file,
+        :func:`replan.vehicle_file.load_vehicle`); None: :data:`replan.vehicle.TRI_TON`.
     """
 
     name: str
@@ -168,10 +207,12 @@ class ExperimentConfig:
     seeds: tuple[int, ...] = (0,)
     mission: MissionConfig = field(default_factory=MissionConfig)
     mission_grid: Mapping[str, Sequence] | tuple = field(default_factory=dict)
+    vehicle: Vehicle | None = None
 
     def __post_init__(self) -> None:
         if not self.name or "/" in self.name or self.name.startswith("."):
             raise ValueError(f"an experiment name is a plain folder name; got {self.name!r}")
+        _check_vehicle(self.vehicle, f"experiment {self.name!r}")
         terrains = (self.terrains,) if isinstance(self.terrains, str) else self.terrains
         object.__setattr__(self, "terrains", tuple(terrains))
         specs = (self.planners,) if isinstance(self.planners, PlannerSpec) else self.planners
@@ -198,6 +239,7 @@ class ExperimentConfig:
                                 mission_params=mission_params,
                                 mission=mission,
                                 seed=seed,
+                                vehicle=self.vehicle,
                             )
                         )
         return out

@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
+import re
 import sys
 import time
 import warnings
@@ -33,11 +35,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from experiments.config import ExperimentConfig
+from experiments.cli_vehicle import add_vehicle_option, resolve_profile, vehicle_from_args
+from experiments.config import ExperimentConfig, vehicle_digest
 from experiments.executors import execute, interrupt_once_then_stop
 from experiments.store import commit_runs, git_revision, load_runs, prune_runs
 from experiments.worker import lost_worker_rows
 from replan.validation import Integer, arg_type
+from replan.vehicle import TRI_TON, Vehicle
 
 __all__ = [
     "Interrupted",
@@ -49,6 +53,7 @@ __all__ = [
     "report_failures",
     "run",
     "run_from_args",
+    "with_vehicle",
 ]
 
 
@@ -264,15 +269,33 @@ def failed_runs(rows: pd.DataFrame) -> pd.DataFrame:
 
 
 def add_profile_argument(parser: argparse.ArgumentParser, default: str = "sea") -> None:
-    """Add ``--profile``: the error profile the experiment's missions run in."""
+    """Add ``--profile``: the error profile the experiment's missions run in. Not given, it is
+    None: :func:`experiments.cli_vehicle.resolve_profile` then takes the vehicle file's
+    profile, else ``default``."""
     from replan.errors import PROFILES
 
     parser.add_argument(
         "--profile",
         choices=list(PROFILES),
-        default=default,
-        help=f"the world's errors (default {default})",
+        default=None,
+        help=f"the world's errors (default: the vehicle file's [errors] profile, else {default})",
     )
+
+
+def with_vehicle(config: ExperimentConfig, vehicle: Vehicle) -> ExperimentConfig:
+    """``config`` flying ``vehicle``: unchanged for Tri-TON; for another vehicle, its runs
+    fly it and go to a folder of their own, ``NAME-<vehicle>-<digest>``, so that the tables
+    written beside ``runs.csv`` are never another vehicle's."""
+    if vehicle == TRI_TON:
+        return config
+    if config.vehicle is not None and config.vehicle != vehicle:
+        raise ValueError(
+            f"experiment {config.name!r} flies vehicle {config.vehicle.name!r} already; "
+            f"cannot fly {vehicle.name!r} instead"
+        )
+    slug = re.sub(r"[^a-z0-9]+", "_", vehicle.name.lower()).strip("_") or "vehicle"
+    name = f"{config.name}-{slug}-{vehicle_digest(vehicle)[:8]}"
+    return dataclasses.replace(config, name=name, vehicle=vehicle)
 
 
 #: ``--workers`` and ``--dask-local``: at least one process, at most a large cluster's worth.
@@ -378,9 +401,12 @@ def experiment_command(
     """The ``main(argv)`` of an experiment on the runner: parse the options, run, report.
 
     The options are ``--quick``, ``--seeds`` (when ``seeds``, the default ones, is given),
-    ``--profile`` (default ``profile``) and those of :func:`add_executor_arguments`. The
-    experiment ``config(args)`` is run by :func:`run_from_args`, then
-    ``report(rows, folder, quick, wall_s)`` writes its outputs into ``folder`` (``--out/NAME``;
+    ``--profile`` (an explicit one, else the vehicle file's, else ``profile``), ``--vehicle``
+    (:func:`experiments.cli_vehicle.add_vehicle_option`; a vehicle other than Tri-TON runs
+    into a folder of its own, :func:`with_vehicle`) and those of
+    :func:`add_executor_arguments`. The experiment ``config(args)`` is run by
+    :func:`run_from_args`, then ``report(rows, folder, quick, wall_s)`` writes its outputs into
+    ``folder`` (``--out/NAME``, or :func:`with_vehicle`'s folder;
     with ``quick``, under names of their own: :func:`experiments.store.quick_name`), prints
     what it found and returns the names of the files it wrote. The failed runs are printed
     (their ``failed_columns``, or :data:`FAILED_COLUMNS`), and a last line says what was
@@ -397,19 +423,23 @@ def experiment_command(
     if seeds is not None:
         parser.add_argument("--seeds", type=int, nargs="+", help=f"seeds (default {seeds})")
     add_profile_argument(parser, profile)
+    add_vehicle_option(parser)
     add_executor_arguments(parser)
     args = parser.parse_args(argv)
     if args.prune and args.quick:
         parser.error(
             "--prune keeps only this configuration's runs: with --quick it would drop the full runs"
         )
-    cfg = config(args)
+    vehicle = vehicle_from_args(args)
+    args.profile = resolve_profile(args.profile, vehicle, profile)
+    base = config(args)
+    cfg = with_vehicle(base, vehicle.vehicle)
     try:
         rows, wall_s = run_from_args(cfg, args)
     except Interrupted as stop:
         print(f"\n{stop}", file=sys.stderr)
         return 130
-    folder = args.out / name
+    folder = args.out / (name if cfg is base else cfg.name)
     if args.prune:
         dropped = prune_runs(folder, {r.run_id for r in cfg.runs()})
         print(f"pruned {dropped} runs of other configurations from {folder}/runs.csv")

@@ -54,8 +54,8 @@ def execute_run(spec: RunSpec, context: Mapping[str, Any]) -> list[dict[str, Any
     import planners
     from replan import terrain as terrains
     from replan.mission import observe_initial, run_mission
-    from replan.vehicle import TRI_TON
 
+    vehicle = spec.flown_vehicle
     base = _identity(spec, context)
     meta = {
         "format_version": FORMAT_VERSION,
@@ -72,10 +72,10 @@ def execute_run(spec: RunSpec, context: Mapping[str, Any]) -> list[dict[str, Any
         onsite = _cached(
             _SURVEYS,
             spec.survey_key,
-            lambda: observe_initial(terrain, TRI_TON, spec.mission, spec.seed),
+            lambda: observe_initial(terrain, vehicle, spec.mission, spec.seed),
         )
         planner = planners.make(spec.planner, **dict(spec.params))
-        mission = run_mission(terrain, planner, TRI_TON, spec.mission, spec.seed, onsite=onsite)
+        mission = run_mission(terrain, planner, vehicle, spec.mission, spec.seed, onsite=onsite)
         table = mission.table()
     except Exception as exc:  # a failing run is a row, and the experiment goes on
         row = base | {
