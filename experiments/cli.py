@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from experiments.cli_plan import add_plan_command
 from experiments.cli_vehicle import (
     add_vehicle_commands,
     add_vehicle_option,
@@ -107,6 +108,7 @@ def _png_path(given: str, name: str) -> Path:
 
 def cmd_survey(args: argparse.Namespace) -> int:
     from replan import terrain as terrains
+    from replan.logs import write_survey_log
     from replan.plot import save_point_cloud_figure, save_terrain_figure
     from replan.reconstruct import reconstruct_mesh_timed, reconstruction_error, tank_tables
     from replan.survey import lawnmower, simulate_survey
@@ -139,7 +141,13 @@ def cmd_survey(args: argparse.Namespace) -> int:
     if t.name == "tank":
         print("\nTables III and IV (measured from the cloud before and after denoising):")
         print(tank_tables(log.points).to_string(index=False))
+    files = write_survey_log(out, log, points_format=args.log_format)
     print(f"\nwrote {out}/point_cloud.png and {out}/mesh.png")
+    print(
+        f"wrote the survey's log as a vehicle logs it (at its estimated poses): {files.points}, "
+        f"{files.poses}; `replan plan --points {files.points} --images {files.poses} --out DIR` "
+        "plans the re-observation from them"
+    )
     return 0
 
 
@@ -405,6 +413,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("survey", help="simulate the initial survey and reconstruct the mesh")
     p.add_argument("terrain")
+    p.add_argument(
+        "--log-format",
+        default="ply",
+        help="format of the written laser points: ply (lossless) | laz | las | xyz | csv",
+    )
     add_vehicle_option(p)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="folder (default results/survey/TERRAIN)")
@@ -474,6 +487,7 @@ def build_parser() -> argparse.ArgumentParser:
         "beside the committed results)",
     )
     p.set_defaults(func=cmd_demo)
+    add_plan_command(sub)
     add_vehicle_commands(sub)
     return parser
 

@@ -1,0 +1,235 @@
+"""``replan plan``: the calculation phase on a real survey's logs (a point cloud and the image
+poses), written as way points, a QGroundControl mission, a coverage report and figures.
+
+Registered by :func:`add_plan_command` in :func:`experiments.cli.build_parser`; this module
+imports nothing heavy until the command runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+__all__ = ["add_plan_command", "cmd_plan", "reconstruct_params", "parse_origin"]
+
+
+def add_plan_command(sub) -> argparse.ArgumentParser:
+    """Add the ``plan`` subcommand to ``sub`` (the parser's ``add_subparsers()``)."""
+    p = sub.add_parser(
+        "plan",
+        help="plan the re-observation from a survey's logs (point cloud + image poses)",
+        description=(
+            "Build the mesh from a point cloud (PLY, LAS/LAZ, XYZ/CSV), evaluate which faces "
+            "the logged images cover, plan the re-observation and write waypoints.csv, "
+            "mission.waypoints (QGroundControl WPL 110 for ArduSub), coverage.json, figures "
+            "and scene.npz (for `replan view DIR`). Frames: replan.logs and replan.autopilot."
+        ),
+    )
+    p.add_argument("--points", required=True, metavar="CLOUD", help="the laser point cloud")
+    p.add_argument(
+        "--images",
+        required=True,
+        metavar="POSES",
+        help="CSV of image poses: time_s,x_m,y_m,z_m,roll_deg,pitch_deg,yaw_deg,camera "
+        "[,ok,speed_mps,yaw_rate_dps]",
+    )
+    p.add_argument(
+        "--vehicle",
+        metavar="FILE",
+        help="a vehicle TOML file or a shipped vehicle's name (default Tri-TON)",
+    )
+    p.add_argument("--planner", default="paper")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE", help="planner parameter")
+    p.add_argument(
+        "--reconstruct",
+        action="append",
+        metavar="NAME=VALUE",
+        help="mesh reconstruction parameter, dotted (noise.radius_m=4, "
+        "triangulate.max_edge_m=10, triangulate.max_spike_m=none, max_edge_m=1): the defaults "
+        "suit a dense light-section cloud",
+    )
+    p.add_argument(
+        "--profile",
+        help="error profile for criterion [a]'s imaging physics and the hull clearance: "
+        "ideal | tank | sea (default: the vehicle file's, else sea)",
+    )
+    p.add_argument("--units", default="m", help="the cloud's length unit: m | cm | mm")
+    p.add_argument(
+        "--origin",
+        metavar="LAT,LON",
+        help="latitude,longitude in degrees of the local frame's origin (default 0,0)",
+    )
+    p.add_argument(
+        "--heading-of-x",
+        type=float,
+        default=90.0,
+        metavar="DEG",
+        help="compass bearing of the local +x axis, degrees clockwise from north (default 90: "
+        "x east, y north)",
+    )
+    p.add_argument(
+        "--surface-z",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="z of the water surface in the cloud's frame (default 0)",
+    )
+    p.add_argument("--hold", type=float, default=2.0, metavar="S", help="hold at a way point")
+    p.add_argument("--time-limit", type=float, default=50.0, metavar="S", help="planner budget")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder to write into")
+    p.set_defaults(func=cmd_plan)
+    return p
+
+
+def parse_origin(text: str | None) -> tuple[float, float]:
+    """``LAT,LON`` in degrees; None gives (0, 0).
+
+    Raises
+    ------
+    ValueError
+        If it is not two comma-separated numbers (the range is checked by
+        :class:`replan.autopilot.LocalFrame`).
+    """
+    if text is None:
+        return 0.0, 0.0
+    parts = [s.strip() for s in text.split(",")]
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        return float(parts[0]), float(parts[1])
+    except ValueError:
+        raise ValueError(
+            f"--origin must be LAT,LON in degrees (e.g. 43.1,5.9); got {text!r}"
+        ) from None
+
+
+def reconstruct_params(pairs: list[str] | None, base=None):
+    """:class:`replan.reconstruct.ReconstructParams` with dotted ``NAME=VALUE`` changes
+    (``noise.radius_m=4``); ``none`` sets an optional field to None; each value is parsed by
+    the type of the field's default (bool, int, float) and validated by the dataclasses.
+
+    Raises
+    ------
+    KeyError
+        For a name that is not a field (lists the fields there).
+    ValueError
+        For a pair without ``=``, a value that does not parse, or one the dataclass rejects.
+    """
+    from replan.reconstruct import ReconstructParams
+
+    params = base or ReconstructParams()
+    for pair in pairs or []:
+        if "=" not in pair:
+            raise ValueError(f"reconstruction parameters are NAME=VALUE; got {pair!r}")
+        name, value = (part.strip() for part in pair.split("=", 1))
+        params = _replace_dotted(params, name.split("."), value, name)
+    return params
+
+
+def _replace_dotted(obj, path: list[str], value: str, full: str):
+    names = [f.name for f in dataclasses.fields(obj)]
+    if path[0] not in names:
+        where = type(obj).__name__
+        raise KeyError(
+            f"--reconstruct {full}: {where} has no field {path[0]!r}; its fields: "
+            f"{', '.join(names)}"
+        )
+    current = getattr(obj, path[0])
+    if len(path) > 1:
+        if not dataclasses.is_dataclass(current):
+            raise KeyError(f"--reconstruct {full}: {path[0]!r} is a value, not a group of them")
+        return dataclasses.replace(
+            obj, **{path[0]: _replace_dotted(current, path[1:], value, full)}
+        )
+    if dataclasses.is_dataclass(current):
+        fields = ", ".join(f"{path[0]}.{f.name}" for f in dataclasses.fields(current))
+        raise KeyError(f"--reconstruct {full}: {path[0]!r} is a group; set one of {fields}")
+    return dataclasses.replace(obj, **{path[0]: _parse_like(current, value, full)})
+
+
+def _parse_like(default, text: str, full: str):
+    if text.lower() == "none":
+        return None
+    try:
+        if isinstance(default, bool):
+            if text.lower() not in ("true", "false", "1", "0", "yes", "no", "on", "off"):
+                raise ValueError
+            return text.lower() in ("true", "1", "yes", "on")
+        if isinstance(default, int):
+            return int(text)
+        return float(text)
+    except ValueError:
+        kind = type(default).__name__ if default is not None else "float"
+        raise ValueError(f"--reconstruct {full}: {text!r} is not a {kind}") from None
+
+
+def _vehicle(name_or_path: str | None):
+    """(vehicle, its file's profile or None) for ``--vehicle``."""
+    from replan.vehicle import TRI_TON
+
+    if name_or_path is None:
+        return TRI_TON, None
+    try:
+        from replan.vehicle_file import load_vehicle, vehicle_file_path
+    except ModuleNotFoundError as exc:
+        if exc.name != "replan.vehicle_file":
+            raise
+        raise ValueError(
+            f"--vehicle {name_or_path}: vehicle files need replan.vehicle_file, which is not "
+            "installed here; only the shipped Tri-TON is available (omit --vehicle)"
+        ) from None
+    loaded = load_vehicle(vehicle_file_path(name_or_path))
+    return loaded.vehicle, loaded.profile
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    """Run ``replan plan`` (see :func:`add_plan_command`)."""
+    import planners
+    from experiments.cli import _params
+    from replan.autopilot import LocalFrame
+    from replan.logs import read_points, read_poses
+    from replan.mission import MissionConfig
+    from replan.onsite import plan_from_logs, write_outputs
+
+    origin = parse_origin(args.origin)
+    LocalFrame(*origin, args.heading_of_x, args.surface_z)  # fails now, not after planning
+    if args.origin is None:
+        print(
+            "note: no --origin given; the mission file's latitudes and longitudes are relative "
+            "to 0,0 (pass --origin LAT,LON of the local frame's origin before flying it)"
+        )
+    vehicle, vehicle_profile = _vehicle(args.vehicle)
+    planner = planners.make(args.planner, **_params(args.param, args.planner))
+    profile = args.profile or vehicle_profile or "sea"
+    config = MissionConfig(
+        profile=profile,
+        reconstruct=reconstruct_params(args.reconstruct),
+        planner_time_limit_s=args.time_limit,
+    )
+    points = read_points(args.points, units=args.units)
+    images = read_poses(args.images, vehicle)
+    print(
+        f"read {len(points)} points from {args.points} and {len(images)} images from "
+        f"{args.images}; vehicle {vehicle.name}, profile {config.profile.name}"
+    )
+    result = plan_from_logs(points, images, vehicle, planner, config, seed=args.seed)
+    print(result.summary())
+    times = ", ".join(f"{k} {v:.2f} s" for k, v in result.stage_times_s.items())
+    print(f"calculation phase {result.calc_time_s:.1f} s ({times})")
+    out = Path(args.out)
+    written = write_outputs(
+        out,
+        result,
+        origin,
+        heading_of_x_deg=args.heading_of_x,
+        surface_z_m=args.surface_z,
+        hold_s=args.hold,
+        figures=not args.no_figures,
+    )
+    names = ", ".join(path.name for path in written.values())
+    view = " (`replan view {out}` draws scene.npz)" if "scene" in written else ""
+    print(f"wrote {out}/: {names}{view.format(out=out)}")
+    return 0
