@@ -29,11 +29,13 @@ DEFAULT_METRICS = ("coverage", "coverage_truth", "cost", "duration_s", "calc_tim
 
 
 def timing_columns(columns: Sequence[str]) -> list[str]:
-    """The wall-clock columns among ``columns``: they differ between identical runs."""
+    """The wall-clock and memory columns among ``columns``: they differ between identical
+    runs."""
     return [
         c
         for c in columns
-        if (c.startswith("calc_") and c.endswith("_s")) or c in ("wall_s", "started_at")
+        if (c.startswith("calc_") and c.endswith("_s"))
+        or c in ("wall_s", "started_at", "peak_rss_gb", "peak_rss_of")
     ]
 
 

@@ -46,7 +46,15 @@ HEADERS = {
     "duration_s": "duration (s)",
     "duration_flown_s": "flown (s)",
     "calc_time_s": "calc time (s)",
+    "peak_rss_gb": "peak memory (GB)",
 }
+
+
+def metrics_of(rows: pd.DataFrame) -> dict[str, int]:
+    """:data:`METRICS`, and each run's peak memory where every run recorded it (runs from
+    before the runner measured it have no ``peak_rss_gb``)."""
+    has_memory = "peak_rss_gb" in rows and rows["peak_rss_gb"].notna().all()
+    return METRICS | ({"peak_rss_gb": 2} if has_memory else {})
 
 
 #: The survey of the benchmark comparison: tracks spaced by the footprint criterion [c]
@@ -91,7 +99,7 @@ def config(quick: bool = False, profile: str = "sea") -> ExperimentConfig:
 def summary(rows: pd.DataFrame) -> pd.DataFrame:
     """Mean and sd per (terrain, planner) of the final phase, with ``pareto``: whether the
     planner's mean (path cost, truth coverage) is on its terrain's front."""
-    table = analysis.experiment_table(rows, metrics=list(METRICS))
+    table = analysis.experiment_table(rows, metrics=list(metrics_of(rows)))
     # terrains and planners in registry order, whatever order the runs finished in
     from replan import terrain as terrains
 
@@ -158,7 +166,8 @@ def against_markdown(against: pd.DataFrame) -> str:
 
 def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None) -> str:
     """``table.md``: how it was run, then one row per terrain and planner."""
-    text = analysis.format_table(table, list(METRICS), METRICS)
+    metrics = metrics_of(rows)
+    text = analysis.format_table(table, list(metrics), metrics)
     text["pareto"] = np.where(table["pareto"], "●", "")
     text = text.rename(columns=HEADERS)
     seeds = sorted(rows["seed"].unique())
@@ -278,7 +287,8 @@ def write(
 def report(rows: pd.DataFrame, folder: Path, quick: bool, wall_s: float) -> list[str]:
     """Write the table and the figure, print the table; return the names of the files."""
     table = write(rows, folder, quick, wall_s)
-    text = analysis.format_table(table, list(METRICS), METRICS).rename(columns=HEADERS)
+    metrics = metrics_of(rows)
+    text = analysis.format_table(table, list(metrics), metrics).rename(columns=HEADERS)
     with pd.option_context("display.width", 220, "display.max_columns", 20):
         print(text.to_string(index=False))
     return [quick_name("table.md", quick), quick_name("pareto.png", quick)]

@@ -200,7 +200,12 @@ def run(
     else:
         done = set(existing["run_id"]) if len(existing) else set()
     todo = [s for s in specs if s.run_id not in done]
-    context = {"experiment": config.name, "git_revision": git_revision()}
+    stage_dir = folder / STAGE_DIR
+    context = {
+        "experiment": config.name,
+        "git_revision": git_revision(),
+        "stage_dir": str(stage_dir) if progress else None,
+    }
     _warn_if_other_revision(existing, done & set(ids), context["git_revision"])
 
     saver = _Saver(folder)
@@ -215,7 +220,7 @@ def run(
         disable=not progress,
     )
     # a first Ctrl-C stops cleanly (the finished runs saved), a second one at once
-    with interrupt_once_then_stop():
+    with interrupt_once_then_stop(), _stages_shown(bar, stage_dir if progress else None):
         try:
             if todo:
                 with contextlib.closing(execute(executor, todo, context, retries)) as results:
@@ -249,6 +254,43 @@ def run(
     kept = set(frame.loc[frame["status"] != "failed", "run_id"])
     frame.attrs["lost_runs"] = tuple(r for r in lost if r in kept)
     return frame
+
+
+#: Beside ``runs.csv``: a file per running run naming its stage (:class:`experiments.worker.
+#: _StageFile`), shown in the progress bar.
+STAGE_DIR = ".stages"
+
+
+@contextlib.contextmanager
+def _stages_shown(bar, folder: Path | None, every_s: float = 1.0) -> Iterator[None]:
+    """While the block runs, show in ``bar``'s postfix the stage of each running run (the
+    files in ``folder``), refreshed every ``every_s``; the folder is emptied before and after."""
+    if folder is None:
+        yield
+        return
+    import shutil
+    import threading
+
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir(parents=True, exist_ok=True)
+    stop = threading.Event()
+
+    def show() -> None:
+        while not stop.wait(every_s):
+            texts = []
+            for path in sorted(folder.iterdir()):
+                with contextlib.suppress(OSError):
+                    texts.append(path.read_text())
+            bar.set_postfix_str("; ".join(texts), refresh=True)
+
+    thread = threading.Thread(target=show, name="stages", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def failed_runs(rows: pd.DataFrame) -> pd.DataFrame:
@@ -296,6 +338,16 @@ def with_vehicle(config: ExperimentConfig, vehicle: Vehicle) -> ExperimentConfig
     slug = re.sub(r"[^a-z0-9]+", "_", vehicle.name.lower()).strip("_") or "vehicle"
     name = f"{config.name}-{slug}-{vehicle_digest(vehicle)[:8]}"
     return dataclasses.replace(config, name=name, vehicle=vehicle)
+
+
+def with_terrains(config: ExperimentConfig, terrains: Sequence[str] | None) -> ExperimentConfig:
+    """``config`` on ``terrains`` instead of its own (e.g. the field sites); unchanged for
+    None or its own. Other terrains go to a folder of their own, ``NAME-<terrains>``, so that
+    the committed tables beside ``runs.csv`` are never replaced by another set's."""
+    if not terrains or tuple(terrains) == tuple(config.terrains):
+        return config
+    name = f"{config.name}-{'-'.join(terrains)}"
+    return dataclasses.replace(config, name=name, terrains=tuple(terrains))
 
 
 #: ``--workers`` and ``--dask-local``: at least one process, at most a large cluster's worth.
@@ -400,7 +452,8 @@ def experiment_command(
 ) -> int:
     """The ``main(argv)`` of an experiment on the runner: parse the options, run, report.
 
-    The options are ``--quick``, ``--seeds`` (when ``seeds``, the default ones, is given),
+    The options are ``--quick``, ``--terrains`` (:func:`with_terrains`), ``--seeds`` (when
+    ``seeds``, the default ones, is given),
     ``--profile`` (an explicit one, else the vehicle file's, else ``profile``), ``--vehicle``
     (:func:`experiments.cli_vehicle.add_vehicle_option`; a vehicle other than Tri-TON runs
     into a folder of its own, :func:`with_vehicle`) and those of
@@ -420,6 +473,13 @@ def experiment_command(
     """
     parser = argparse.ArgumentParser(prog=f"replan experiment {name}", description=description)
     parser.add_argument("--quick", action="store_true", help=quick_help)
+    parser.add_argument(
+        "--terrains",
+        nargs="+",
+        metavar="TERRAIN",
+        help="run on these terrains instead (e.g. field50 field100; `replan terrains`); the "
+        "runs and tables go to NAME-TERRAINS/",
+    )
     if seeds is not None:
         parser.add_argument("--seeds", type=int, nargs="+", help=f"seeds (default {seeds})")
     add_profile_argument(parser, profile)
@@ -433,7 +493,7 @@ def experiment_command(
     vehicle = vehicle_from_args(args)
     args.profile = resolve_profile(args.profile, vehicle, profile)
     base = config(args)
-    cfg = with_vehicle(base, vehicle.vehicle)
+    cfg = with_vehicle(with_terrains(base, args.terrains), vehicle.vehicle)
     try:
         rows, wall_s = run_from_args(cfg, args)
     except Interrupted as stop:

@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import importlib.metadata
 import platform
+import resource
 import socket
 import time
 from collections import OrderedDict
 from collections.abc import Mapping
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Any
 
 from experiments.config import RunSpec, canonical_json
@@ -64,20 +66,26 @@ def execute_run(spec: RunSpec, context: Mapping[str, Any]) -> list[dict[str, Any
         "python": platform.python_version(),
         "started_at": datetime.now(UTC).isoformat(timespec="seconds"),
     } | _versions()
+    stage = _StageFile(context.get("stage_dir"), spec)
+    measured = _reset_peak_rss()
     clock = time.perf_counter()
     try:
+        stage("terrain")
         terrain = _cached(
             _TERRAINS, (spec.terrain, spec.seed), lambda: terrains.load(spec.terrain, spec.seed)
         )
         onsite = _cached(
             _SURVEYS,
             spec.survey_key,
-            lambda: observe_initial(terrain, vehicle, spec.mission, spec.seed),
+            lambda: observe_initial(terrain, vehicle, spec.mission, spec.seed, stage),
         )
         planner = planners.make(spec.planner, **dict(spec.params))
-        mission = run_mission(terrain, planner, vehicle, spec.mission, spec.seed, onsite=onsite)
+        mission = run_mission(
+            terrain, planner, vehicle, spec.mission, spec.seed, onsite=onsite, on_stage=stage
+        )
         table = mission.table()
     except Exception as exc:  # a failing run is a row, and the experiment goes on
+        stage.done()
         row = base | {
             "phase": "",
             "status": "failed",
@@ -89,6 +97,8 @@ def execute_run(spec: RunSpec, context: Mapping[str, Any]) -> list[dict[str, Any
         }
         return [row | meta]
     wall_s = time.perf_counter() - clock
+    stage.done()
+    memory = {"peak_rss_gb": _peak_rss_gb(), "peak_rss_of": "run" if measured else "process"}
     rows = []
     for k, record in enumerate(table.to_dict("records")):
         record = {key: value for key, value in record.items() if key not in base}
@@ -105,7 +115,53 @@ def execute_run(spec: RunSpec, context: Mapping[str, Any]) -> list[dict[str, Any
             notes, params_all = "; ".join(r.plan.notes), canonical_json(r.plan.params)
         rows.append(row | {"error": "", "notes": notes, "params_all": params_all})
     # how many rows the run wrote: a file holding fewer of them holds an incomplete run
-    return [row | {"wall_s": wall_s, "run_rows": len(rows)} | meta for row in rows]
+    return [row | {"wall_s": wall_s, "run_rows": len(rows)} | memory | meta for row in rows]
+
+
+def _reset_peak_rss() -> bool:
+    """Reset this process's peak resident memory (Linux: ``5`` into ``/proc/self/clear_refs``)
+    so that :func:`_peak_rss_gb` measures one run in a worker that ran others before; False
+    where that is not possible (the peak is then the process's so far, and the rows say so)."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+    except OSError:
+        return False
+    return True
+
+
+def _peak_rss_gb() -> float:
+    """Peak resident memory, GB: ``VmHWM`` of ``/proc/self/status`` (since
+    :func:`_reset_peak_rss`), else the process's ``ru_maxrss``."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1e6  # kB
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6  # kB on Linux
+
+
+class _StageFile:
+    """What a run is doing now, for the runner's progress bar: the stage's name in
+    ``<stage_dir>/<run_id>`` (``context["stage_dir"]``), removed when the run ends. Without a
+    stage folder, or one this worker cannot write (a Dask worker on another machine), nothing
+    is written: the stages are a display, the run does not depend on them."""
+
+    def __init__(self, folder: str | None, spec: RunSpec) -> None:
+        self.path = Path(folder) / spec.run_id if folder else None
+        self.label = f"{spec.terrain}/{spec.label}/s{spec.seed}"
+
+    def __call__(self, name: str) -> None:
+        if self.path is None:
+            return
+        try:
+            self.path.write_text(f"{self.label}: {name}")
+        except OSError:
+            self.path = None
+
+    def done(self) -> None:
+        if self.path is not None:
+            self.path.unlink(missing_ok=True)
 
 
 def _identity(spec: RunSpec, context: Mapping[str, Any]) -> dict[str, Any]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -284,6 +285,10 @@ class MissionResult:
         return row
 
 
+def _no_stage(name: str) -> None:
+    """The default ``on_stage``: nobody is told."""
+
+
 def clip_waypoints(terrain: Terrain, limits: Limits, poses: np.ndarray) -> np.ndarray:
     """Move way points inside the limits: x and y into the box, then z into the altitude window
     over the true terrain beneath (as the paper's "actual" way points were).
@@ -373,19 +378,29 @@ def survey_waypoints(terrain: Terrain, vehicle: Vehicle, config: MissionConfig) 
 
 
 def observe_initial(
-    terrain: Terrain, vehicle: Vehicle, config: MissionConfig, seed: int = 0
+    terrain: Terrain,
+    vehicle: Vehicle,
+    config: MissionConfig,
+    seed: int = 0,
+    on_stage: Callable[[str], None] | None = None,
 ) -> OnSite:
-    """Fly the lawn-mower survey, reconstruct the mesh and evaluate its coverage."""
+    """Fly the lawn-mower survey, reconstruct the mesh and evaluate its coverage;
+    ``on_stage(name)`` is told as each stage starts (``survey``, ``reconstruct``,
+    ``evaluate``), for progress displays."""
+    stage = on_stage or _no_stage
+    stage("survey")
     waypoints = survey_waypoints(terrain, vehicle, config)
     survey = simulate_survey(
         terrain, vehicle, waypoints, seed=_seeds(seed, 1)[0], profile=config.profile
     )
+    stage("reconstruct")
     clock = time.perf_counter()
     if config.plan_on_truth:
         mesh = terrain.mesh
     else:
         mesh = reconstruct_mesh(survey.points, config.reconstruct)
     reconstruct_s = time.perf_counter() - clock
+    stage("evaluate")
     clock = time.perf_counter()
     report = evaluate(mesh, survey.images, vehicle, config.judging)
     evaluate_s = time.perf_counter() - clock
@@ -503,6 +518,7 @@ def run_mission(
     config: MissionConfig | None = None,
     seed: int = 0,
     onsite: OnSite | None = None,
+    on_stage: Callable[[str], None] | None = None,
 ) -> MissionResult:
     """Run the paper's mission with ``planner`` on ``terrain``.
 
@@ -518,13 +534,18 @@ def run_mission(
     onsite : OnSite, optional
         The result of :func:`observe_initial` for the same terrain, vehicle, config and seed, to
         compare planners without repeating the survey.
+    on_stage : callable, optional
+        Told each stage's name as it starts (those of :func:`observe_initial`, then ``plan``
+        and ``re-observe``, with the round after them when there are several, and ``best
+        images``), for progress displays.
     """
     config = config or MissionConfig()
+    stage = on_stage or _no_stage
     # a planner's view distance beyond the criteria's reach fails now, not after the survey
     check_reach = getattr(getattr(planner, "candidates", None), "check_reach", None)
     if callable(check_reach):
         check_reach(config.judging)
-    onsite = onsite or observe_initial(terrain, vehicle, config, seed)
+    onsite = onsite or observe_initial(terrain, vehicle, config, seed, on_stage)
     flight_seeds = _seeds(seed, 1 + config.rounds)[1:]
     images = list(onsite.survey.images)
     report, start, t_now, nav = onsite.report, onsite.start, onsite.time_s, onsite.nav
@@ -533,6 +554,8 @@ def run_mission(
     judging = config.judging
     rounds = []
     for k in range(config.rounds):
+        suffix = f" {k + 1}" if config.rounds > 1 else ""
+        stage(f"plan{suffix}")
         clock = time.perf_counter()
         problem = PlanningProblem(
             mesh=onsite.mesh,
@@ -550,6 +573,7 @@ def run_mission(
         stage_times = {"plan": time.perf_counter() - clock}
         if k == 0:
             stage_times = onsite.stage_times_s | stage_times
+        stage(f"re-observe{suffix}")
         flown = reobserve(
             terrain,
             vehicle,
@@ -583,6 +607,7 @@ def run_mission(
         )
         if flown.collision_time_s is not None:
             break  # the vehicle hit the seabed: the mission ends there
+    stage("best images")
     best = best_images(onsite.mesh, images, vehicle, judging, visibility=report.visibility)
     return MissionResult(
         terrain=terrain.name,

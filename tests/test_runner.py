@@ -317,3 +317,46 @@ def test_experiment_registry_resolves_lazily_and_names_the_known_ones():
     with pytest.raises(KeyError, match="known experiments: paper_tank, compare"):
         cli.experiment_main("nope")
     assert cli.main(["experiment", "nope"]) == 2
+
+
+# ----------------------------------------------------------------------------- field scale
+
+
+def test_each_run_records_its_own_peak_memory_and_the_stage_files_are_cleared(tmp_path):
+    rows = runner.run(TINY, executor="serial", out_dir=tmp_path, progress=True)
+    # on Linux the peak is reset before each run, so it is the run's own
+    assert (rows["peak_rss_of"] == "run").all()
+    assert rows["peak_rss_gb"].between(0.05, 24.0).all()
+    assert not (tmp_path / "tiny" / runner.STAGE_DIR).exists()
+
+
+def test_observe_and_mission_name_each_stage_as_it_starts(tank_mission_stages):
+    assert tank_mission_stages == [
+        "survey",
+        "reconstruct",
+        "evaluate",
+        "plan 1",
+        "re-observe 1",
+        "plan 2",
+        "re-observe 2",
+        "best images",
+    ]
+
+
+@pytest.fixture(scope="module")
+def tank_mission_stages() -> list[str]:
+    import planners
+    from replan import terrain
+    from replan.mission import run_mission
+
+    seen: list[str] = []
+    config = MissionConfig(rounds=2, planner_time_limit_s=5.0)
+    run_mission(terrain.load("tank"), planners.make("paper"), config=config, on_stage=seen.append)
+    return seen
+
+
+def test_other_terrains_run_into_a_folder_of_their_own():
+    field = runner.with_terrains(TINY, ["field20"])
+    assert field.name == "tiny-field20" and field.terrains == ("field20",)
+    assert runner.with_terrains(TINY, None) is TINY
+    assert runner.with_terrains(TINY, ["tank"]) is TINY
