@@ -2,10 +2,10 @@
 
 A field site (``field20``, ``field50``, ``field100``, ``field200``: real GEBCO 2022 bathymetry with
 rocks and chimneys, :func:`replan.benchmark_terrains.build_field`) is surveyed by Tri-TON (its
-limits: the site's area with the vehicle's altitude window). Printed: the survey simulation,
-the reconstruction and evaluation (per step), the
-`paper` plan (per stage), peak memory, and the
-`paper` plan with the believed mesh's clearance index (fcl hierarchy, centres' tree) and its
+limits: the site's area with the vehicle's altitude window). Printed: the survey casting its rays
+all at once against a few samples at a time (time, peak memory, side by side), the survey
+simulation, the reconstruction and evaluation (per step), the `paper` plan (per stage), peak
+memory, and the `paper` plan with the believed mesh's clearance index (fcl hierarchy, centres' tree) and its
 face grids (for a subset of faces) built once per mesh and subset (now) against once per
 clearance field and per visibility call (before), side by side in this process.
 
@@ -26,13 +26,51 @@ import planners
 import replan.clearance as clearance
 import replan.coverage as coverage
 from replan import terrain as terrains
-from replan.mission import MissionConfig, observe_initial
+from replan.mission import MissionConfig, observe_initial, survey_waypoints
 from replan.planning import PlanningProblem
+from replan.survey import simulate_survey
 from replan.vehicle import TRI_TON
 
 
 def _peak_rss_gb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6  # kB on Linux
+
+
+def _survey_memory(site, vehicle, config) -> None:
+    """The survey simulation casting every ray at once (before) against a few samples at a
+    time (now, :data:`replan.survey.SURVEY_RAY_CHUNK`), side by side: time, peak memory (the
+    process's peak reset before each, Linux), and the check that the logs are equal."""
+    import numpy as np
+
+    import replan.mesh as mesh_module
+    import replan.survey as survey_module
+    from experiments.worker import _peak_rss_gb as peak
+    from experiments.worker import _reset_peak_rss as reset
+
+    wp = survey_waypoints(site, vehicle, config)
+    chunks = (survey_module.SURVEY_RAY_CHUNK, mesh_module.RAY_CHUNK)
+    logs = {}
+    for label, (survey_chunk, ray_chunk) in {
+        "every ray at once (before)": (1 << 40, 1 << 40),
+        "chunked (now)": chunks,
+    }.items():
+        survey_module.SURVEY_RAY_CHUNK, mesh_module.RAY_CHUNK = survey_chunk, ray_chunk
+        measured = reset()
+        clock = time.perf_counter()
+        logs[label] = simulate_survey(site, vehicle, wp, seed=0, profile=config.profile)
+        elapsed = time.perf_counter() - clock
+        scope = "" if measured else " (process peak: cannot reset it here)"
+        print(
+            f"  survey, {label}: {elapsed:.1f} s, {logs[label].n_rays / 1e6:.1f} M rays, "
+            f"peak memory {peak():.2f} GB{scope}"
+        )
+    survey_module.SURVEY_RAY_CHUNK, mesh_module.RAY_CHUNK = chunks
+    before, now = logs.values()
+    same = np.array_equal(before.points, now.points) and np.array_equal(
+        before.point_is_outlier, now.point_is_outlier
+    )
+    print(f"  the two logs are {'equal' if same else 'DIFFERENT'}")
+    del logs, before, now
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -50,6 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     site = terrains.load(args.terrain)
     vehicle = TRI_TON
     config = MissionConfig()
+    _survey_memory(site, vehicle, config)
     profiler = cProfile.Profile() if args.profile_out else None
     clock = time.perf_counter()
     if profiler:

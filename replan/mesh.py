@@ -226,19 +226,40 @@ class Mesh:
         -------
         face : (n,) int64, -1 where the ray hits nothing.
         dist_m : (n,) float64, inf where the ray hits nothing.
+
+        Rays are cast :data:`RAY_CHUNK` at a time (each ray's answer is its own), so the
+        working memory stays bounded however many there are.
         """
+        origins = np.asarray(origins, np.float64).reshape(-1, 3)
+        directions = np.asarray(directions, np.float64).reshape(-1, 3)
+        if origins.shape != directions.shape:
+            raise ValueError(
+                f"origins {origins.shape} and directions {directions.shape} differ in shape"
+            )
+        n = origins.shape[0]
+        limit = np.broadcast_to(np.asarray(max_dist_m, np.float64), (n,))
+        face = np.empty(n, np.int64)
+        dist = np.empty(n)
+        for lo in range(0, n, RAY_CHUNK):
+            part = slice(lo, min(lo + RAY_CHUNK, n))
+            face[part], dist[part] = self._first_hit(origins[part], directions[part], limit[part])
+        return face, dist
+
+    def _first_hit(
+        self, origins: np.ndarray, directions: np.ndarray, max_dist_m: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`first_hit` on one chunk of rays."""
         o, d = self._rays(origins, directions)
         if o.shape[0] == 0:
             return np.zeros(0, np.int64), np.zeros(0)
-        dists = np.broadcast_to(np.asarray(max_dist_m, np.float64), (o.shape[0],))
-        dists = np.minimum(dists, 1e30).astype(np.float32)
-        out = self._scene.run(o, d, dists=dists.copy(), output=1)
+        dists = np.minimum(max_dist_m, 1e30).astype(np.float32)
+        out = self._scene.run(o, d, dists=dists, output=1)
         face = out["primID"].astype(np.int64)
         dist = np.full(face.shape, np.inf)
         hit = face >= 0
         # embree's float32 distance is refined in float64 on the plane of the face it hit
         n = self._cross[face[hit]]
-        o64 = np.asarray(origins, np.float64).reshape(-1, 3)[hit]
+        o64 = origins[hit]
         d64 = d[hit].astype(np.float64)
         d64 /= np.linalg.norm(d64, axis=1, keepdims=True)
         num = np.einsum("ij,ij->i", n, self.triangles[face[hit], 0] - o64)
@@ -283,6 +304,11 @@ class Mesh:
         if (norm == 0).any():
             raise ValueError(f"ray {int(np.flatnonzero(norm[:, 0] == 0)[0])} has a zero direction")
         return (o - self._origin).astype(np.float32), (d / norm).astype(np.float32)
+
+
+#: Rays cast per call of the ray caster by :meth:`Mesh.first_hit` (2^20: about 60 MB of
+#: working arrays).
+RAY_CHUNK = 1 << 20
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

@@ -11,6 +11,7 @@ true ones; the hull is checked against the true terrain, and a contact ends the 
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -840,27 +841,47 @@ def simulate_survey(
     sample_track = tracks_of_leg[np.minimum(leg, len(tracks_of_leg) - 1)]
 
     n_s, n_l, n_r = len(sample_t), len(vehicle.lasers), int(ranging.rays_per_laser)
-    origins, dirs = laser_rays(vehicle, poses, n_r)
-    _, dist = terrain.mesh.first_hit(origins, dirs, ranging.max_range_m)
-
-    n_rays = len(dist)
-    rng_noise = rng_range.normal(0.0, prof.range_sigma_m, n_rays)
-    is_outlier = rng_outlier.random(n_rays) < prof.outlier_fraction
-    outlier_range = np.sqrt(rng_outlier.random(n_rays))
-    hit = np.isfinite(dist)
-    rng_m = np.where(is_outlier, outlier_range * dist, dist + rng_noise)
-    hit &= rng_m > 0
-    points = origins[hit] + rng_m[hit, None] * dirs[hit]
-    ray_sample = np.repeat(np.arange(n_s), n_l * n_r)[hit]
-    ray_laser = np.tile(np.repeat(np.arange(n_l), n_r), n_s)[hit]
-    points = _log_points(points, poses[ray_sample], logged[ray_sample])
+    per_sample = n_l * n_r
+    n_rays = n_s * per_sample
+    # the rays are cast a few samples at a time, so that a field site's tens of millions of
+    # rays never sit in memory at once; each draw comes from the same place in its stream as
+    # if all were drawn at once (the outlier ranges follow the outlier flags in one stream)
+    rng_flags = rng_outlier
+    rng_spread = np.random.Generator(copy.deepcopy(rng_outlier.bit_generator))
+    rng_spread.bit_generator.advance(n_rays)
+    parts: list[tuple[np.ndarray, ...]] = []
+    step = max(1, SURVEY_RAY_CHUNK // per_sample)
+    for lo in range(0, n_s, step):
+        samples = np.arange(lo, min(lo + step, n_s))
+        origins, dirs = laser_rays(vehicle, poses[samples], n_r)
+        _, dist = terrain.mesh.first_hit(origins, dirs, ranging.max_range_m)
+        k = len(dist)
+        rng_noise = rng_range.normal(0.0, prof.range_sigma_m, k)
+        is_outlier = rng_flags.random(k) < prof.outlier_fraction
+        outlier_range = np.sqrt(rng_spread.random(k))
+        with np.errstate(invalid="ignore"):  # inf * 0 where a ray hit nothing
+            rng_m = np.where(is_outlier, outlier_range * dist, dist + rng_noise)
+        hit = np.isfinite(dist) & (rng_m > 0)
+        points = origins[hit] + rng_m[hit, None] * dirs[hit]
+        ray_sample = np.repeat(samples, per_sample)[hit]
+        ray_laser = np.tile(np.repeat(np.arange(n_l, dtype=np.int64), n_r), len(samples))[hit]
+        points = _log_points(points, poses[ray_sample], logged[ray_sample])
+        parts.append((points, ray_sample, ray_laser, is_outlier[hit]))
+    points, ray_sample, ray_laser, outlier = (
+        np.concatenate([p[i] for p in parts]) if parts else empty
+        for i, empty in enumerate(
+            (np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, bool))
+        )
+    )
+    rng_outlier.bit_generator.state = rng_spread.bit_generator.state
+    del parts
 
     return SurveyLog(
         points=points,
         point_track=sample_track[ray_sample].astype(np.int64),
-        point_laser=ray_laser.astype(np.int64),
+        point_laser=ray_laser,
         point_time_s=sample_t[ray_sample],
-        point_is_outlier=is_outlier[hit],
+        point_is_outlier=outlier,
         images=flight.images,
         trajectory=flight.trajectory,
         waypoints=wp,
@@ -875,6 +896,10 @@ def _log_points(points: np.ndarray, true: np.ndarray, logged: np.ndarray) -> np.
     """Re-express points measured from the true poses in the frame of the logged estimate."""
     rot = yaw_rotation(logged[:, 3] - true[:, 3])
     return logged[:, :3] + np.einsum("nij,nj->ni", rot, points - true[:, :3])
+
+
+#: Rays :func:`simulate_survey` casts at a time (whole terrain samples; about 200 MB of rays).
+SURVEY_RAY_CHUNK = 1 << 22
 
 
 def laser_rays(

@@ -257,3 +257,19 @@ def test_tank_survey_logs_three_tracks_two_lasers_and_dense_points(tank_log):
     assert tank_log.n_points > 300_000
     assert tank_log.trajectory.shape[1] == 5
     assert {im.camera for im in tank_log.images} == {"forward", "downward"}
+
+
+def test_casting_the_survey_in_chunks_changes_nothing(flat, monkeypatch):
+    """Field sites cast their rays a few samples at a time; every point, track, laser, time and
+    outlier flag is the one a single cast gives, in the `sea` profile (noise and outliers)."""
+    import replan.mesh as mesh_module
+    import replan.survey as survey_module
+
+    wp = lawnmower(flat)
+    whole = simulate_survey(flat, TRI_TON, wp, seed=3, profile="sea")
+    monkeypatch.setattr(survey_module, "SURVEY_RAY_CHUNK", 2 * 800 * 7 + 5)  # 7 samples
+    monkeypatch.setattr(mesh_module, "RAY_CHUNK", 1000)
+    chunked = simulate_survey(flat, TRI_TON, wp, seed=3, profile="sea")
+    assert whole.n_rays == chunked.n_rays and whole.point_is_outlier.any()
+    for name in ("points", "point_track", "point_laser", "point_time_s", "point_is_outlier"):
+        np.testing.assert_array_equal(getattr(whole, name), getattr(chunked, name), err_msg=name)
