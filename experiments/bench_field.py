@@ -5,9 +5,9 @@ rocks and chimneys, :func:`replan.benchmark_terrains.build_field`) is surveyed b
 limits: the site's area with the vehicle's altitude window). Printed: the survey casting its rays
 all at once against a few samples at a time (time, peak memory, side by side), the survey
 simulation, the reconstruction and evaluation (per step), the `paper` plan (per stage), peak
-memory, and the `paper` plan with the believed mesh's clearance index (fcl hierarchy, centres' tree) and its
-face grids (for a subset of faces) built once per mesh and subset (now) against once per
-clearance field and per visibility call (before), side by side in this process.
+memory, and the `paper` plan with the believed mesh's clearance index (fcl hierarchy, centres'
+tree) and its face grids (for a subset of faces) built once per mesh and subset (now) against
+once per clearance field and per visibility call (before), side by side in this process.
 
 Run: ``replan bench field [--terrain field50] [--repeats N] [--profile-out FILE]`` (the last
 writes a cProfile of the survey and calculation phase, for ``python -m pstats``).
