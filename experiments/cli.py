@@ -77,8 +77,17 @@ def _terrain_table(family: str | None = None) -> pd.DataFrame:
 
 
 def cmd_terrains(args: argparse.Namespace) -> int:
-    table = _terrain_table(args.family)
+    from replan import terrain as terrains
+
+    family = None if args.family == "all" else args.family
+    table = _terrain_table(family)
     print(table.drop(columns="description").to_string(index=False))
+    others = [f for f in ("tank", "field") if f != family and family is not None]
+    for other in others:
+        print(
+            f"{other} family: {', '.join(terrains.available(other))} "
+            f"(replan terrains --family {other})"
+        )
     return 0
 
 
@@ -274,6 +283,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from experiments.config import ExperimentConfig, PlannerSpec
     from replan.mission import MissionConfig
 
+    vf = vehicle_from_args(args)  # a bad file is said now, not after the paper's part
+    profile = resolve_profile(args.profile, vf, "sea")
     root = Path(args.out)
     print(f"Reproducing the paper's tank experiment (Table VI), computed now into {root}/ ...")
     table, missions = paper_tank.run(seed=args.seed)
@@ -284,8 +295,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(table.to_string(index=False))
     print(f"\nwrote {out}/ (table.csv, table.md, figures)")
 
-    vf = vehicle_from_args(args)
-    profile = resolve_profile(args.profile, vf, "sea")
     config = runner.with_vehicle(
         ExperimentConfig(
             name="demo_compare",
@@ -400,8 +409,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("terrains", help="list the benchmark terrains")
     p.add_argument(
         "--family",
-        help="only this family: tank | field (the field sites need the "
-        "shared GEBCO grid and take a few seconds each to build)",
+        default="tank",
+        help="tank (the default) | field (the field sites need the shared GEBCO grid and take "
+        "up to a minute each to build) | all",
     )
     p.set_defaults(func=cmd_terrains)
 
@@ -500,6 +510,9 @@ def main(argv: list[str] | None = None) -> int:
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"replan: error: {message}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `replan ... | head`: the reader has gone, say nothing
+        sys.stderr.close()
+        return 0
     except OSError as exc:  # a folder that cannot be written, a file that cannot be read
         print(f"replan: error: {_os_message(exc)}", file=sys.stderr)
         return 1

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 import pandas as pd
 
 from experiments import analysis, runner
+from experiments.cli_vehicle import add_vehicle_option, vehicle_from_args
 from experiments.config import ExperimentConfig, PlannerSpec
 from experiments.store import quick_name, write_text
 from replan.errors import IDEAL, SEA, ErrorProfile
@@ -84,15 +85,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         prog="replan experiment error_sources", description=__doc__.splitlines()[0]
     )
     parser.add_argument("--quick", action="store_true", help="tank, one seed")
+    add_vehicle_option(parser)
     runner.add_executor_arguments(parser)
     args = parser.parse_args(argv)
+    # the profiles are this experiment's own (each source alone); the vehicle is the file's
+    cfg = runner.with_vehicle(config(args.quick), vehicle_from_args(args).vehicle)
     try:
-        rows, wall_s = runner.run_from_args(config(args.quick), args)
+        rows, wall_s = runner.run_from_args(cfg, args)
     except runner.Interrupted as stop:
         print(f"\n{stop}", file=sys.stderr)
         return 130
     result = table(rows)
-    folder = args.out / NAME
+    folder = args.out / cfg.name
     name = quick_name("table.md", args.quick)
     intro = (
         "Each source of the `sea` profile alone over the `ideal` world (x1: the sea's "
