@@ -120,3 +120,18 @@ def test_experiment_command_runs_reports_failures_and_says_what_it_wrote(
     assert out[-1] == (
         f"2 runs in 12 s; wrote {tmp_path / 'tiny'}/runs.csv, table_quick.md, figure_quick.png"
     )
+
+
+def test_replan_terrains_lists_the_tank_family_and_names_the_field_sites(capsys):
+    assert cli.main(["terrains"]) == 0
+    out = capsys.readouterr().out
+    rows = [line.split()[0] for line in out.splitlines()[1:-1]]
+    assert rows == ["tank", "rough", "vents", "canyon", "topobathy"]
+    assert out.splitlines()[-1].startswith("field family: field20, field50, field100, field200")
+
+
+def test_compare_reports_memory_only_when_every_run_measured_it():
+    rows = pd.DataFrame({"peak_rss_gb": [1.0, 2.0]})
+    assert "peak_rss_gb" in compare.metrics_of(rows)
+    assert "peak_rss_gb" not in compare.metrics_of(rows.assign(peak_rss_gb=[1.0, None]))
+    assert compare.metrics_of(pd.DataFrame({"x": [1]})) == compare.METRICS
