@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import errno
+import os
 from pathlib import Path
 
 __all__ = ["add_plan_command", "cmd_plan", "reconstruct_params", "parse_origin"]
@@ -76,6 +78,13 @@ def add_plan_command(sub) -> argparse.ArgumentParser:
         help="z of the water surface in the cloud's frame (default 0)",
     )
     p.add_argument("--hold", type=float, default=2.0, metavar="S", help="hold at a way point")
+    p.add_argument(
+        "--level-tolerance",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="roll and pitch taken as level up to this (default: replan.logs.LEVEL_TOLERANCE_DEG)",
+    )
     p.add_argument("--time-limit", type=float, default=50.0, metavar="S", help="planner budget")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -166,6 +175,43 @@ def _parse_like(default, text: str, full: str):
         raise ValueError(f"--reconstruct {full}: {text!r} is not a {kind}") from None
 
 
+def _check_out_folder(out: Path) -> None:
+    """Fail now, not after planning, if ``--out`` (or a folder above it) is a file."""
+    for folder in (out, *out.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                raise FileExistsError(errno.EEXIST, os.strerror(errno.EEXIST), str(folder))
+            return
+
+
+def _notes(args: argparse.Namespace, points, images, reach_m: float) -> list[str]:
+    """What is odd in the logs but not wrong: images beyond the cameras' reach of the cloud
+    (they cover nothing), yaws that look like radians."""
+    from replan.logs import yaws_look_like_radians
+    from replan.onsite import check_poses_near_cloud
+
+    notes = []
+    try:
+        distance = check_poses_near_cloud(points, images, reach_m, units=args.units)
+    except ValueError as exc:
+        raise ValueError(f"{args.points} and {args.images}: {exc}") from exc
+    far = [k for k, d in enumerate(distance) if d > reach_m]
+    if far:
+        im = images[far[0]]
+        at = ", ".join(f"{v:.4g}" for v in im.pose[:3])
+        notes.append(
+            f"note: {len(far)} of the {len(images)} images in {args.images} lie farther than "
+            f"{reach_m:g} m (the criteria's d_max_m) from the cloud: they cover nothing (the "
+            f"first at time {im.time_s:g} s, ({at}) m)"
+        )
+    if yaws_look_like_radians(images):
+        notes.append(
+            f"note: every yaw_deg in {args.images} is within +-2 pi; the column is degrees "
+            "counter-clockwise from +x: if the file holds radians, convert them"
+        )
+    return notes
+
+
 def _vehicle(name_or_path: str | None):
     """(vehicle, its file's profile or None) for ``--vehicle``."""
     from replan.vehicle import TRI_TON
@@ -196,6 +242,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
     origin = parse_origin(args.origin)
     LocalFrame(*origin, args.heading_of_x, args.surface_z)  # fails now, not after planning
+    _check_out_folder(Path(args.out))
     if args.origin is None:
         print(
             "note: no --origin given; the mission file's latitudes and longitudes are relative "
@@ -210,11 +257,15 @@ def cmd_plan(args: argparse.Namespace) -> int:
         planner_time_limit_s=args.time_limit,
     )
     points = read_points(args.points, units=args.units)
-    images = read_poses(args.images, vehicle)
+    level = {} if args.level_tolerance is None else {"level_tolerance_deg": args.level_tolerance}
+    images = read_poses(args.images, vehicle, surface_z_m=args.surface_z, **level)
+    notes = _notes(args, points, images, config.judging.d_max_m)
     print(
         f"read {len(points)} points from {args.points} and {len(images)} images from "
         f"{args.images}; vehicle {vehicle.name}, profile {config.profile.name}"
     )
+    for note in notes:
+        print(note)
     result = plan_from_logs(points, images, vehicle, planner, config, seed=args.seed)
     print(result.summary())
     times = ", ".join(f"{k} {v:.2f} s" for k, v in result.stage_times_s.items())

@@ -16,20 +16,24 @@ Point clouds (:func:`read_points`, :func:`write_points`):
   half of it, so a LAS round trip is not lossless (use PLY for that).
 - ``.xyz`` / ``.txt`` / ``.csv``: one point a line, x y z separated by whitespace or by commas
   (the first data line decides which), further columns ignored. An optional header line (a
-  first line none of whose fields is a number), blank lines and lines starting with ``#`` or
-  ``//`` are skipped. Written with a header ``x y z`` (``x,y,z`` for ``.csv``), 17 significant
-  digits, lossless.
+  first line none of whose fields is a number) picks the columns if it names them (``x``,
+  ``X``, ``x_m``, ``x (m)`` ...: one each, in any order, as in ``id,x,y,z``); a header naming
+  none of them leaves x y z the first three columns. Blank lines and lines starting with ``#``
+  or ``//`` are skipped; a UTF-8 byte-order mark is allowed. Written with a header ``x y z``
+  (``x,y,z`` for ``.csv``), 17 significant digits, lossless.
 
 A cloud is rejected, with the file and the line (text), vertex or point (binary) named, if a
-coordinate is not a finite number, a line has fewer than three columns, it holds no point or
-fewer than :data:`MIN_POINTS`, or it is not plausibly in metres: wider horizontally than
-:data:`MAX_SITE_EXTENT_M` (20 km, beyond any site an AUV images in one dive) or reaching
-deeper or higher than :data:`MAX_ABS_Z_M` (11 km, the ocean's deepest point). A tank 12 m long
-written in millimetres passes the second test (12 000 "m" wide, 5 000 "m" deep), which is why
-:func:`replan.onsite.plan_from_logs` also checks that the poses lie within the cameras' reach
-of the cloud.
+coordinate is not a finite number, a line has fewer than three columns, a header names some
+axes but not one column each, it holds no point or fewer than :data:`MIN_POINTS` distinct
+ones, its points lie on one line in x-y (no 2.5-D mesh), or it is not plausibly in metres:
+wider horizontally than :data:`MAX_SITE_EXTENT_M` (20 km, beyond any site an AUV images in
+one dive) or reaching deeper or higher than :data:`MAX_ABS_Z_M` (11 km, the ocean's deepest
+point). A tank 12 m long written in millimetres passes the second test (12 000 "m" wide,
+5 000 "m" deep), which is why :func:`replan.onsite.plan_from_logs` also checks that the poses
+lie within the cameras' reach of the cloud.
 
-Poses (:func:`read_poses`, :func:`write_poses`): a CSV file with a header naming its columns,
+Poses (:func:`read_poses`, :func:`write_poses`): a CSV file (comma-separated, UTF-8 with or
+without a byte-order mark, any line ending) with a header naming its columns, in lower case,
 in any order:
 
 ===============  ========  =================================================================
@@ -40,7 +44,7 @@ column           required  meaning
                            shot may coincide with a periodic one)
 ``x_m``          yes       position of the vehicle's reference point, the cloud's frame
 ``y_m``          yes
-``z_m``          yes       up; negative below the surface
+``z_m``          yes       up; negative below the surface (a pose above it is an error)
 ``roll_deg``     yes       degrees; within ``level_tolerance_deg`` of level (see below)
 ``pitch_deg``    yes
 ``yaw_deg``      yes       degrees counter-clockwise from +x (not a compass heading)
@@ -67,6 +71,7 @@ from __future__ import annotations
 import csv
 import decimal
 import io
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -93,6 +98,7 @@ __all__ = [
     "read_poses",
     "write_poses",
     "write_survey_log",
+    "yaws_look_like_radians",
 ]
 
 #: The point-cloud file types :func:`read_points` and :func:`write_points` know.
@@ -116,6 +122,9 @@ POSE_COLUMNS = ("time_s", "x_m", "y_m", "z_m", "roll_deg", "pitch_deg", "yaw_deg
 OPTIONAL_POSE_COLUMNS: dict[str, str] = {"ok": "1", "speed_mps": "0", "yaw_rate_dps": "0"}
 
 _AXES = ("x", "y", "z")
+_PLURAL = {"vertex": "vertices", "point": "points"}
+#: A header's name of an axis column: ``x``, ``X``, ``x_m``, ``x (m)``, ``//X`` ...
+_AXIS_NAME = re.compile(r"^(?:/+|#)?\s*([xyz])(?:$|[\s_(\[])", re.IGNORECASE)
 _TRUE = ("1", "true", "yes")
 _FALSE = ("0", "false", "no")
 
@@ -142,18 +151,20 @@ def read_points(path: str | Path, units: str = "m", min_points: int = MIN_POINTS
     Raises
     ------
     FileNotFoundError
-        If there is no file at ``path``.
+        If there is no file at ``path`` (or a folder).
     ValueError
         Naming the file and where in it: an unknown file type or unit, a value that is not a
-        finite number (its line, or its vertex or point), a line with fewer than 3 columns, no
-        points, fewer than ``min_points``, or an extent no site in ``units`` has (with a hint
-        of the unit it looks like).
+        finite number (its line, or its vertex or point), a line with fewer than 3 columns, a
+        header naming some axes but not one column each, no points, fewer than
+        ``min_points`` (distinct ones), points on one line in x-y, or an extent no site in
+        ``units`` has (with a hint of the unit it looks like).
     """
     path = Path(path)
     if units not in UNITS:
         raise ValueError(f"units={units!r} is not a length unit here; use one of {list(UNITS)}")
     if not path.is_file():
-        raise FileNotFoundError(f"no point cloud file at {path}")
+        folder = ": it is a folder" if path.is_dir() else ""
+        raise FileNotFoundError(f"no point cloud file at {path}{folder}")
     suffix = path.suffix.lower()
     if suffix not in POINT_SUFFIXES:
         raise ValueError(
@@ -175,9 +186,28 @@ def read_points(path: str | Path, units: str = "m", min_points: int = MIN_POINTS
             f"{path}: holds {points.shape[0]} points; at least {min_points} are needed to build "
             "a mesh of the site"
         )
+    _check_spread(path, points, min_points)
     points = points * UNITS[units] if units != "m" else points
     _check_metric(path, points, units)
     return points
+
+
+def _check_spread(path: Path, p: np.ndarray, min_points: int) -> None:
+    """Reject a cloud of repeated points or of points on one line in x-y: no mesh of a site."""
+    distinct = np.unique(p, axis=0).shape[0]
+    if distinct < min_points:
+        raise ValueError(
+            f"{path}: holds {p.shape[0]} points but only {distinct} distinct ones; at least "
+            f"{min_points} distinct points are needed to build a mesh of the site"
+        )
+    xy = p[:, :2] - p[:, :2].mean(axis=0)
+    sv = np.linalg.svd(xy, compute_uv=False)
+    if sv[-1] <= 1e-9 * sv[0]:
+        raise ValueError(
+            f"{path}: all {p.shape[0]} points lie on one line in x-y (a single laser line, or a "
+            "vertical wall); the mesh is a 2.5-D surface z(x, y) and needs points spread over "
+            "an area of the seafloor"
+        )
 
 
 def _read_ply(path: Path) -> np.ndarray:
@@ -224,7 +254,7 @@ def _check_finite(path: Path, p: np.ndarray, what: str) -> None:
         i, k = (int(v) for v in np.argwhere(bad)[0])
         raise ValueError(
             f"{path}: {what} {i} (counting from 0), coordinate {_AXES[k]}: {p[i, k]} is not a "
-            f"finite number ({int(bad.any(axis=1).sum())} {what}s are not finite)"
+            f"finite number ({int(bad.any(axis=1).sum())} {_PLURAL[what]} are not finite)"
         )
 
 
@@ -237,18 +267,47 @@ def _split(line: str, comma: bool) -> list[str]:
     return [f.strip() for f in line.split(",")] if comma else line.split()
 
 
+def _float(text: str) -> float:
+    """``float(text)``, but not Python's literals that are no file's number (``1_000``)."""
+    if "_" in text:
+        raise ValueError(f"could not convert string to float: {text!r}")
+    return float(text)
+
+
 def _is_number(text: str) -> bool:
     try:
-        float(text)
+        _float(text)
     except ValueError:
         return False
     return True
 
 
+def _header_columns(path: Path, number: int, names: list[str], width: int) -> tuple[int, ...]:
+    """The x, y, z columns a header line names (any order), or the first three if it names
+    none of them; ``width`` is the first data line's number of fields."""
+    found: dict[str, list[int]] = {}
+    for k, name in enumerate(names):
+        match = _AXIS_NAME.match(name.strip())
+        if match:
+            found.setdefault(match.group(1).lower(), []).append(k)
+    if not found:
+        return (0, 1, 2)
+    columns = tuple(found.get(a, [-1])[0] for a in _AXES)
+    if any(len(found.get(a, [])) != 1 for a in _AXES) or len(names) != width:
+        shown = ", ".join(map(repr, names))
+        raise ValueError(
+            f"{path}: line {number} is a header naming the columns {shown}, against "
+            f"{width} fields on the line after it; expected it to name one column each x, y "
+            "and z (any order, further columns ignored), one name per field, or no header "
+            "(x y z are then the first three columns)"
+        )
+    return columns
+
+
 def _read_text_points(path: Path) -> np.ndarray:
     """x y z per line; a fast read, and on any doubt a line-by-line one that names the line."""
     try:
-        lines = path.read_text(encoding="utf-8").splitlines()
+        lines = path.read_text(encoding="utf-8-sig").splitlines()
     except UnicodeDecodeError as exc:
         raise ValueError(
             f"{path}: not a text file (byte {exc.start} is not UTF-8); expected x y z per line"
@@ -259,14 +318,19 @@ def _read_text_points(path: Path) -> np.ndarray:
     comma = "," in lines[first]
     header = not any(_is_number(f) for f in _split(lines[first], comma))
     start = first + 1 if header else first
-    if all(_is_comment(line) for line in lines[start:]):
+    data = next((i for i in range(start, len(lines)) if not _is_comment(lines[i])), None)
+    if data is None:
         return np.zeros((0, 3))
+    columns = (0, 1, 2)
+    if header:
+        width = len(_split(lines[data], comma))
+        columns = _header_columns(path, first + 1, _split(lines[first], comma), width)
     try:
         p = np.loadtxt(
             io.StringIO("\n".join(lines[start:])),
             delimiter="," if comma else None,
             comments=("#", "//"),
-            usecols=(0, 1, 2),
+            usecols=columns,
             ndmin=2,
             dtype=np.float64,
         )
@@ -274,34 +338,37 @@ def _read_text_points(path: Path) -> np.ndarray:
         p = None
     if p is not None and np.isfinite(p).all():
         return p.reshape(-1, 3)
-    return _scan_text_points(path, lines, start, comma)
+    return _scan_text_points(path, lines, start, comma, columns)
 
 
-def _scan_text_points(path: Path, lines: list[str], start: int, comma: bool) -> np.ndarray:
+def _scan_text_points(
+    path: Path, lines: list[str], start: int, comma: bool, columns: tuple[int, ...]
+) -> np.ndarray:
     """The slow read: the first bad line raises, naming its number (1-based) and field."""
     separated = "comma" if comma else "whitespace"
+    where = "" if columns == (0, 1, 2) else f" in fields {', '.join(str(k + 1) for k in columns)}"
     out = []
     for number, line in enumerate(lines[start:], start=start + 1):
         if _is_comment(line):
             continue
         fields = _split(line, comma)
-        if len(fields) < 3:
+        if len(fields) <= max(columns):
             raise ValueError(
                 f"{path}: line {number} has {len(fields)} field(s) ({line.strip()!r}); expected "
-                f"x y z ({separated}-separated numbers, further columns ignored)"
+                f"x y z{where} ({separated}-separated numbers, further columns ignored)"
             )
         row = []
-        for k in range(3):
+        for axis, k in zip(_AXES, columns, strict=True):
             try:
-                value = float(fields[k])
+                value = _float(fields[k])
             except ValueError:
                 raise ValueError(
-                    f"{path}: line {number}, field {k + 1} ({_AXES[k]}): {fields[k]!r} is not a "
+                    f"{path}: line {number}, field {k + 1} ({axis}): {fields[k]!r} is not a "
                     "number; expected x y z in metres (or the units given)"
                 ) from None
             if not np.isfinite(value):
                 raise ValueError(
-                    f"{path}: line {number}, field {k + 1} ({_AXES[k]}): {fields[k]!r} is not a "
+                    f"{path}: line {number}, field {k + 1} ({axis}): {fields[k]!r} is not a "
                     "finite number; a point cloud must hold no NaN or inf"
                 )
             row.append(value)
@@ -325,7 +392,7 @@ def _check_metric(path: Path, p: np.ndarray, units: str) -> None:
     ]
     hint = (
         f"the file is most likely in {'millimetres' if fits[-1] == 'mm' else 'centimetres'}: "
-        f"pass units={fits[-1]!r}"
+        f"pass units={fits[-1]!r} (replan plan --units {fits[-1]})"
         if fits
         else "it is not in a local metric frame (z up, metres) in any unit known here"
     )
@@ -431,7 +498,10 @@ def _degrees_text(radians: float) -> str:
 
 
 def read_poses(
-    path: str | Path, vehicle: Vehicle, level_tolerance_deg: float = LEVEL_TOLERANCE_DEG
+    path: str | Path,
+    vehicle: Vehicle,
+    level_tolerance_deg: float = LEVEL_TOLERANCE_DEG,
+    surface_z_m: float = 0.0,
 ) -> list[Image]:
     """The images of a poses file (the columns are in the module's docstring).
 
@@ -443,6 +513,8 @@ def read_poses(
         Its cameras are the names the ``camera`` column may hold.
     level_tolerance_deg : float
         Largest |roll| and |pitch| taken as level, degrees.
+    surface_z_m : float
+        z of the water surface in the file's frame (0 in the toolkit's); no image lies above.
 
     Returns
     -------
@@ -457,17 +529,19 @@ def read_poses(
         Naming the file, the line (1-based, the header is line 1) and the column: a missing,
         repeated or unknown column, a line with another number of fields than the header, a
         value that is not a finite number, a time earlier than the line before, a camera the
-        vehicle lacks (listing its cameras), roll or pitch beyond ``level_tolerance_deg``, an
-        ``ok`` that is not 1/0/true/false, a negative speed or turning rate, no poses.
+        vehicle lacks (listing its cameras), roll or pitch beyond ``level_tolerance_deg``, a
+        z above ``surface_z_m``, an ``ok`` that is not 1/0/true/false, a negative speed or
+        turning rate, no poses.
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"no poses file at {path}")
+        folder = ": it is a folder" if path.is_dir() else ""
+        raise FileNotFoundError(f"no poses file at {path}{folder}")
     if not (np.isfinite(level_tolerance_deg) and 0 <= level_tolerance_deg < 90):
         raise ValueError(f"level_tolerance_deg={level_tolerance_deg} must be in [0, 90)")
     expected = ",".join(POSE_COLUMNS)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a spreadsheet's byte-order mark
     except UnicodeDecodeError as exc:
         raise ValueError(f"{path}: not a text file (byte {exc.start} is not UTF-8)") from exc
     reader = csv.reader(io.StringIO(text))
@@ -499,6 +573,11 @@ def read_poses(
             )
         previous = (line, t)
         x, y, z = fields.number("x_m"), fields.number("y_m"), fields.number("z_m")
+        if z > surface_z_m:
+            raise ValueError(
+                f"{path}: line {line}, column z_m: {z!r} is above the water surface (z = "
+                f"{surface_z_m:g}); z is up, negative below the surface (a depth is -z)"
+            )
         for name in ("roll_deg", "pitch_deg"):
             angle = fields.number(name)
             if abs(angle) > level_tolerance_deg:
@@ -506,7 +585,8 @@ def read_poses(
                     f"{path}: line {line}, column {name}: {angle!r} deg is beyond the "
                     f"+-{level_tolerance_deg:g} deg taken as level; the evaluator models a "
                     "level vehicle (pose x, y, z, yaw), and an image this tilted would be "
-                    "judged from the wrong view (drop it, or raise level_tolerance_deg)"
+                    "judged from the wrong view (drop it, or raise level_tolerance_deg: "
+                    "replan plan --level-tolerance)"
                 )
         fields.number("yaw_deg")  # checks it
         yaw = _radians(fields.text("yaw_deg"))
@@ -562,7 +642,7 @@ class _PoseLine:
     def number(self, name: str) -> float:
         text = self.text(name)
         try:
-            value = float(text)
+            value = _float(text)
         except ValueError:
             raise ValueError(
                 f"{self.path}: line {self.line}, column {name}: {text!r} is not a number"
@@ -585,7 +665,7 @@ def _pose_columns(path: Path, names: list[str], expected: str) -> dict[str, int]
     if missing:
         raise ValueError(
             f"{path}: line 1 (the header) lacks the column(s) {', '.join(missing)}; expected "
-            f"{expected} (optional: {', '.join(OPTIONAL_POSE_COLUMNS)})"
+            f"{expected} (optional: {', '.join(OPTIONAL_POSE_COLUMNS)}){_header_hint(names)}"
         )
     unknown = [c for c in names if c not in POSE_COLUMNS and c not in OPTIONAL_POSE_COLUMNS]
     if unknown:
@@ -594,6 +674,26 @@ def _pose_columns(path: Path, names: list[str], expected: str) -> dict[str, int]
             f"the columns are {expected} and optionally {', '.join(OPTIONAL_POSE_COLUMNS)}"
         )
     return seen
+
+
+def _header_hint(names: list[str]) -> str:
+    """Why a header may lack the columns: another separator, or names in another case."""
+    for sep, said in ((";", "semicolons"), ("\t", "tabs"), ("|", "bars")):
+        if len(names) == 1 and sep in names[0]:
+            return f"; its one field {names[0]!r} is split by {said}: separate them by commas"
+    by_case = {name.lower(): name for name in names}
+    cased = [by_case[c] for c in POSE_COLUMNS if c not in names and c in by_case]
+    if cased:
+        return f"; it names {', '.join(map(repr, cased))}: the column names are lower case"
+    return ""
+
+
+def yaws_look_like_radians(images: list[Image]) -> bool:
+    """Whether the poses' ``yaw_deg`` look like radians: more than one heading, and every one
+    within +-2 pi (a survey's turns take degrees far beyond that)."""
+    yaw = np.rad2deg(np.array([im.pose[3] for im in images], np.float64))
+    largest = float(np.abs(yaw).max()) if yaw.size else 0.0
+    return np.unique(yaw).size > 1 and 1.0 < largest <= 2 * np.pi + 1e-6
 
 
 def write_poses(path: str | Path, images: list[Image]) -> Path:

@@ -150,37 +150,70 @@ def _finite_or_none(value: float) -> float | None:
     return float(value) if np.isfinite(value) else None
 
 
-def check_poses_near_cloud(points: np.ndarray, images: list[Image], reach_m: float) -> None:
+def check_poses_near_cloud(
+    points: np.ndarray, images: list[Image], reach_m: float, units: str = "m"
+) -> np.ndarray:
     """Check that the poses and the cloud are in one frame and one unit: some image must lie
     within ``reach_m`` (the criteria's ``d_max_m``: farther, an image covers nothing) of a
-    point of the cloud.
+    point of the cloud; and if fewer than half do, reading the cloud in another length unit
+    must not bring half of them, and twice as many, within reach.
+
+    Parameters
+    ----------
+    points : (P, 3) float64
+        The cloud, metres, as read in ``units`` (:data:`replan.logs.UNITS`).
+    images : list of Image
+    reach_m : float
+    units : str
+        The unit the cloud was read in: the hint names the unit the file looks like it is in.
+
+    Returns
+    -------
+    (len(images),) float64
+        Each image's distance from the nearest point of the cloud, metres.
 
     Raises
     ------
     ValueError
-        Naming the nearest distance, both extents and, where scaling the cloud by 1/1000 or
-        1/100 would bring the poses within reach, the unit the cloud looks like.
+        Naming the nearest distance, both extents and, where reading the cloud in another
+        unit of :data:`replan.logs.UNITS` would bring more poses within reach (the most), that
+        unit.
     """
+    from replan.logs import UNITS
+
     p = np.asarray(points, np.float64)
-    positions = np.unique(np.stack([im.pose[:3] for im in images]), axis=0)
-    nearest = float(cKDTree(p).query(positions)[0].min())
-    if nearest <= reach_m:
-        return
+    at = np.stack([im.pose[:3] for im in images])
+    distance = cKDTree(p).query(at)[0]
+    positions, first = np.unique(at, axis=0, return_index=True)
+    near = int((distance[first] <= reach_m).sum())
+    if 2 * near >= len(positions):
+        return distance
+    best, best_near = None, near
+    for unit in UNITS:
+        if unit != units:
+            scaled = p * (UNITS[unit] / UNITS[units])
+            n = int((cKDTree(scaled).query(positions)[0] <= reach_m).sum())
+            best, best_near = (unit, n) if n > best_near else (best, best_near)
+    if near and (best is None or 2 * best_near < len(positions) or best_near < 2 * near):
+        return distance
     hint = ""
-    for unit, size in (("mm", 1e-3), ("cm", 1e-2)):
-        if float(cKDTree(p * size).query(positions)[0].min()) <= reach_m:
-            hint = f"; the cloud looks like it is in {unit}: read it with units={unit!r}"
-            break
+    if best is not None:
+        hint = (
+            f"; the cloud looks like it is in {best}: read in {best}, {best_near} of them are "
+            f"within reach (units={best!r}; replan plan --units {best})"
+        )
 
     def box(q: np.ndarray) -> str:
         lo, hi = q.min(axis=0), q.max(axis=0)
         return ", ".join(f"{a} [{lo[k]:.4g}, {hi[k]:.4g}]" for k, a in enumerate("xyz"))
 
+    which = f"only {near} of the {len(positions)} logged positions are" if near else None
+    which = which or f"none of the {len(positions)} logged positions is"
     raise ValueError(
-        f"none of the {len(positions)} logged positions is within {reach_m:g} m (the "
-        f"criteria's d_max_m) of the point cloud; the nearest is {nearest:.4g} m away. The "
-        f"cloud spans {box(p)} m and the poses {box(positions)} m: they must be in the same "
-        f"local metric frame (metres, z up){hint}"
+        f"{which} within {reach_m:g} m (the criteria's d_max_m) of the point cloud read in "
+        f"{units!r}; the nearest is {float(distance.min()):.4g} m away. The cloud spans "
+        f"{box(p)} m and the poses {box(positions)} m: they must be in the same local metric "
+        f"frame (metres, z up){hint}"
     )
 
 

@@ -56,7 +56,10 @@ Instead of the ``[errors.imaging]`` table, ``imaging = "coastal"`` (under ``[err
 preset as it is, and ``imaging = "none"`` switches the physics of criterion [a] off.
 
 Numbers may be written as integers (``speed_mps = 1``); integers (``pixels_h``) may not be
-written as floats, and booleans are never numbers. Every problem is an error naming the file,
+written as floats, and booleans are never numbers. Speeds, the turning rate, the sampling
+cycles and the hull's size must lie within bounds no vehicle falls outside (speed 0.01 to
+10 m/s, turning rate 0.1 to 360 deg/s, cycles 0.01 to 3600 s, hull 0.01 to 100 m): a value
+beyond them is a slip of units or a typo. Every problem is an error naming the file,
 the table and the key: ``tri_ton.toml: [[cameras]] #2: unknown key 'fov_deg'; known: name,
 fov_h_deg, ...`` (a ``KeyError`` for an unknown or missing key or name, a ``ValueError`` for
 bad TOML, a wrong type or a value the dataclasses reject).
@@ -97,6 +100,19 @@ SHIPPED_VEHICLES: dict[str, Path] = {"tri-ton": TRI_TON_FILE}
 
 #: Keys that may be left out, per table: they take their dataclass's default.
 _OPTIONAL: dict[type, tuple[str, ...]] = {Hull: ("centre_offset_m",)}
+
+#: Bounds that no vehicle's value lies outside, per table: (low, high, unit). The dataclasses
+#: accept any positive value; a slip of units (milliseconds for seconds) or a typo (``1e-6``)
+#: beyond these would have the simulator step a flight lasting days and run out of memory.
+_PLAUSIBLE: dict[type, dict[str, tuple[float, float, str]]] = {
+    Vehicle: {
+        "speed_mps": (0.01, 10.0, "m/s"),
+        "yaw_rate_dps": (0.1, 360.0, "deg/s"),
+        "terrain_sample_s": (0.01, 3600.0, "s"),
+        "image_sample_s": (0.01, 3600.0, "s"),
+    },
+    Hull: {key: (0.01, 100.0, "m") for key in ("length_m", "width_m", "height_m")},
+}
 
 #: ``imaging = "none"`` under ``[errors]``: no physics for criterion [a].
 _NO_IMAGING = "none"
@@ -226,9 +242,18 @@ def _build(cls: type, table: Mapping[str, Any], where: _Where, **given: Any) -> 
     _check_keys(table, known, [name for name in known if name not in optional], where)
     values = {key: _convert(table[key], fields[key].type, key, where) for key in table}
     try:
-        return cls(**(values | given))
+        built = cls(**(values | given))
     except ValueError as exc:
         raise ValueError(where(str(exc))) from exc
+    for key, (low, high, unit) in _PLAUSIBLE.get(cls, {}).items():
+        if key in values and not low <= values[key] <= high:
+            raise ValueError(
+                where(
+                    f"{key} = {values[key]:g} {unit} is beyond any vehicle's: expected "
+                    f"{low:g} to {high:g} {unit} (a value in other units?)"
+                )
+            )
+    return built
 
 
 def _read_vehicle(data: Mapping[str, Any], where: _Where) -> Vehicle:
@@ -343,8 +368,9 @@ def load_vehicle(path: str | Path) -> VehicleFile:
         profile or imaging preset; the message names the file and the table.
     ValueError
         A file that is not UTF-8 TOML (tomllib's line and column), a value of the wrong type
-        (the key and the type expected), or a value the vehicle's dataclasses reject (their
-        message, prefixed with the file and the table).
+        (the key and the type expected), a value the vehicle's dataclasses reject (their
+        message, prefixed with the file and the table) or one beyond any vehicle's (the
+        bounds: this module's docstring).
     """
     path = Path(path)
     if not path.is_file():
@@ -352,7 +378,7 @@ def load_vehicle(path: str | Path) -> VehicleFile:
         shipped = ", ".join(SHIPPED_VEHICLES)
         raise FileNotFoundError(errno.ENOENT, f"{what} (shipped vehicles: {shipped})", str(path))
     try:
-        data = tomllib.loads(path.read_bytes().decode("utf-8"))
+        data = tomllib.loads(path.read_bytes().decode("utf-8-sig"))  # a BOM, from Notepad
     except UnicodeDecodeError as exc:
         raise ValueError(f"{path}: not UTF-8 text ({exc})") from exc
     except tomllib.TOMLDecodeError as exc:

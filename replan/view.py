@@ -15,6 +15,7 @@ import json
 import math
 import shutil
 import subprocess
+import zipfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -359,12 +360,20 @@ class Scene:
                 f"no {SCENE_FILE} here (`replan mission --out {folder}` writes one)",
                 str(path),
             )
+        if not zipfile.is_zipfile(path):
+            raise ValueError(
+                f"{path} is not a scene written by Scene.save: not an .npz archive (a zip file)"
+            )
         try:
             with np.load(path, allow_pickle=False) as data:
                 arrays = {name: data[name] for name in data.files}
             meta = json.loads(str(arrays.pop("meta")))
-        except (OSError, ValueError, KeyError) as exc:
-            raise ValueError(f"{path} is not a scene written by Scene.save: {exc}") from exc
+        except (MemoryError, KeyboardInterrupt):
+            raise
+        except Exception as exc:  # noqa: BLE001 - a damaged archive fails in many ways
+            why = f"{type(exc).__name__}: {exc}"
+            why = f"it lacks {exc.args[0]!r}" if isinstance(exc, KeyError) else why
+            raise ValueError(f"{path} is not a scene written by Scene.save: {why}") from exc
         if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
             found = meta.get("format") if isinstance(meta, dict) else meta
             raise ValueError(f"{path} holds format {found!r}, not {_FORMAT!r}")
@@ -386,6 +395,8 @@ class Scene:
             )
         except KeyError as exc:
             raise ValueError(f"{path} lacks {exc.args[0]!r}: not a whole scene") from exc
+        except (AttributeError, TypeError, ValueError) as exc:  # a field of the wrong kind
+            raise ValueError(f"{path} holds a damaged scene: {exc}") from exc
 
 
 # -- from a mission -------------------------------------------------------------------------------
@@ -678,11 +689,22 @@ def write_html(scene: Scene, path: str | Path) -> Path:
     ``after/any`` layer first, if there is one). Faces not covered are orange, covered blue; a
     truth face whose layer is unknown is grey. The re-observation's path is
     :data:`PATH_COLOUR`.
+
+    Raises
+    ------
+    IsADirectoryError
+        If ``path`` is a folder.
+    ValueError
+        If the scene has no coverage layer.
     """
     import plotly.graph_objects as go
     from plotly.subplots import make_subplots
 
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(
+            errno.EISDIR, "is a folder; give the page's file name (e.g. view.html)", str(path)
+        )
     layers = list(scene.coverage)
     if not layers:
         raise ValueError("Scene has no coverage layer to colour its mesh by")

@@ -20,6 +20,7 @@ import pytest
 import trimesh
 
 import planners
+from experiments import cli_plan
 from experiments.bench_plans import digest
 from experiments.cli_plan import add_plan_command, parse_origin, reconstruct_params
 from replan import autopilot, logs
@@ -27,7 +28,7 @@ from replan.autopilot import LocalFrame, nav_positions, read_qgc_wpl, write_qgc_
 from replan.clearance import leg_sequence
 from replan.images import Image
 from replan.mission import MissionConfig, observe_initial, run_mission
-from replan.onsite import plan_from_logs, write_outputs
+from replan.onsite import check_poses_near_cloud, plan_from_logs, write_outputs
 from replan.planning import Plan, Waypoint
 from replan.reconstruct import DecimateParams, NoiseParams, ReconstructParams, TriangulateParams
 from replan.terrain import from_file
@@ -339,14 +340,59 @@ def _grid_rows(n: int = 12, z: float = -5.0) -> list[str]:
             "\n".join(f"{x * 3000} {y * 3000} -30000" for x in range(11) for y in range(11)),
             r"spans 30000 m x 30000 m .* most likely in millimetres: pass units='mm'",
         ),
+        ("\n".join(["1 2 -5"] * 200), r"holds 200 points but only 1 distinct ones; at least 100"),
+        (
+            "\n".join(f"{t} {2 * t} -5" for t in range(200)),
+            r"cloud\.xyz: all 200 points lie on one line in x-y",
+        ),
+        (
+            "x,y\n" + "\n".join(f"{x},{y}" for x in range(12) for y in range(12)),
+            r"line 1 is a header naming the columns 'x', 'y', against 2 fields on the line after",
+        ),
+        (
+            "\n".join(_grid_rows()[:4] + ["1_0 2 -5"] + _grid_rows()[4:]),
+            r"line 5, field 1 \(x\): '1_0'",
+        ),
     ],
-    ids=["nan", "not-a-number", "too-few-columns", "other-separator", "empty", "too-few", "mm"],
+    ids=[
+        "nan",
+        "not-a-number",
+        "too-few-columns",
+        "other-separator",
+        "empty",
+        "too-few",
+        "mm",
+        "duplicates",
+        "collinear",
+        "header-of-two-axes",
+        "underscore",
+    ],
 )
 def test_bad_clouds(tmp_path, text, match):
     path = tmp_path / "cloud.xyz"
     path.write_text(text)
     with pytest.raises(ValueError, match=match):
         logs.read_points(path)
+
+
+def test_a_text_cloud_s_header_picks_its_columns(tmp_path):
+    """Before, a header was skipped and x y z were the first three columns whatever it said:
+    ``id,x,y,z`` read the ids as x (and the error advised millimetres)."""
+    rng = np.random.default_rng(5)
+    p = np.column_stack(
+        [rng.uniform(0, 12, 150), rng.uniform(-3, 3, 150), rng.normal(-5, 0.3, 150)]
+    )
+    rows = [f"{k},{x!r},{y!r},{z!r}" for k, (x, y, z) in enumerate(p.tolist())]
+    (tmp_path / "ids.csv").write_text("id,x,y,z\n" + "\n".join(rows) + "\n")
+    assert np.array_equal(logs.read_points(tmp_path / "ids.csv"), p)
+    rows = [f"{z!r} {x!r} {y!r}" for x, y, z in p.tolist()]
+    (tmp_path / "zxy.xyz").write_text("Z_m X_m Y_m\n" + "\n".join(rows) + "\n")
+    assert np.array_equal(logs.read_points(tmp_path / "zxy.xyz"), p)
+    rows = [
+        f"{x!r} {y!r} {z!r}" for x, y, z in p.tolist()
+    ]  # a BOM, no header: the first row is a point
+    (tmp_path / "bom.xyz").write_bytes("\ufeff".encode() + "\n".join(rows).encode())
+    assert np.array_equal(logs.read_points(tmp_path / "bom.xyz"), p)
 
 
 def test_bad_cloud_files_and_units(tmp_path):
@@ -362,12 +408,17 @@ def test_bad_cloud_files_and_units(tmp_path):
         logs.read_points(tmp_path / "cloud.e57")
     with pytest.raises(FileNotFoundError, match="no point cloud file"):
         logs.read_points(tmp_path / "missing.ply")
+    (tmp_path / "folder.ply").mkdir()
+    with pytest.raises(FileNotFoundError, match=r"folder\.ply: it is a folder"):
+        logs.read_points(tmp_path / "folder.ply")
     p = np.column_stack([np.arange(200.0), np.zeros(200), np.full(200, -5.0)])
     header = "ply\nformat binary_little_endian 1.0\nelement vertex 200\n"
     header += "property double x\nproperty double y\nproperty double z\nend_header\n"
     p[17, 2] = np.nan
     (tmp_path / "bad.ply").write_bytes(header.encode() + p.astype("<f8").tobytes())
-    with pytest.raises(ValueError, match=r"bad\.ply: vertex 17 \(counting from 0\), coordinate z"):
+    with pytest.raises(
+        ValueError, match=r"bad\.ply: vertex 17 \(counting from 0\), coordinate z.*\(1 vertices are"
+    ):
         logs.read_points(tmp_path / "bad.ply")
     (tmp_path / "bad.laz").write_bytes(b"not a laz file at all")
     with pytest.raises(ValueError, match=r"bad\.laz: not a readable LAZ file"):
@@ -400,6 +451,19 @@ ROW = "0.0,1.0,2.0,-3.0,0,0,90,downward"
         (f"{POSES_HEADER},ok\n{ROW},maybe\n", r"line 2, column ok: 'maybe' is not one of 1, true"),
         (f"{POSES_HEADER}\n", r"holds no poses, only its header"),
         ("", r"the file is empty; expected the header line time_s,x_m"),
+        (
+            f"{POSES_HEADER.replace('time_s', 'Time_s')}\n{ROW}\n",
+            r"lacks the column\(s\) time_s; .*; it names 'Time_s': the column names are lower case",
+        ),
+        (
+            f"{POSES_HEADER.replace(',', ';')}\n{ROW.replace(',', ';')}\n",
+            r"its one field 'time_s;x_m;.*' is split by semicolons: separate them by commas",
+        ),
+        (
+            f"{POSES_HEADER}\n{ROW}\n1.0,1.0,2.0,3.0,0,0,90,downward\n",
+            r"line 3, column z_m: 3\.0 is above the water surface \(z = 0\); z is up, negative",
+        ),
+        (f"{POSES_HEADER}\n0.0,1_0,2.0,-3.0,0,0,90,downward\n", r"column x_m: '1_0' is not a n"),
     ],
     ids=[
         "out-of-order",
@@ -412,6 +476,10 @@ ROW = "0.0,1.0,2.0,-3.0,0,0,90,downward"
         "bad-ok",
         "no-poses",
         "empty",
+        "header-case",
+        "semicolons",
+        "above-the-surface",
+        "underscore",
     ],
 )
 def test_bad_poses(tmp_path, text, match):
@@ -427,6 +495,80 @@ def test_poses_allow_equal_times_and_wrap_compass_style_yaws(tmp_path):
     images = logs.read_poses(path, TRI_TON)
     assert [im.camera for im in images] == ["downward", "forward"]
     assert images[1].pose[3] == pytest.approx(-np.pi / 2)  # 270 deg is -90 deg
+
+
+def test_poses_with_a_byte_order_mark_and_windows_line_ends(tmp_path):
+    """Before, a BOM (Excel's "CSV UTF-8") was 'the header lacks the column(s) time_s'."""
+    path = tmp_path / "poses.csv"
+    path.write_bytes(f"\ufeff{POSES_HEADER}\r\n{ROW}\r\n".encode())
+    (image,) = logs.read_poses(path, TRI_TON)
+    assert image.camera == "downward" and np.array_equal(image.pose[:3], [1.0, 2.0, -3.0])
+    with pytest.raises(FileNotFoundError, match=r"no poses file at .*: it is a folder"):
+        logs.read_poses(tmp_path, TRI_TON)
+    path.write_text(f"{POSES_HEADER}\n0.0,1.0,2.0,-0.5,0,0,90,downward\n")
+    with pytest.raises(ValueError, match=r"-0\.5 is above the water surface \(z = -1\)"):
+        logs.read_poses(path, TRI_TON, surface_z_m=-1.0)
+
+
+def _images(yaws_deg, z: float = -3.0) -> list[Image]:
+    return [
+        Image("downward", np.array([x, y, z, np.deg2rad(yaw)]), 10.0 * k)
+        for k, (x, y, yaw) in enumerate(yaws_deg)
+    ]
+
+
+def test_yaws_that_look_like_radians():
+    lawnmower = [(x, 0.0, 0.0) for x in range(5)] + [(x, 2.0, 180.0) for x in range(5)]
+    assert not logs.yaws_look_like_radians(_images(lawnmower))
+    in_radians = [(x, y, np.deg2rad(yaw)) for x, y, yaw in lawnmower]  # yaw_deg 0 and pi
+    assert logs.yaws_look_like_radians(_images(in_radians))
+    assert not logs.yaws_look_like_radians(_images([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)]))
+
+
+def _tank_cloud() -> np.ndarray:
+    """A 12 m x 6 m floor at 5 m depth, metres."""
+    x, y = np.meshgrid(np.linspace(0, 12, 40), np.linspace(-3, 3, 20))
+    return np.column_stack([x.ravel(), y.ravel(), np.full(x.size, -5.0)])
+
+
+def test_a_cloud_in_centimetres_is_named_as_such():
+    """Before, the hint tried mm first and a cloud in cm was 'looks like it is in mm' (a cloud
+    1000 times smaller still lay within reach of a pose); and a cloud 10 times too small (cm
+    read with --units mm) passed, as one pose lay within reach of it."""
+    images = _images([(x, y, 0.0) for x in range(0, 12, 2) for y in (-2.0, 0.0, 2.0)])
+    with pytest.raises(ValueError, match=r"none of the 18 .*looks like it is in cm: read in cm"):
+        check_poses_near_cloud(_tank_cloud() * 100, images, 4.0)
+    with pytest.raises(
+        ValueError, match=r"only 7 of the 18 .* read in 'mm'.*in cm: read in cm, 18"
+    ):
+        check_poses_near_cloud(_tank_cloud() * 100 * 1e-3, images, 4.0, units="mm")
+    distance = check_poses_near_cloud(_tank_cloud(), images, 4.0)
+    assert distance.shape == (18,) and np.allclose(distance, 2.0, atol=0.02)
+
+
+def test_the_plan_command_notes_far_images_and_radians(tmp_path):
+    args = argparse.Namespace(points="cloud.xyz", images="poses.csv", units="m")
+    far = _images([(x, 0.0, 0.0) for x in range(10)] + [(500.0, 0.0, 0.0)])
+    (note,) = cli_plan._notes(args, _tank_cloud(), far, 4.0)
+    assert note.startswith("note: 1 of the 11 images in poses.csv lie farther than 4 m (the")
+    assert "the first at time 100 s, (500, 0, -3) m" in note
+    radians = _images([(x, 0.0, 0.0) for x in range(5)] + [(x, 2.0, np.pi) for x in range(5)])
+    (note,) = cli_plan._notes(args, _tank_cloud(), radians, 4.0)
+    assert note.startswith("note: every yaw_deg in poses.csv is within +-2 pi; the column is")
+    with pytest.raises(ValueError, match=r"^cloud\.xyz and poses\.csv: none of the 11 logged"):
+        cli_plan._notes(args, _tank_cloud() * 1000, far, 4.0)
+
+
+def test_plan_out_that_is_a_file_fails_before_reading_anything(tmp_path, capsys):
+    """Before, it was found after the whole calculation phase, when the outputs were written."""
+    from experiments import cli
+
+    (tmp_path / "out").write_text("a file")
+    argv = ["plan", "--points", str(tmp_path / "nowhere.ply"), "--images", "nowhere.csv"]
+    for out in (tmp_path / "out", tmp_path / "out" / "sub"):
+        assert cli.main([*argv, "--out", str(out)]) == 1
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err == [f"replan: error: cannot use {tmp_path / 'out'} as a folder: it is a file"]
 
 
 def test_a_cloud_in_millimetres_is_caught_against_the_poses():

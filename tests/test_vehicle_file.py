@@ -475,7 +475,7 @@ def test_the_worker_flies_the_runs_vehicle(monkeypatch):
 
     flown = []
 
-    def observe(terrain, vehicle, config, seed):
+    def observe(terrain, vehicle, config, seed, on_stage=None):
         flown.append(vehicle)
         raise RuntimeError("stop here")
 
@@ -553,3 +553,54 @@ def test_an_errors_key_that_is_not_a_table_is_named(tmp_path):
 
 def test_the_help_texts_name_every_shipped_vehicle():
     assert cli_vehicle.SHIPPED_NAMES == tuple(SHIPPED_VEHICLES)
+
+
+def test_a_byte_order_mark_is_allowed(tmp_path):
+    """Windows Notepad starts a UTF-8 file with one; tomllib alone calls it invalid TOML."""
+    path = tmp_path / "bom.toml"
+    path.write_bytes("\ufeff".encode() + SHIPPED_TEXT.encode())
+    assert load_vehicle(path).vehicle == TRI_TON
+
+
+@pytest.mark.parametrize(
+    "old, new, message",
+    [
+        (
+            "speed_mps = 0.1",
+            "speed_mps = 1e-9",
+            "top level: speed_mps = 1e-09 m/s is beyond any vehicle's: expected 0.01 to 10 m/s",
+        ),
+        (
+            "yaw_rate_dps = 5.0",
+            "yaw_rate_dps = 1e-300",
+            "top level: yaw_rate_dps = 1e-300 deg/s is beyond any vehicle's: expected 0.1 to 360",
+        ),
+        (
+            "image_sample_s = 10.0",
+            "image_sample_s = 10000",
+            "top level: image_sample_s = 10000 s is beyond any vehicle's: expected 0.01 to 3600 s",
+        ),
+        (
+            "terrain_sample_s = 1.0",
+            "terrain_sample_s = 1e-6",
+            "top level: terrain_sample_s = 1e-06 s is beyond any vehicle's",
+        ),
+        ("length_m = 1.4", "length_m = 1e300", "[hull]: length_m = 1e+300 m is beyond any"),
+    ],
+)
+def test_a_value_beyond_any_vehicle_s_is_named(tmp_path, old, new, message):
+    """Before, these loaded: a mission then ran out of memory (1e-6 s cycles), raised numpy's
+    'Maximum allowed size exceeded' (1e-300 deg/s) or printed an overflow warning (1e300 m)."""
+    _raises(tmp_path, edited(old, new), ValueError, message)
+
+
+def test_mission_with_a_vehicle_beyond_any_s_is_one_error_line(tmp_path, capsys):
+    from experiments import cli
+
+    path = write(tmp_path, edited("yaw_rate_dps = 5.0", "yaw_rate_dps = 1e-300"))
+    assert cli.main(["mission", "--vehicle", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        f"replan: error: {path}: top level: yaw_rate_dps = 1e-300 deg/s is beyond "
+        "any vehicle's: expected 0.1 to 360 deg/s (a value in other units?)"
+    ]

@@ -323,3 +323,59 @@ def test_chromium_draws_the_mesh_and_the_path(tmp_path):
     # (b) the re-observation path in its colour
     near_path = np.abs(plot - _hex_rgb(PATH_COLOUR)).max(axis=1) <= 40
     assert near_path.sum() > 60
+
+
+def _damaged(folder, **meta_changes) -> None:
+    """A scene.npz in ``folder`` whose meta has ``meta_changes``."""
+    make_scene().save(folder)
+    arrays = dict(np.load(folder / view.SCENE_FILE))
+    meta = json.loads(str(arrays["meta"])) | meta_changes
+    arrays["meta"] = np.array(json.dumps(meta))
+    np.savez(folder / view.SCENE_FILE, **arrays)
+
+
+@pytest.mark.parametrize(
+    "meta, message",
+    [
+        ({"layers": "coverage"}, r"holds a damaged scene: 'str' object has no attribute 'items'"),
+        ({"cameras": ["forward"]}, r"holds a damaged scene: 'list' object has no attribute"),
+        ({"cameras": {"forward": "wide"}}, r"holds a damaged scene: could not convert string"),
+        ({"waypoint_cameras": ["forward"]}, r"holds a damaged scene: Scene: waypoint_cameras must"),
+    ],
+)
+def test_load_names_the_file_of_a_damaged_scene(tmp_path, meta, message):
+    """Before, a meta field of the wrong kind was an AttributeError traceback, or the Scene's
+    own error without the file."""
+    _damaged(tmp_path, **meta)
+    with pytest.raises(ValueError, match=rf"{tmp_path / 'scene.npz'} {message}"):
+        Scene.load(tmp_path)
+
+
+def test_replan_view_of_a_truncated_or_foreign_scene_is_one_error_line(tmp_path, capsys):
+    """Before, a truncated archive was a zipfile.BadZipFile traceback, and a text file was
+    numpy's advice to load it with allow_pickle."""
+    make_scene().save(tmp_path)
+    whole = (tmp_path / "scene.npz").read_bytes()
+    for content in (whole[:3000], b"hello\n"):
+        (tmp_path / "scene.npz").write_bytes(content)
+        assert cli.main(["view", str(tmp_path)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err == [
+            f"replan: error: {tmp_path / 'scene.npz'} is not a scene written by Scene.save: "
+            "not an .npz archive (a zip file)"
+        ]
+    np.savez(tmp_path / "scene.npz", other=np.zeros(3))
+    assert cli.main(["view", str(tmp_path)]) == 2
+    assert "is not a scene written by Scene.save: it lacks 'meta'" in capsys.readouterr().err
+
+
+def test_replan_view_html_into_a_folder_is_named(tmp_path, capsys):
+    """Before: 'cannot use .../.out.123.abc.tmp -> .../out: Is a directory'."""
+    make_scene().save(tmp_path)
+    (tmp_path / "out").mkdir()
+    assert cli.main(["view", str(tmp_path), "--html", str(tmp_path / "out")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        f"replan: error: cannot use {tmp_path / 'out'}: is a folder; give the page's file name "
+        "(e.g. view.html)"
+    ]
