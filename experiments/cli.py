@@ -172,6 +172,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
         waypoint_handling=args.waypoints,
         profile=resolve_profile(args.profile, vf, "sea"),
         survey_pattern=args.survey,
+        survey_altitude_m=args.survey_altitude,
     )
     t = terrains.load(args.terrain, seed=args.seed)
     result = run_mission(t, planner, vf.vehicle, config=config, seed=args.seed)
@@ -446,6 +447,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_vehicle_option(p)
     p.add_argument("--survey", default="credited", help="survey pattern: paper | credited")
+    p.add_argument(
+        "--survey-altitude",
+        type=float,
+        default=2.0,
+        metavar="M",
+        help="altitude of the initial survey, m (2, the paper's; at sea the field sites need 3: "
+        "with metres of drift a 2 m survey hits their rocks)",
+    )
     p.add_argument(
         "--out",
         metavar="DIR",

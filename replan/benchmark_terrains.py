@@ -1085,8 +1085,12 @@ FIELD_MAX_EDGE_M = 0.4
 _FIELD_PATCH_CELLS = 32
 #: Least share of a field patch's cells below sea level.
 _FIELD_WET_SHARE = 0.9
-#: Share of the field floor left steeper than 45 deg by the choice of its relief.
-_FIELD_STEEP_SHARE = 0.08
+#: Share of the field floor left steeper than :data:`_FIELD_STEEP_DEG` by the choice of its
+#: relief, which is kept within 2-6 % of the side: steep flanks, but a floor that a survey can
+#: follow with a navigation drifting metres over a kilometre (at 12 % of the side, the `sea`
+#: survey of field50 at 2 m altitude hit the seabed after 4,539 s of its 22,400).
+_FIELD_STEEP_SHARE = 0.02
+_FIELD_STEEP_DEG = 30.0
 #: Objects per square metre: rocks and vent chimneys.
 _FIELD_ROCKS_PER_M2 = 0.004
 _FIELD_CHIMNEYS_PER_M2 = 0.0015
@@ -1122,8 +1126,8 @@ def build_field(size_m: float, seed: int = 0) -> Terrain:
     A 32 x 32-cell patch of the GEBCO 2022 grid :data:`FIELD_GEBCO` (about 15 km of seafloor,
     at least 90 % of it below sea level, from the more rugged half of such patches; the seed
     picks it) is stretched to the site and resampled with a bicubic spline every
-    :data:`FIELD_GRID_M`; its relief is chosen to leave 8 % of the floor steeper than 45 deg
-    (steep flanks), within 0.05-0.12 of the side, and an fBm texture of 0.05 m rms is added. On
+    :data:`FIELD_GRID_M`; its relief is chosen to leave 2 % of the floor steeper than 30 deg,
+    within 0.02-0.06 of the side, and an fBm texture of 0.05 m rms is added. On
     the gentler floor (under 20 deg) stand rocks wider at the top than at the foot (radii
     0.3-0.9 m, 4 per 1,000 m^2) and hydrothermal chimneys 0.9-2 m tall,
     half of them with overhanging flanges (1.5 per 1,000 m^2), welded to the floor as on
@@ -1156,7 +1160,7 @@ def build_field(size_m: float, seed: int = 0) -> Terrain:
     unit = spline(ys, xs)
     gy, gx = np.gradient(unit, h)
     grade = np.quantile(np.hypot(gx, gy), 1.0 - _FIELD_STEEP_SHARE)
-    relief_m = float(np.clip(1.0 / grade, 0.05 * size_m, 0.12 * size_m))
+    relief_m = float(np.clip(np.tan(np.deg2rad(_FIELD_STEEP_DEG)) / grade, 0.02, 0.06) * size_m)
     z = -(relief_m + 4.0) + relief_m * unit + _fbm(unit.shape, h, rng, 0.05, min_wavelength_m=1.5)
     x2, y2 = np.meshgrid(xs, ys)
     slope_deg = np.degrees(np.arctan(np.hypot(*np.gradient(z, h))))
