@@ -19,6 +19,7 @@ time and point counts.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -209,6 +210,16 @@ class DecimateParams:
             )
 
 
+#: The most x-y cells of the triangulation's grid over a cloud's horizontal extent before it is
+#: meshed at a coarser grid (:meth:`ReconstructParams.for_cloud`). A tank-size cloud (12 m x
+#: 6.8 m: 33 k cells of 5 cm) and field20's (160 k) are below it and unchanged. On field50's
+#: `sea` survey at 3 m (19.5 M points, 1 M cells) the limit, a factor of 2 in the lengths, took
+#: the reconstruction from 111 s to 36 s and 464 k faces to 247 k, its mean error from 16.9 to
+#: 17.4 cm (p95 64.7 and 64.5 cm). A module constant, not a field of the parameters, so that the
+#: run ids of the committed experiments (which hash the parameters) stay what they were.
+MAX_CELLS = 250_000
+
+
 @dataclass(frozen=True)
 class ReconstructParams:
     """Parameters of every step of :func:`reconstruct_mesh`.
@@ -222,6 +233,9 @@ class ReconstructParams:
     roof_cell_m``) missed makes steep zig-zag faces that grow 5-20x, and the reconstruction is
     rejected with that reason rather than handing the planners a mesh many times the true one's
     size (planning time grows with the faces).
+
+    A cloud whose x-y extent holds more than :data:`MAX_CELLS` cells of the triangulation's
+    grid is meshed at a coarser one (:meth:`for_cloud`).
     """
 
     thin: ThinParams = field(default_factory=ThinParams)
@@ -230,6 +244,36 @@ class ReconstructParams:
     decimate: DecimateParams = field(default_factory=DecimateParams)
     max_edge_m: float = 0.3
     max_split_growth: float | None = 5.0
+
+    def for_cloud(self, points: np.ndarray, max_cells: int | None = None) -> ReconstructParams:
+        """These parameters, or, where the cloud's x-y extent holds more than ``max_cells``
+        (default :data:`MAX_CELLS`; 0: no limit) cells of ``triangulate.cell_m``, the point
+        steps' lengths (``thin.voxel_m``, ``noise.radius_m``, ``triangulate.cell_m``,
+        ``triangulate.max_edge_m``) grown by the one factor that brings it to ``max_cells``.
+
+        A field site's cloud is tens of millions of points: meshed this way, the mesh is
+        coarser before its long edges are split (``max_edge_m`` stays), and the planners get
+        a mesh whose size grows with the site, not with the laser's density.
+        """
+        limit = MAX_CELLS if max_cells is None else int(max_cells)
+        if limit < 0:
+            raise ValueError(f"max_cells={max_cells} must be >= 0 (0: no limit)")
+        if limit == 0 or len(points) == 0:
+            return self
+        span = np.ptp(np.asarray(points)[:, :2], axis=0)
+        cells = float(np.prod(span)) / self.triangulate.cell_m**2
+        if cells <= limit:
+            return self
+        k = float(np.sqrt(cells / limit))
+        tri = self.triangulate
+        return dataclasses.replace(
+            self,
+            thin=dataclasses.replace(self.thin, voxel_m=self.thin.voxel_m * k),
+            noise=dataclasses.replace(self.noise, radius_m=self.noise.radius_m * k),
+            triangulate=dataclasses.replace(
+                tri, cell_m=tri.cell_m * k, max_edge_m=tri.max_edge_m * k
+            ),
+        )
 
     def __post_init__(self) -> None:
         for label, kind in (
@@ -728,9 +772,10 @@ class Reconstruction:
 
 
 def reconstruct_mesh_timed(
-    points: np.ndarray, params: ReconstructParams | None = None
+    points: np.ndarray, params: ReconstructParams | None = None, max_cells: int | None = None
 ) -> Reconstruction:
-    """:func:`reconstruct_mesh`, also returning each step's time and the counts between steps.
+    """:func:`reconstruct_mesh`, also returning each step's time and the counts between steps;
+    ``max_cells`` as :meth:`ReconstructParams.for_cloud` takes it (default :data:`MAX_CELLS`).
 
     Raises
     ------
@@ -742,6 +787,7 @@ def reconstruct_mesh_timed(
         raise ValueError(f"params must be a ReconstructParams; got {type(params).__name__}")
     p = _as_cloud(points)
     _check_spread_xy(p)
+    params = params.for_cloud(p, max_cells)
     step_s: dict[str, float] = {}
     counts = {"points_in": int(p.shape[0])}
 

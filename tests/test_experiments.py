@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -246,3 +247,19 @@ def test_tradeoff_reads_w_and_findings_find_the_least_duration():
     assert "length 40.0 -> 60.0 m" in line
     assert "the shortest duration (640 s) is at W = 1.15" in line
     assert sweep_turn_weight.turn_weight(_rows(records[3:]))[0] == sweep_turn_weight.W_DEFAULT
+
+
+@pytest.mark.parametrize(
+    "name", ["compare", "sweep_threshold", "sweep_turn_weight", "error_sources"]
+)
+def test_the_committed_results_hold_every_run_of_their_experiment_as_the_code_names_it(name):
+    """A change to what a run id hashes (a new field of MissionConfig, say) would leave the
+    committed tables beside runs that the code no longer asks for: a rerun would redo them."""
+    import importlib
+
+    module = importlib.import_module(f"experiments.{name}")
+    config = module.config(False)
+    ids = {spec.run_id for spec in config.runs()}
+    committed = Path(__file__).resolve().parents[1] / "results" / name / "runs.csv"
+    have = set(pd.read_csv(committed, usecols=["run_id"])["run_id"])
+    assert ids <= have, f"{len(ids - have)} of {len(ids)} runs of {name} are not in {committed}"

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from replan.mesh import Mesh
 from replan.reconstruct import (
+    MAX_CELLS,
     DecimateParams,
     NoiseParams,
     ReconstructParams,
@@ -327,3 +328,23 @@ def test_too_few_collinear_nan_or_flat_clouds_raise():
 def test_reconstruction_params_out_of_range_raise(build, message):
     with pytest.raises(ValueError, match=message):
         build()
+
+
+def test_a_cloud_over_more_cells_than_max_cells_is_meshed_at_a_coarser_grid():
+    params = ReconstructParams()
+    small = np.random.default_rng(0).uniform([0, 0, -5], [4, 2.5, -5], (100, 3))  # 4,000 cells
+    assert params.for_cloud(small, 10_000) is params
+    big = small * [10, 10, 1]  # 40 m x 25 m: 400,000 cells of 5 cm, 40x the limit
+    scaled = params.for_cloud(big, 10_000)
+    k = np.sqrt(np.prod(np.ptp(big[:, :2], axis=0)) / 0.05**2 / 10_000)
+    assert scaled.triangulate.cell_m == pytest.approx(0.05 * k)
+    assert scaled.triangulate.max_edge_m == pytest.approx(0.3 * k)
+    assert scaled.thin.voxel_m == pytest.approx(0.02 * k)
+    assert scaled.noise.radius_m == pytest.approx(0.08 * k)
+    # what is not a point step's length stays: the edge split and the decimation
+    assert scaled.max_edge_m == 0.3 and scaled.decimate == params.decimate
+    assert params.for_cloud(big, 0) is params  # no limit
+    by_default = np.sqrt(np.prod(np.ptp(big[:, :2], axis=0)) / 0.05**2 / MAX_CELLS)
+    assert params.for_cloud(big).triangulate.cell_m == pytest.approx(0.05 * by_default)
+    with pytest.raises(ValueError, match=r"max_cells=-1 must be >= 0 \(0: no limit\)"):
+        params.for_cloud(big, -1)
