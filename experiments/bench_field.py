@@ -2,8 +2,10 @@
 
 A field site (``field20``, ``field50``, ``field100``, ``field200``: real GEBCO 2022 bathymetry with
 rocks and chimneys, :func:`replan.benchmark_terrains.build_field`) is surveyed by Tri-TON (its
-limits: the site's area with the vehicle's altitude window). Printed: the survey casting its rays
-all at once against a few samples at a time (time, peak memory, side by side), the survey
+limits: the site's area with the vehicle's altitude window), by default in the `sea` profile at 3 m
+with the comparison's survey. Printed: the survey casting its rays all at once against a few
+samples at a time (time, peak memory, side by side), the reconstruction at the laser's grid
+against the grid ``replan.reconstruct.MAX_CELLS`` allows (time, memory, faces, error), the survey
 simulation, the reconstruction and evaluation (per step), the `paper` plan (per stage), peak
 memory, and the `paper` plan with the believed mesh's clearance index (fcl hierarchy, centres'
 tree) and its face grids (for a subset of faces) built once per mesh and subset (now) against
@@ -25,6 +27,7 @@ from pathlib import Path
 import planners
 import replan.clearance as clearance
 import replan.coverage as coverage
+from experiments import compare
 from replan import terrain as terrains
 from replan.mission import MissionConfig, observe_initial, survey_waypoints
 from replan.planning import PlanningProblem
@@ -36,7 +39,7 @@ def _peak_rss_gb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6  # kB on Linux
 
 
-def _survey_memory(site, vehicle, config) -> None:
+def _survey_memory(site, vehicle, config):
     """The survey simulation casting every ray at once (before) against a few samples at a
     time (now, :data:`replan.survey.SURVEY_RAY_CHUNK`), side by side: time, peak memory (the
     process's peak reset before each, Linux), and the check that the logs are equal."""
@@ -70,12 +73,38 @@ def _survey_memory(site, vehicle, config) -> None:
         before.point_is_outlier, now.point_is_outlier
     )
     print(f"  the two logs are {'equal' if same else 'DIFFERENT'}")
-    del logs, before, now
+    del logs, before
+    return now
+
+
+def _reconstruct_grid(site, log) -> None:
+    """The reconstruction of the survey's cloud at the laser's grid (no limit: before) and at
+    the grid :data:`replan.reconstruct.MAX_CELLS` allows (now), side by side: time, peak
+    memory, faces and the error against the truth."""
+    from experiments.worker import _peak_rss_gb as peak
+    from experiments.worker import _reset_peak_rss as reset
+    from replan.reconstruct import MAX_CELLS, reconstruct_mesh_timed, reconstruction_error
+
+    for label, cells in {"no limit (before)": 0, f"max_cells {MAX_CELLS} (now)": None}.items():
+        reset()
+        clock = time.perf_counter()
+        rec = reconstruct_mesh_timed(log.points, max_cells=cells)
+        elapsed = time.perf_counter() - clock
+        err = reconstruction_error(rec.mesh, site)
+        print(
+            f"  reconstruction, {label}: {elapsed:.1f} s, peak memory {peak():.2f} GB, "
+            f"{rec.mesh.n_faces} faces, error mean {err.mean_m * 100:.1f} cm, "
+            f"p95 {err.p95_m * 100:.1f} cm"
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--terrain", default="field50", help="a field site (field50)")
+    parser.add_argument("--profile", default="sea", help="error profile (sea)")
+    parser.add_argument(
+        "--survey-altitude", type=float, default=3.0, help="m (3: at 2 a sea survey collides)"
+    )
     parser.add_argument("--profile-out", type=Path, help="write a cProfile of the survey here")
     parser.add_argument("--repeats", type=int, default=2, help="plans per variant (2)")
     args = parser.parse_args(argv)
@@ -87,8 +116,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"host: {platform.node()} {platform.machine()}, python {platform.python_version()}")
     site = terrains.load(args.terrain)
     vehicle = TRI_TON
-    config = MissionConfig()
-    _survey_memory(site, vehicle, config)
+    config = MissionConfig(
+        profile=args.profile, survey_altitude_m=args.survey_altitude, **compare.SURVEY
+    )
+    _reconstruct_grid(site, _survey_memory(site, vehicle, config))
     profiler = cProfile.Profile() if args.profile_out else None
     clock = time.perf_counter()
     if profiler:
