@@ -350,6 +350,16 @@ def with_terrains(config: ExperimentConfig, terrains: Sequence[str] | None) -> E
     return dataclasses.replace(config, name=name, terrains=tuple(terrains))
 
 
+def with_survey_altitude(config: ExperimentConfig, altitude_m: float | None) -> ExperimentConfig:
+    """``config`` with its survey flown at ``altitude_m`` (the field sites at sea need 3 m: a
+    2 m survey's drift brings it into their rocks); unchanged for None or its own. Into a
+    folder of its own, ``NAME-survey<altitude>m``."""
+    if altitude_m is None or altitude_m == config.mission.survey_altitude_m:
+        return config
+    mission = config.mission.replace(survey_altitude_m=float(altitude_m))
+    return dataclasses.replace(config, name=f"{config.name}-survey{altitude_m:g}m", mission=mission)
+
+
 #: ``--workers`` and ``--dask-local``: at least one process, at most a large cluster's worth.
 WORKERS = Integer(1, 4096)
 
@@ -452,7 +462,8 @@ def experiment_command(
 ) -> int:
     """The ``main(argv)`` of an experiment on the runner: parse the options, run, report.
 
-    The options are ``--quick``, ``--terrains`` (:func:`with_terrains`), ``--seeds`` (when
+    The options are ``--quick``, ``--terrains`` (:func:`with_terrains`), ``--survey-altitude``
+    (:func:`with_survey_altitude`), ``--seeds`` (when
     ``seeds``, the default ones, is given),
     ``--profile`` (an explicit one, else the vehicle file's, else ``profile``), ``--vehicle``
     (:func:`experiments.cli_vehicle.add_vehicle_option`; a vehicle other than Tri-TON runs
@@ -480,6 +491,13 @@ def experiment_command(
         help="run on these terrains instead (e.g. field50 field100; `replan terrains`); the "
         "runs and tables go to NAME-TERRAINS/",
     )
+    parser.add_argument(
+        "--survey-altitude",
+        type=float,
+        metavar="M",
+        help="fly the initial survey at this altitude (at sea the field sites need 3); the runs "
+        "and tables go to NAME-surveyMm/",
+    )
     if seeds is not None:
         parser.add_argument("--seeds", type=int, nargs="+", help=f"seeds (default {seeds})")
     add_profile_argument(parser, profile)
@@ -493,7 +511,8 @@ def experiment_command(
     vehicle = vehicle_from_args(args)
     args.profile = resolve_profile(args.profile, vehicle, profile)
     base = config(args)
-    cfg = with_vehicle(with_terrains(base, args.terrains), vehicle.vehicle)
+    cfg = with_terrains(base, args.terrains)
+    cfg = with_vehicle(with_survey_altitude(cfg, args.survey_altitude), vehicle.vehicle)
     try:
         rows, wall_s = run_from_args(cfg, args)
     except Interrupted as stop:

@@ -360,3 +360,10 @@ def test_other_terrains_run_into_a_folder_of_their_own():
     assert field.name == "tiny-field20" and field.terrains == ("field20",)
     assert runner.with_terrains(TINY, None) is TINY
     assert runner.with_terrains(TINY, ["tank"]) is TINY
+
+
+def test_a_survey_at_another_altitude_runs_into_a_folder_of_its_own():
+    high = runner.with_survey_altitude(TINY, 3.0)
+    assert high.name == "tiny-survey3m" and high.mission.survey_altitude_m == 3.0
+    assert runner.with_survey_altitude(TINY, None) is TINY
+    assert runner.with_survey_altitude(TINY, 2.0) is TINY
