@@ -44,6 +44,7 @@ BENCHES: dict[str, str] = {
     "refine": "experiments.bench_refine:main",
     "solvers": "experiments.bench_solvers:main",
     "survey": "experiments.bench_survey:main",
+    "tiling": "experiments.bench_tiling:main",
     "tours": "experiments.bench_tours:main",
     "transit": "experiments.bench_transit:main",
     "world": "experiments.bench_world:main",

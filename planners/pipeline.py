@@ -293,17 +293,22 @@ class Refinement(Protocol):
 class Grouping:
     """The faces planned for: the uncovered ones, in groups of faces sharing an edge or closer
     than ``group_link_m`` (centre to centre); groups of less than ``min_group_area_m2`` are
-    dropped (the paper's area threshold, Fig. 4 step 1)."""
+    dropped (the paper's area threshold, Fig. 4 step 1). ``tile_m`` (None: the site whole)
+    plans them in square tiles of that side, ``tile_workers`` at once
+    (:func:`planners.tiling.plan_in_tiles`)."""
 
     group_link_m: float = 0.3
     min_group_area_m2: float = 0.02
+    tile_m: float | None = None
+    tile_workers: int = 1
 
     def __post_init__(self) -> None:
-        # declared beside group_faces (planners.grouping.GROUPING_CONSTRAINTS)
+        # declared beside group_faces and plan_in_tiles
         from planners.grouping import GROUPING_CONSTRAINTS
+        from planners.tiling import TILING_CONSTRAINTS
         from replan.validation import validate
 
-        validate(self, GROUPING_CONSTRAINTS)
+        validate(self, GROUPING_CONSTRAINTS | TILING_CONSTRAINTS)
 
     def groups(self, problem: PlanningProblem) -> list[np.ndarray]:
         return group_faces(
@@ -432,7 +437,15 @@ class Pipeline:
         return {"stages": stages} | self.param_values()
 
     def plan(self, problem: PlanningProblem, seed: int = 0) -> Plan:
-        """Run the stages on ``problem``; same seed, same plan (within the budget)."""
+        """Run the stages on ``problem``; same seed, same plan (within the budget). With
+        ``tile_m`` set and the uncovered faces in more than one tile, the site is planned in
+        tiles (:func:`planners.tiling.plan_in_tiles`)."""
+        tile_m = self.grouping.tile_m
+        if tile_m is not None:
+            from planners.tiling import plan_in_tiles, spans_tiles
+
+            if spans_tiles(problem, tile_m):
+                return plan_in_tiles(self, problem, seed, tile_m, self.grouping.tile_workers)
         budget = Budget(problem.time_limit_s)
         record = Recorder()
         with record.stage("start") as entry:
