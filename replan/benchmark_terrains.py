@@ -931,6 +931,19 @@ def _topobathy_data() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         )
 
 
+def _stretched(patch: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """A grid of heights stretched over ``xs`` x ``ys`` by a bicubic spline, scaled to [0, 1]."""
+    rows, cols = patch.shape
+    spline = RectBivariateSpline(
+        np.linspace(ys[0], ys[-1], rows),
+        np.linspace(xs[0], xs[-1], cols),
+        (patch - patch.min()) / (patch.max() - patch.min()),
+        kx=3,
+        ky=3,
+    )
+    return spline(ys, xs)
+
+
 def build_topobathy(seed: int = 0) -> Terrain:
     """Real topography and bathymetry shipped with matplotlib, a patch scaled to the tank.
 
@@ -960,14 +973,7 @@ def build_topobathy(seed: int = 0) -> Terrain:
     j0, i0 = starts[int(rng.choice(candidates))]
     patch = topo[j0 : j0 + rows, i0 : i0 + cols]
     xs, ys = _tank_grid()
-    spline = RectBivariateSpline(
-        np.linspace(ys[0], ys[-1], rows),
-        np.linspace(xs[0], xs[-1], cols),
-        (patch - patch.min()) / (patch.max() - patch.min()),
-        kx=3,
-        ky=3,
-    )
-    unit = spline(ys, xs)
+    unit = _stretched(patch, xs, ys)
     # the stretch exaggerates the real slopes many times over: pick the relief that leaves a
     # chosen share of the floor steeper than 45 deg, which a downward camera sees poorly
     gy, gx = np.gradient(unit, GRID_SPACING_M)
@@ -1150,14 +1156,7 @@ def build_field(size_m: float, seed: int = 0) -> Terrain:
     xs = np.linspace(0.0, size_m, count + 1)
     ys = np.linspace(-size_m / 2, size_m / 2, count + 1)
     n = patch.shape[0]
-    spline = RectBivariateSpline(
-        np.linspace(ys[0], ys[-1], n),
-        np.linspace(xs[0], xs[-1], n),
-        (patch - patch.min()) / (patch.max() - patch.min()),
-        kx=3,
-        ky=3,
-    )
-    unit = spline(ys, xs)
+    unit = _stretched(patch, xs, ys)
     gy, gx = np.gradient(unit, h)
     grade = np.quantile(np.hypot(gx, gy), 1.0 - _FIELD_STEEP_SHARE)
     relief_m = float(np.clip(np.tan(np.deg2rad(_FIELD_STEEP_DEG)) / grade, 0.02, 0.06) * size_m)

@@ -12,7 +12,6 @@ points, images, start, limits and seed it plans exactly the same plan.
 
 from __future__ import annotations
 
-import importlib
 import json
 import time
 from dataclasses import dataclass, field
@@ -439,59 +438,26 @@ def write_outputs(
             f"predicted after {plan.planner}'s {plan.n_waypoints} way points",
         )
         out["plan"] = save_plan_figure(result.mesh, plan, None, folder / "plan.png")
-    scene_class = _scene_class()
-    if scene_class is not None:
-        out["scene"] = scene_of(result, scene_class).save(folder)
+    out["scene"] = scene_of(result).save(folder)
     return out
 
 
-def _scene_class():
-    """:class:`replan.view.Scene` if that module exists, else None."""
-    try:
-        view = importlib.import_module("replan.view")
-    except ModuleNotFoundError as exc:
-        if exc.name != "replan.view":
-            raise
-        return None
-    return getattr(view, "Scene", None)
-
-
-def _camera_layers(report: CoverageReport, phase: str) -> dict[str, np.ndarray]:
-    """``phase/any`` and ``phase/<camera>``: the faces covered by any ``ok`` image (of that
-    camera), as :mod:`replan.view` names its layers."""
-    layers = {f"{phase}/any": np.asarray(report.covered, bool)}
-    vis = report.visibility.tocsr()
-    for k, name in enumerate(report.camera_names):
-        rows = np.flatnonzero(report.image_camera == k)
-        seen = np.zeros(report.n_faces, bool)
-        if rows.size:
-            seen = np.asarray(vis[rows].sum(axis=0)).ravel() > 0
-        layers[f"{phase}/{name}"] = seen
-    return layers
-
-
-def scene_of(result: OnsiteResult, scene_class=None):
+def scene_of(result: OnsiteResult):
     """The :class:`replan.view.Scene` of a calculation phase: the believed mesh coloured by
     the logged coverage (``before``) and the predicted one (``after``), per camera; the way
     points; the logged poses as the survey's path (the estimate: logs hold no truth) and the
-    planned path (start and legs, not a flown one). No ground truth.
+    planned path (start and legs, not a flown one). No ground truth."""
+    from replan.view import Scene, camera_layers
 
-    Raises
-    ------
-    ModuleNotFoundError
-        If :mod:`replan.view` is not there and no ``scene_class`` is given.
-    """
-    scene_class = scene_class or importlib.import_module("replan.view").Scene
     plan, vehicle = result.plan, result.problem.vehicle
     times = np.array([im.time_s for im in result.images])
     _, first = np.unique(times, return_index=True)  # one pose per instant, not per camera
     survey = np.stack([result.images[i].pose[:3] for i in np.sort(first)])
     path = np.vstack([plan.start[None, :3], *(leg[1:] for leg in plan.legs)])
-    return scene_class(
+    return Scene(
         vertices=result.mesh.vertices,
         faces=result.mesh.faces,
-        coverage=_camera_layers(result.report, "before")
-        | _camera_layers(result.predicted, "after"),
+        coverage=camera_layers(result.report, "before") | camera_layers(result.predicted, "after"),
         waypoints=plan.poses,
         waypoint_cameras=np.array([w.camera for w in plan.waypoints], dtype=str),
         cameras={c.name: (c.fov_h_deg, c.fov_v_deg, c.depression_deg) for c in vehicle.cameras},

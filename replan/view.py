@@ -402,7 +402,7 @@ class Scene:
 # -- from a mission -------------------------------------------------------------------------------
 
 
-def _camera_layers(report: CoverageReport, phase: str) -> dict[str, np.ndarray]:
+def camera_layers(report: CoverageReport, phase: str) -> dict[str, np.ndarray]:
     """``phase/any`` and ``phase/<camera>`` for each camera: the faces covered by any ``ok``
     image (of that camera), from the report's visibility."""
     layers = {f"{phase}/any": np.asarray(report.covered, bool)}
@@ -460,8 +460,8 @@ def scene_from_mission(result: MissionResult, terrain: Terrain, vehicle: Vehicle
     if survey.flight is None:
         raise ValueError("the mission's survey log has no flight (simulate_survey writes one)")
     last = result.rounds[-1]
-    coverage = _camera_layers(result.initial, "before") | _camera_layers(last.report, "after")
-    truth = _camera_layers(result.initial_truth, "before") | _camera_layers(last.truth, "after")
+    coverage = camera_layers(result.initial, "before") | camera_layers(last.report, "after")
+    truth = camera_layers(result.initial_truth, "before") | camera_layers(last.truth, "after")
 
     plans = [r.plan for r in result.rounds if not r.plan.is_empty]
     waypoints = np.vstack([p.poses for p in plans]) if plans else np.zeros((0, 4))
