@@ -43,6 +43,7 @@ BENCHES: dict[str, str] = {
     "plans": "experiments.bench_plans:main",
     "refine": "experiments.bench_refine:main",
     "solvers": "experiments.bench_solvers:main",
+    "stages": "experiments.bench_stages:main",
     "survey": "experiments.bench_survey:main",
     "tiling": "experiments.bench_tiling:main",
     "tours": "experiments.bench_tours:main",

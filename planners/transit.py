@@ -69,6 +69,7 @@ def legs_clearance(
     precision_m: float = HULL_PRECISION_M,
     cap_m: float = RECORD_CAP_M,
     resolve_m: float | None = None,
+    known: dict | None = None,
 ) -> np.ndarray:
     """(n,) float64: the smallest clearance to ``mesh`` along each leg, capped at ``cap_m``.
 
@@ -102,6 +103,10 @@ def legs_clearance(
         within ``precision_m`` below it are measured again at a tenth of the precision, so that
         a leg whose hull in truth keeps the threshold is not counted for the slack of the
         measure.
+    known : dict, optional
+        The hull's clearances at placements measured before, shared with other calls
+        (:meth:`replan.clearance.ClearanceField.hull_clearance`): the answer is the same, the
+        placements met again are not measured again.
 
     Returns
     -------
@@ -137,7 +142,9 @@ def legs_clearance(
         raise ValueError(f"legs_clearance: {len(legs)} legs need as many yaws; got {yaws.shape}")
     poses, leg_of_move = leg_sequence(start, legs, yaws)
     field = ClearanceField(mesh)
-    moves = field.sweep_clearance(hull, poses, step_m=step_m, precision_m=precision_m, cap_m=cap_m)
+    moves = field.sweep_clearance(
+        hull, poses, step_m=step_m, precision_m=precision_m, cap_m=cap_m, known=known
+    )
     out = np.full(len(legs), cap_m)
     np.minimum.at(out, leg_of_move, moves)
     if resolve_m is not None:
@@ -149,6 +156,7 @@ def legs_clearance(
                 step_m=step_m,
                 precision_m=precision_m / 10.0,
                 cap_m=cap_m,
+                known=known,
             )
             out[i] = max(out[i], float(finer.min()))
     return out
@@ -191,7 +199,14 @@ def avoiding_legs(
     p = np.asarray(poses, np.float64).reshape(-1, 4)
     hull, c = problem.vehicle.hull, problem.clearance_m
     legs = list(straight_legs(problem.start, p[:, :3]))
-    measure = {"hull": hull, "precision_m": HULL_PRECISION_M, "cap_m": RECORD_CAP_M, "resolve_m": c}
+    # one plan's legs share their measured placements: a re-measured leg, a lift's ends
+    measure = {
+        "hull": hull,
+        "precision_m": HULL_PRECISION_M,
+        "cap_m": RECORD_CAP_M,
+        "resolve_m": c,
+        "known": {},
+    }
     clearance = legs_clearance(
         problem.mesh, tuple(legs), step_m, start=problem.start, yaws=p[:, 3], **measure
     )

@@ -17,7 +17,7 @@ import scipy.sparse as sp
 
 from planners.transit import HULL_PRECISION_M
 from replan.clearance import ClearanceField
-from replan.coverage import visibility
+from replan.coverage import VisibilityJudge
 from replan.geometry import free_headings
 from replan.planning import PlanningProblem
 from replan.vehicle import Camera, Hull
@@ -206,10 +206,19 @@ def hull_keeps_clearance(problem: PlanningProblem, poses: np.ndarray) -> np.ndar
     d = field.distance(p[:, :3])
     ok[d >= c + hull.reach_m] = True
     band = np.flatnonzero((d < c + hull.reach_m) & (d >= c + _inner_radius_m(hull)))
+    # a point of the hull's bottom nearer the mesh than the clearance (by far more than the
+    # hull's measure may err) proves the pose too close without measuring the hull (most of
+    # the band: views at D in front of rock walls and under overhangs)
+    band = band[field.hull_clearance_bound(hull, p[band]) >= c - _SURELY_TOO_CLOSE_M]
     if band.size:
         clearance = field.hull_clearance(hull, p[band], cap_m=cap)
         ok[band] = (clearance >= c) & (clearance > 0)
     return ok
+
+
+#: How far under the clearance :meth:`replan.clearance.ClearanceField.hull_clearance_bound`
+#: must be to call a pose too close unmeasured, metres: far above the rounding of either.
+_SURELY_TOO_CLOSE_M = 1e-4
 
 
 def _inner_radius_m(hull: Hull) -> float:
@@ -229,15 +238,17 @@ def _visibility_until(
     """``visibility`` of the candidates (with ``headings``: the faces covered at every one of
     them), in chunks of :data:`STOP_CHUNK` until ``stop()`` says the budget is spent (the first
     chunk always): (csr rows of the first ``n`` candidates, n)."""
+    # the faces' sorted set and culling grid once for every chunk and heading
+    of_faces = VisibilityJudge.of(mesh, camera, criteria, faces)
 
     def judge(poses: np.ndarray) -> sp.csr_matrix:
         if headings is None:
-            return visibility(mesh, poses, camera, criteria, faces=faces)
+            return of_faces(poses)
         vis = None
         for heading in headings:
             turned = poses.copy()
             turned[:, 3] = heading
-            v = visibility(mesh, turned, camera, criteria, faces=faces)
+            v = of_faces(turned)
             vis = v if vis is None else vis.multiply(v)
         return sp.csr_matrix(vis, dtype=bool)
 
@@ -251,6 +262,29 @@ def _visibility_until(
     if not parts:
         return sp.csr_matrix((0, mesh.n_faces), dtype=bool), 0
     return sp.csr_matrix(sp.vstack(parts, format="csr"), dtype=bool), done
+
+
+def _own_face_seen_until(
+    judge: VisibilityJudge, cand: np.ndarray, targets: np.ndarray, stop: Callable[[], bool] | None
+) -> tuple[np.ndarray, int]:
+    """Whether each candidate sees its target face (:meth:`replan.coverage.VisibilityJudge.
+    sees`), in chunks of :data:`STOP_CHUNK` until ``stop()`` says the budget is spent (the
+    first chunk always): ((n,) bool, False for the candidates not judged; the number judged)."""
+    if stop is None:
+        return judge.sees(cand, targets), cand.shape[0]
+    seen = np.zeros(cand.shape[0], bool)
+    done = 0
+    while done < cand.shape[0] and not (done and stop()):
+        chunk = slice(done, done + STOP_CHUNK)
+        seen[chunk] = judge.sees(cand[chunk], targets[chunk])
+        done = min(done + STOP_CHUNK, cand.shape[0])
+    return seen, done
+
+
+def _row_parts(judge: VisibilityJudge, poses: np.ndarray) -> list[sp.csr_matrix]:
+    """The judge's visibility of the poses, (k, F) bool each, :data:`STOP_CHUNK` poses at a
+    time (the working memory stays that of a chunk; the caller stacks them once)."""
+    return [judge(poses[lo : lo + STOP_CHUNK]) for lo in range(0, poses.shape[0], STOP_CHUNK)]
 
 
 def paper_viewpoints(
@@ -273,10 +307,10 @@ def paper_viewpoints(
         Drop view points outside the limits or whose hull (at the view's heading) comes too
         close to the mesh (the paper did not, and had to clip its way points when flying them).
     stop : callable, optional
-        Asked between batches of view points (the planning budget's ``spent``): once True, the
-        faces not examined get no view point (``stopped`` says so). One view point per face
-        makes this stage's time grow with the face count times the faces each view sees; the
-        planning budget bounds it.
+        Asked between batches of view points, while each is asked whether it sees its face
+        (the planning budget's ``spent``): once True, the faces not examined get no view point
+        (``stopped`` says so). One view point per face makes this stage's time grow with the
+        face count times the faces each kept view sees; the planning budget bounds it.
     """
     if not (np.isfinite(distance_m) and 0 < distance_m < problem.criteria.d_max_m):
         raise ValueError(
@@ -294,18 +328,17 @@ def paper_viewpoints(
         cand = centred_view_poses(
             mesh.centres[todo], mesh.normals[todo], camera, distance_m, problem.start[3]
         )
-        vis, done = _visibility_until(mesh, cand, camera, problem.criteria, faces, stop)
-        if done < todo.size:
-            stopped = True
-            vis = sp.vstack([vis, sp.csr_matrix((todo.size - done, mesh.n_faces), dtype=bool)])
-            vis = vis.tocsr()
-        found = np.asarray(vis[np.arange(todo.size), todo]).ravel().astype(bool)
+        judge = VisibilityJudge.of(mesh, camera, problem.criteria, faces)
+        # whether each view sees its own face first (one pair a view), then the whole rows of
+        # the views kept only: most are dropped, and their rows were most of this stage's time
+        found, done = _own_face_seen_until(judge, cand, todo, stop)
+        stopped = done < todo.size
         if enforce_limits and found.any():
             found[found] = feasible_poses(problem, cand[found])
         poses.append(cand[found])
         names += [camera.name] * int(found.sum())
         targets.append(todo[found])
-        rows.append(vis[np.flatnonzero(found)])
+        rows += _row_parts(judge, cand[found])
         todo = todo[~found]
     if poses:
         all_poses = np.vstack(poses)

@@ -15,6 +15,7 @@ placements of that box.
 
 from __future__ import annotations
 
+import itertools
 import threading
 import weakref
 from functools import cached_property
@@ -29,6 +30,13 @@ from replan.motion import hover_motion
 from replan.vehicle import Hull
 
 __all__ = ["ClearanceField", "point_triangle_distance", "leg_sequence"]
+
+#: Points whose distances are computed together (their candidate faces' arrays stay small).
+_POINTS_PER_CHUNK = 2048
+#: Added to the distance a face must beat to be measured: far above the rounding of the lower
+#: bound (:meth:`_MeshIndex.lower_bound_m`) and of the exact distance, so no candidate that
+#: could hold the minimum is skipped.
+_SLACK_M = 1e-7
 
 
 def point_triangle_distance(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -104,10 +112,41 @@ class _MeshIndex:
         return cKDTree(self.query_mesh.centres, balanced_tree=False, compact_nodes=False)
 
     @cached_property
+    def face_radii_m(self) -> np.ndarray:
+        """(F,) float64: each face's largest distance from its centre to one of its vertices."""
+        m = self.query_mesh
+        return np.linalg.norm(m.triangles - m.centres[:, None, :], axis=2).max(axis=1)
+
+    @cached_property
     def radius_m(self) -> float:
         """Largest distance from a face centre to one of its vertices."""
+        return float(self.face_radii_m.max())
+
+    @cached_property
+    def plane_offsets_m(self) -> np.ndarray:
+        """(F,) float64: how far each face's vertices lie off the plane through its centre
+        normal to its computed normal (rounding; more for a sliver, whose normal is poor)."""
         m = self.query_mesh
-        return float(np.linalg.norm(m.triangles - m.centres[:, None, :], axis=2).max())
+        off = np.einsum("fvk,fk->fv", m.triangles - m.centres[:, None, :], m.normals)
+        return np.abs(off).max(axis=1)
+
+    def lower_bound_m(self, points: np.ndarray, faces: np.ndarray) -> np.ndarray:
+        """(n,) float64: a lower bound on the distance from each point to its face of the
+        query mesh (up to rounding, far below :data:`_SLACK_M`).
+
+        The face lies within its radius r of its centre c and within e of the plane through
+        c normal to n (:attr:`plane_offsets_m`); with h = |n . (p - c)| and l the length of
+        the rest of p - c, every point of it is at least sqrt(max(h - e, 0)^2 +
+        max(l - r, 0)^2) from p. A degenerate face (n = 0) gets the centre's distance less r.
+        """
+        m = self.query_mesh
+        rel = points - m.centres[faces]
+        h = np.abs(np.einsum("ij,ij->i", rel, m.normals[faces]))
+        squared = np.einsum("ij,ij->i", rel, rel)
+        lateral = np.sqrt(np.maximum(squared - h * h, 0.0))
+        across = np.maximum(h - self.plane_offsets_m[faces], 0.0)
+        along = np.maximum(lateral - self.face_radii_m[faces], 0.0)
+        return np.sqrt(across * across + along * along)
 
     @cached_property
     def bvh(self) -> fcl.BVHModel:
@@ -197,8 +236,14 @@ class ClearanceField:
         if not np.isfinite(p).all():
             raise ValueError("clearance query points must be finite")
         out = np.full(p.shape[0], self.cap_m)
-        if p.shape[0] == 0:
-            return out
+        # a few thousand points at a time: their candidate faces' arrays stay in the caches
+        # (all at once, 27 k points a few metres off a 460 k-face mesh took 15 s, not 1 s)
+        for lo in range(0, p.shape[0], _POINTS_PER_CHUNK):
+            out[lo : lo + _POINTS_PER_CHUNK] = self._distance(p[lo : lo + _POINTS_PER_CHUNK])
+        return out
+
+    def _distance(self, p: np.ndarray) -> np.ndarray:
+        """:meth:`distance` of (n, 3) finite points, n > 0."""
         tris = self._query_mesh.triangles
         n_faces, radius = tris.shape[0], self._radius_m
         # the k nearest centres first: exact when the best face found is no farther than the
@@ -217,10 +262,15 @@ class ClearanceField:
         if idx.size == 0:
             return out
         # a face nearer than the best one found has its centre within that distance + radius
-        lists = self._tree.query_ball_point(p[idx], np.minimum(best[idx], self.cap_m) + radius)
-        counts = np.fromiter((len(x) for x in lists), np.int64, idx.size)
-        faces = np.fromiter((f for x in lists for f in x), np.int64, int(counts.sum()))
+        bound = np.minimum(best[idx], self.cap_m)
+        lists = self._tree.query_ball_point(p[idx], bound + radius, return_sorted=False)
+        counts = np.fromiter(map(len, lists), np.int64, idx.size)
+        faces = np.fromiter(itertools.chain.from_iterable(lists), np.int64, int(counts.sum()))
         owner = np.repeat(np.arange(idx.size), counts)
+        # of those, only the faces whose lower bound is within it can be nearer (or hold the
+        # minimum): the same minimum, from a fraction of the exact distances
+        near = self._mesh_index.lower_bound_m(p[idx][owner], faces) <= bound[owner] + _SLACK_M
+        owner, faces = owner[near], faces[near]
         d = point_triangle_distance(p[idx][owner], tris[faces])
         rest = np.full(idx.size, np.inf)
         np.minimum.at(rest, owner, d)
@@ -268,7 +318,12 @@ class ClearanceField:
         return fcl.CollisionObject(self._mesh_index.bvh, fcl.Transform())
 
     def hull_clearance(
-        self, hull: Hull, poses: np.ndarray, cap_m: float | None = None
+        self,
+        hull: Hull,
+        poses: np.ndarray,
+        cap_m: float | None = None,
+        *,
+        known: dict | None = None,
     ) -> np.ndarray:
         """Exact distance from the hull at each pose to the mesh, capped; <= 0 where the hull
         touches or enters the surface (a contact).
@@ -280,6 +335,10 @@ class ClearanceField:
             Reference point x, y, z and yaw; the hull is level.
         cap_m : float, optional
             Answers above this are reported as ``cap_m`` (default: the field's cap).
+        known : dict, optional
+            Answers measured before on this mesh, by (hull, cap, pose's bytes), and where this
+            call adds its own: a pose met again (a leg measured again, a lift sharing its
+            ends) is not measured again. The answer is the same either way.
 
         Returns
         -------
@@ -304,14 +363,41 @@ class ClearanceField:
         rots = yaw_rotation(p[:, 3])
         centres = p[:, :3] + rots @ np.asarray(hull.centre_offset_m)
         for i in range(p.shape[0]):
+            if known is not None:
+                key = (hull, cap, p[i].tobytes())
+                if key in known:
+                    out[i] = known[key]
+                    continue
             where = fcl.Transform(rots[i], centres[i])
             grown.setTransform(where)
-            if not fcl.collide(grown, mesh, overlap, fcl.CollisionResult()):
-                continue
-            body.setTransform(where)
-            # fcl reports -1 for intersecting bodies
-            out[i] = min(max(fcl.distance(body, mesh, request, fcl.DistanceResult()), 0.0), cap)
+            if fcl.collide(grown, mesh, overlap, fcl.CollisionResult()):
+                body.setTransform(where)
+                # fcl reports -1 for intersecting bodies
+                d = fcl.distance(body, mesh, request, fcl.DistanceResult())
+                out[i] = min(max(d, 0.0), cap)
+            if known is not None:
+                known[key] = out[i]
         return out
+
+    def hull_clearance_bound(self, hull: Hull, poses: np.ndarray) -> np.ndarray:
+        """(n,) float64: an upper bound on the distance from the hull at each pose to the mesh
+        (:meth:`hull_clearance` uncapped, within its rounding): the least distance from the
+        corners and the centre of the hull's bottom to the face whose centre is nearest each.
+        Cheap (one nearest-neighbour query per point), so a caller can tell a hull surely too
+        close without asking :meth:`hull_clearance`."""
+        p = as_poses(poses, name="hull poses")
+        if p.shape[0] == 0:
+            return np.zeros(0)
+        hx, hy, hz = hull.half_extents_m
+        bottom = np.array(
+            [[0.0, 0.0, -hz], *[[sx * hx, sy * hy, -hz] for sx in (-1, 1) for sy in (-1, 1)]]
+        )
+        rots = yaw_rotation(p[:, 3])
+        centres = p[:, :3] + rots @ np.asarray(hull.centre_offset_m)
+        points = (centres[:, None, :] + np.einsum("nij,kj->nki", rots, bottom)).reshape(-1, 3)
+        _, nearest = self._tree.query(points)
+        d = point_triangle_distance(points, self._query_mesh.triangles[nearest])
+        return d.reshape(p.shape[0], -1).min(axis=1)
 
     def sweep_clearance(
         self,
@@ -320,6 +406,8 @@ class ClearanceField:
         step_m: float = 0.4,
         precision_m: float = 0.02,
         cap_m: float | None = None,
+        *,
+        known: dict | None = None,
     ) -> np.ndarray:
         """The hull's clearance while it flies through ``poses`` by the hovering motion of
         :mod:`replan.motion` (translate holding the heading, then pivot): a lower bound on
@@ -341,6 +429,9 @@ class ClearanceField:
             How far below the truth the answer may be (> 0).
         cap_m : float, optional
             Answers above this are reported as ``cap_m`` (default: the field's cap).
+        known : dict, optional
+            The placements' clearances measured before (:meth:`hull_clearance`), shared by
+            the sweeps of one plan's legs.
 
         Returns
         -------
@@ -367,11 +458,10 @@ class ClearanceField:
         # placements is settled at the cap, not half its length below it
         measure_cap = cap + step_m / 2.0
         ends = np.unique(np.r_[t0, t1])
-        value = dict(
-            zip(ends, self.hull_clearance(hull, motion.poses_at(ends), measure_cap), strict=True)
-        )
+        placed = self.hull_clearance(hull, motion.poses_at(ends), measure_cap, known=known)
+        value = dict(zip(ends, placed, strict=True))
         # a move that neither translates nor turns has no interval: its pose stands for it
-        out = np.minimum(self.hull_clearance(hull, p[1:], measure_cap), cap)
+        out = np.minimum(self.hull_clearance(hull, p[1:], measure_cap, known=known), cap)
         upper = np.full(p.shape[0] - 1, np.inf)
         while t0.size:
             c0 = np.array([value[t] for t in t0])
@@ -387,7 +477,7 @@ class ClearanceField:
             value |= dict(
                 zip(
                     fresh,
-                    self.hull_clearance(hull, motion.poses_at(fresh), measure_cap),
+                    self.hull_clearance(hull, motion.poses_at(fresh), measure_cap, known=known),
                     strict=True,
                 )
             )

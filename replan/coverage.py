@@ -20,6 +20,7 @@ import weakref
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -40,6 +41,7 @@ __all__ = [
     "CoverageReport",
     "BestImages",
     "visibility",
+    "VisibilityJudge",
     "evaluate",
     "quality",
     "best_images",
@@ -290,18 +292,125 @@ def visibility(
         face index is out of range, or ``motion`` has the wrong shape or a bad value.
     """
     p = as_poses(poses)
-    _check_camera(camera)
-    motion = _check_motion(motion, p.shape[0])
-    if faces is not None:
-        faces = np.unique(np.asarray(faces, np.int64))
-        if faces.size and (faces[0] < 0 or faces[-1] >= mesh.n_faces):
-            bad = faces[0] if faces[0] < 0 else faces[-1]
-            raise ValueError(f"face index {bad} is out of range for {mesh.n_faces} faces")
-    ifov_rad = camera.ifov_rad if criteria.imaging is not None else None
-    rows, cols = _visible_pairs(
-        mesh, p, camera.depression_deg, criteria, faces, motion=motion, ifov_rad=ifov_rad
-    )
-    return _csr_from_pairs(rows, cols, (p.shape[0], mesh.n_faces))
+    judge = VisibilityJudge.of(mesh, camera, criteria, faces)
+    return judge(p, motion=motion)
+
+
+@dataclass(frozen=True, eq=False)
+class VisibilityJudge:
+    """:func:`visibility` for one mesh, camera, criteria and set of faces, judging batch after
+    batch of poses: what depends only on the faces (their sorted set, the culling grid of the
+    subset) is done once, not once per batch. A planner judging one view point per face asks
+    in hundreds of batches; per batch, that work grew with the face count (at 460 k faces,
+    sorting the subset and hashing it for the grid's cache took 60 s of a 160 s stage).
+
+    Make one with :meth:`of`; ``judge(poses, motion=None)`` equals
+    ``visibility(mesh, poses, camera, criteria, faces, motion=motion)``.
+
+    Attributes
+    ----------
+    mesh : Mesh
+    camera : Camera
+    criteria : Criteria
+    faces : (k,) int64 or None
+        The faces judged, sorted and unique; None: every face.
+    """
+
+    mesh: Mesh
+    camera: Camera
+    criteria: Criteria
+    faces: np.ndarray | None
+
+    @classmethod
+    def of(
+        cls,
+        mesh: Mesh,
+        camera: Camera,
+        criteria: Criteria = Criteria(),
+        faces: np.ndarray | None = None,
+    ) -> VisibilityJudge:
+        """The judge of ``faces`` (None: all) seen by ``camera``; ``ValueError`` for a camera
+        whose field of view is not in (0, 180) or a face index out of range."""
+        _check_camera(camera)
+        if faces is not None:
+            faces = np.unique(np.asarray(faces, np.int64))
+            if faces.size and (faces[0] < 0 or faces[-1] >= mesh.n_faces):
+                bad = faces[0] if faces[0] < 0 else faces[-1]
+                raise ValueError(f"face index {bad} is out of range for {mesh.n_faces} faces")
+            faces.setflags(write=False)
+        return cls(mesh, camera, criteria, faces)
+
+    @cached_property
+    def _grid(self) -> _FaceGrid:
+        return _face_grid(self.mesh, self.criteria.d_max_m, self.faces)
+
+    def __call__(self, poses: np.ndarray, *, motion: np.ndarray | None = None) -> sp.csr_matrix:
+        """(n, F) bool csr_matrix with sorted indices: as :func:`visibility`."""
+        p = as_poses(poses)
+        motion = _check_motion(motion, p.shape[0])
+        criteria = self.criteria
+        ifov_rad = self.camera.ifov_rad if criteria.imaging is not None else None
+        rows, cols = (np.zeros(0, np.int64),) * 2
+        if p.shape[0] and (self.faces is None or self.faces.size):
+            rows, cols = _visible_pairs(
+                self.mesh,
+                p,
+                self.camera.depression_deg,
+                criteria,
+                self.faces,
+                motion=motion,
+                ifov_rad=ifov_rad,
+                grid=self._grid,
+            )
+        return _csr_from_pairs(rows, cols, (p.shape[0], self.mesh.n_faces))
+
+    def sees(
+        self, poses: np.ndarray, faces: np.ndarray, *, motion: np.ndarray | None = None
+    ) -> np.ndarray:
+        """(n,) bool: whether the image from pose i covers face ``faces[i]``, i.e.
+        ``self(poses, motion=motion)[i, faces[i]]`` (False for a face not judged), at the cost
+        of one pair per pose instead of a whole row: the rule that keeps a view point only if
+        it sees its own face asks this of every candidate before any row is needed.
+
+        The same tests decide each pair as in a row; only the culling is skipped, which never
+        drops a pair the tests keep.
+
+        Raises
+        ------
+        ValueError
+            If ``faces`` is not one index per pose, or an index is out of range.
+        """
+        p = as_poses(poses)
+        motion = _check_motion(motion, p.shape[0])
+        f = np.asarray(faces, np.int64).reshape(-1)
+        if f.shape != (p.shape[0],):
+            raise ValueError(f"sees: {p.shape[0]} poses need as many faces; got {f.shape}")
+        if f.size and (f.min() < 0 or f.max() >= self.mesh.n_faces):
+            bad = f.min() if f.min() < 0 else f.max()
+            raise ValueError(f"face index {bad} is out of range for {self.mesh.n_faces} faces")
+        out = np.zeros(p.shape[0], bool)
+        rows = np.arange(p.shape[0])
+        if self.faces is not None:
+            if self.faces.size == 0:
+                return out
+            at = np.minimum(np.searchsorted(self.faces, f), self.faces.size - 1)
+            rows = rows[self.faces[at] == f]
+        if rows.size == 0:
+            return out
+        criteria = self.criteria
+        ifov_rad = None
+        if criteria.imaging is not None:
+            ifov_rad = self.camera.ifov_rad
+            if motion is None:
+                motion = np.zeros((p.shape[0], 2))
+        axes = camera_axes(p[:, 3], self.camera.depression_deg)
+        keep = _exact_angles(self.mesh, p, axes, rows, f[rows], criteria, motion, ifov_rad)
+        rows = rows[keep]
+        starts = p[rows, :3]
+        tolerance_m = criteria.occlusion_tolerance_m
+        ends = _pull_in_grazing_ends(self.mesh, starts, f[rows], tolerance_m)
+        out[rows[~_segments_blocked(self.mesh, starts, ends, tolerance_m)]] = True
+        return out
 
 
 def _check_motion(motion: np.ndarray | None, n_poses: int) -> np.ndarray | None:
@@ -330,15 +439,16 @@ def _visible_pairs(
     *,
     motion: np.ndarray | None = None,
     ifov_rad: float | None = None,
+    grid: _FaceGrid | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(pose, face) index pairs meeting [b]-[e] (and [a] with ``criteria.imaging``; then
     ``ifov_rad`` is the camera's, and ``motion`` (n, 2) or None at rest), grouped by pose
-    (only ``subset``'s faces)."""
+    (only ``subset``'s faces; ``grid``: its culling grid, if the caller has it)."""
     if poses.shape[0] == 0 or (subset is not None and subset.size == 0):
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     axes = camera_axes(poses[:, 3], depression_deg)
     rows, faces = _pairs_passing_angles(
-        mesh, poses, axes, criteria, subset, motion=motion, ifov_rad=ifov_rad
+        mesh, poses, axes, criteria, subset, motion=motion, ifov_rad=ifov_rad, grid=grid
     )
     starts = poses[rows, :3]
     ends = _pull_in_grazing_ends(mesh, starts, faces, criteria.occlusion_tolerance_m)
@@ -381,10 +491,13 @@ def _pairs_passing_angles(
     *,
     motion: np.ndarray | None = None,
     ifov_rad: float | None = None,
+    grid: _FaceGrid | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(pose, face) pairs meeting [b], [c], [d] and front-facing, exactly, in float64; and [a]
-    from physics when ``criteria.imaging`` is set."""
-    grid = _face_grid(mesh, criteria.d_max_m, subset)
+    from physics when ``criteria.imaging`` is set. ``grid``: the culling grid of ``subset``
+    (:func:`_face_grid`), if the caller has it."""
+    if grid is None:
+        grid = _face_grid(mesh, criteria.d_max_m, subset)
     reach_m = None
     if criteria.imaging is not None:
         if ifov_rad is None:
@@ -404,8 +517,12 @@ def _pairs_passing_angles(
         done = bounds[start - 1] if start else 0
         stop = int(np.searchsorted(bounds, done + _PAIRS_PER_CHUNK, side="right"))
         stop = max(stop, start + 1)
-        rows, faces = _expand_cells(grid, pose_of_cell[start:stop], cell[start:stop])
-        keep = _exact_angles(mesh, poses, axes, rows, faces, criteria, motion, ifov_rad)
+        rows, at = _expand_cells_at(grid, pose_of_cell[start:stop], cell[start:stop])
+        faces = grid.order[at]
+        may = _may_pass(grid.columns, at, poses, axes, rows, criteria, reach_m)
+        keep = _exact_angles(
+            mesh, poses, axes, rows, faces, criteria, motion, ifov_rad, may_pass=may
+        )
         out_rows.append(rows[keep])
         out_faces.append(faces[keep])
         start = stop
@@ -423,49 +540,170 @@ def _exact_angles(
     criteria: Criteria,
     motion: np.ndarray | None = None,
     ifov_rad: float | None = None,
+    *,
+    may_pass: np.ndarray | None = None,
 ) -> np.ndarray:
     """(n,) bool: criteria [b], [c], [d] and front-facing for (pose, face) pairs grouped by pose,
-    and [a] from physics with ``criteria.imaging`` (``motion`` (n_poses, 2), ``ifov_rad``)."""
+    and [a] from physics with ``criteria.imaging`` (``motion`` (n_poses, 2), ``ifov_rad``).
+
+    Two passes. The first (:func:`_may_pass`; ``may_pass``: its answer, if the caller has it)
+    drops, elementwise and cheaply, the pairs that surely fail [b], [d] or front-facing (most
+    of them: the cells' culling is coarse); the second (:func:`_exact_angles_of`) decides the
+    pairs left exactly as the evaluator always has, to the bit.
+    """
     keep = np.zeros(rows.shape[0], bool)
     if rows.shape[0] == 0:
         return keep
-    cut = np.flatnonzero(np.diff(rows)) + 1
-    centres, normals = mesh.centres, mesh.normals
-    normal_norms = _normal_norms(mesh)
-    imaging = criteria.imaging
-    # one pose at a time: a few thousand faces each, and no per-pair gather of the pose's axes
-    for lo, hi in zip(np.r_[0, cut], np.r_[cut, rows.shape[0]], strict=True):
-        i, f = rows[lo], faces[lo:hi]
-        rel = centres[f] - poses[i, :3]
-        c = rel @ axes[i].T
-        n = normals[f]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            distance_m = np.sqrt(np.einsum("ij,ij->i", rel, rel))
-            offset_v = np.abs(c[:, 2] / c[:, 0])
-            offset_h = np.abs(c[:, 1] / c[:, 0])
-            ok = (c[:, 0] > 0) & (distance_m < criteria.d_max_m)
-            ok &= offset_v < criteria.h_max
-            ok &= offset_h < criteria.v_max
-            cosine = np.abs(n @ axes[i, 0]) / (normal_norms[f] * np.linalg.norm(axes[i, 0]))
-        ok &= cosine > criteria.s_min
-        facing = np.einsum("ij,ij->i", n, rel)
-        if criteria.front_facing_only:
-            ok &= facing < 0
-        if imaging is not None:
-            # [a] only where [b]-[d] hold: there d > 0 and c_x > 0, and |n| > 0
-            k = np.flatnonzero(ok)
-            incidence = np.abs(facing[k]) / (normal_norms[f[k]] * distance_m[k])
-            ok[k] = imaging.shot_normally(
-                distance_m[k],
-                incidence,
-                offset_h[k],
-                offset_v[k],
-                motion[i, 0],
-                motion[i, 1],
-                ifov_rad,
-            )
-        keep[lo:hi] = ok
+    if may_pass is None:
+        may_pass = _may_pass(_face_columns(mesh), faces, poses, axes, rows, criteria)
+    left = np.flatnonzero(may_pass)
+    rows, faces = rows[left], faces[left]
+    keep[left] = _exact_angles_of(
+        mesh, poses, axes, rows, faces, criteria, motion=motion, ifov_rad=ifov_rad
+    )
     return keep
+
+
+#: Pairs the first pass of :func:`_exact_angles` takes at once (its arrays stay in cache).
+_ROUGH_BLOCK = 1 << 16
+#: The first pass's margin, relative (to d_max for distances and facing, to 1 for cosines):
+#: its sums of products may round differently from the exact pass's (by a few 1e-16 of the
+#: same scale), so it drops a pair only when the pair fails by far more than that.
+_ROUGH_MARGIN = 1e-9
+
+_FACE_COLUMNS: weakref.WeakKeyDictionary[Mesh, tuple[np.ndarray, ...]] = weakref.WeakKeyDictionary()
+
+
+def _face_columns(mesh: Mesh, faces: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+    """(k,) float64 each: the face centres' x, y, z, the normals' x, y, z and the normals'
+    norms of ``faces`` (None: every face, cached), as contiguous columns: gathering a column
+    is several times faster than gathering rows."""
+    if faces is not None:
+        centres, normals = mesh.centres[faces], mesh.normals[faces]
+        columns = [np.ascontiguousarray(a[:, k]) for a in (centres, normals) for k in range(3)]
+        return (*columns, _normal_norms(mesh)[faces])
+    if mesh not in _FACE_COLUMNS:
+        _FACE_COLUMNS[mesh] = _face_columns(mesh, np.arange(mesh.n_faces))
+    return _FACE_COLUMNS[mesh]
+
+
+def _may_pass(
+    columns: tuple[np.ndarray, ...],
+    at: np.ndarray,
+    poses: np.ndarray,
+    axes: np.ndarray,
+    rows: np.ndarray,
+    criteria: Criteria,
+    reach_m: float | None = None,
+) -> np.ndarray:
+    """(n,) bool, False only for pairs that fail [b] (or lie beyond ``reach_m``, which the
+    caller guarantees no covered face does), [d] or front-facing by more than
+    :data:`_ROUGH_MARGIN`: the first pass of :func:`_exact_angles`. ``columns``: the faces'
+    centre x, y, z, normal x, y, z and normal norm, (k,) each (:func:`_face_columns`, or a
+    grid's in its order), and ``at`` the pairs' rows in them."""
+    cx, cy, cz, nx, ny, nz, norms = columns
+    d_max = float(criteria.d_max_m if reach_m is None else min(criteria.d_max_m, reach_m))
+    far_m2 = d_max * d_max * (1.0 + _ROUGH_MARGIN)
+    behind_m = _ROUGH_MARGIN * d_max
+    cosine_floor = float(criteria.s_min)
+    px, py, pz = (np.ascontiguousarray(poses[:, k]) for k in range(3))
+    ax, ay, az = (np.ascontiguousarray(axes[:, 0, k]) for k in range(3))
+    out = np.empty(rows.shape[0], bool)
+    for lo in range(0, rows.shape[0], _ROUGH_BLOCK):
+        r, f = rows[lo : lo + _ROUGH_BLOCK], at[lo : lo + _ROUGH_BLOCK]
+        ex, ey, ez = cx.take(f), cy.take(f), cz.take(f)
+        ex -= px.take(r)
+        ey -= py.take(r)
+        ez -= pz.take(r)
+        mx, my, mz = nx.take(f), ny.take(f), nz.take(f)
+        ok = (ex * ex + ey * ey + ez * ez) < far_m2
+        if criteria.front_facing_only:
+            ok &= (mx * ex + my * ey + mz * ez) < behind_m
+        along = np.abs(mx * ax.take(r) + my * ay.take(r) + mz * az.take(r))
+        ok &= along > cosine_floor * norms.take(f) - _ROUGH_MARGIN
+        out[lo : lo + _ROUGH_BLOCK] = ok
+    return out
+
+
+def _exact_angles_of(
+    mesh: Mesh,
+    poses: np.ndarray,
+    axes: np.ndarray,
+    rows: np.ndarray,
+    faces: np.ndarray,
+    criteria: Criteria,
+    motion: np.ndarray | None = None,
+    ifov_rad: float | None = None,
+) -> np.ndarray:
+    """The exact pass of :func:`_exact_angles`, its arguments and answer the same: elementwise
+    over the pairs, but for the two products with a pose's axes, one matrix product per pose
+    (:func:`_camera_frame`) as BLAS has always rounded them."""
+    if rows.shape[0] == 0:
+        return np.zeros(0, bool)
+    normal_norms = _normal_norms(mesh)
+    rel = mesh.centres[faces] - poses[rows, :3]
+    n = mesh.normals[faces]
+    c, n_dot_axis, axis_norm = _camera_frame(rows, rel, n, axes)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        distance_m = np.sqrt(np.einsum("ij,ij->i", rel, rel))
+        offset_v = np.abs(c[:, 2] / c[:, 0])
+        offset_h = np.abs(c[:, 1] / c[:, 0])
+        ok = (c[:, 0] > 0) & (distance_m < criteria.d_max_m)
+        ok &= offset_v < criteria.h_max
+        ok &= offset_h < criteria.v_max
+        cosine = np.abs(n_dot_axis) / (normal_norms[faces] * axis_norm)
+    ok &= cosine > criteria.s_min
+    facing = np.einsum("ij,ij->i", n, rel)
+    if criteria.front_facing_only:
+        ok &= facing < 0
+    imaging = criteria.imaging
+    if imaging is not None:
+        # [a] only where [b]-[d] hold: there d > 0 and c_x > 0, and |n| > 0
+        k = np.flatnonzero(ok)
+        incidence = np.abs(facing[k]) / (normal_norms[faces[k]] * distance_m[k])
+        ok[k] = imaging.shot_normally(
+            distance_m[k],
+            incidence,
+            offset_h[k],
+            offset_v[k],
+            motion[rows[k], 0],
+            motion[rows[k], 1],
+            ifov_rad,
+        )
+    return ok
+
+
+def _camera_frame(
+    rows: np.ndarray, rel: np.ndarray, normals: np.ndarray, axes: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For pairs grouped by pose: each face centre in its pose's camera frame, (n, 3); the
+    face normal dotted with the optical axis, (n,); and the optical axis's norm, (n,).
+
+    One matrix product per pose (``rel @ axes.T``, ``normals @ axis``), as the evaluator has
+    always computed them pose by pose: a product over all pairs at once (einsum) rounds
+    differently (BLAS fuses multiply-adds), and one flipped comparison would change a plan.
+    A row's product does not depend on the other rows of its block (``tests/
+    test_field_speed.py`` checks it), so any of a pose's pairs may be left out.
+    The norms are ``np.linalg.norm``'s, ``sqrt(axis . axis)`` through the same dot product,
+    stacked."""
+    lo = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
+    hi = np.r_[lo[1:], rows.shape[0]]
+    pose = rows[lo]
+    c = np.empty_like(rel)
+    n_dot_axis = np.empty(rows.shape[0])
+    for a, b, i in zip(lo.tolist(), hi.tolist(), pose.tolist(), strict=True):
+        frame = axes[i]
+        if b - a == 1:
+            # numpy hands a single row to another BLAS routine (gemv, dot), which rounds
+            # otherwise; two copies of it go through gemm as a pose's many pairs always did
+            c[a] = (rel[[a, a]] @ frame.T)[0]
+            n_dot_axis[a] = (normals[[a, a]] @ frame[0])[0]
+            continue
+        c[a:b] = rel[a:b] @ frame.T
+        n_dot_axis[a:b] = normals[a:b] @ frame[0]
+    optical = np.ascontiguousarray(axes[pose, 0])
+    norm = np.sqrt(np.matmul(optical[:, None, :], optical[:, :, None])[:, 0, 0])
+    return c, n_dot_axis, np.repeat(norm, hi - lo)
 
 
 _NORMAL_NORMS: weakref.WeakKeyDictionary[Mesh, np.ndarray] = weakref.WeakKeyDictionary()
@@ -491,6 +729,8 @@ class _FaceGrid:
     cone_axes: np.ndarray  # (C, 3) unit mean normal of the cell's faces (zero if none)
     cone_half_angles_rad: np.ndarray  # (C,) largest angle of a face normal from the cone axis
     tree: cKDTree
+    # (F,) each, in `order`: the faces' centre x, y, z, normal x, y, z, normal norm
+    columns: tuple[np.ndarray, ...]
 
 
 _GRIDS: weakref.WeakKeyDictionary[Mesh, dict[tuple, _FaceGrid]] = weakref.WeakKeyDictionary()
@@ -553,7 +793,9 @@ def _build_face_grid(mesh: Mesh, d_max_m: float, subset: np.ndarray | None = Non
     # arccos near 0 and pi is good to ~1e-8 rad only; the slack keeps the cull conservative
     half_angle = np.maximum.reduceat(angle, starts) + _ANGLE_SLACK_RAD
     half_angle[norm[:, 0] <= 1e-12] = np.pi
-    return _FaceGrid(order, starts, counts, centres, radii, cone_axes, half_angle, cKDTree(centres))
+    tree = cKDTree(centres)
+    columns = _face_columns(mesh, order)
+    return _FaceGrid(order, starts, counts, centres, radii, cone_axes, half_angle, tree, columns)
 
 
 def _candidate_cells(
@@ -601,15 +843,15 @@ def _candidate_cells(
     return pose[keep], cell[keep]
 
 
-def _expand_cells(
+def _expand_cells_at(
     grid: _FaceGrid, pose: np.ndarray, cell: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(pose, face) pairs for every face of each (pose, cell) pair."""
+    """(pose, position in ``grid.order``) pairs for every face of each (pose, cell) pair."""
     counts = grid.counts[cell]
     total = int(counts.sum())
     first = np.cumsum(counts) - counts
     offset = np.arange(total) - np.repeat(first - grid.starts[cell], counts)
-    return np.repeat(pose, counts), grid.order[offset]
+    return np.repeat(pose, counts), offset
 
 
 def _segments_blocked(
