@@ -281,10 +281,19 @@ def _own_face_seen_until(
     return seen, done
 
 
-def _row_parts(judge: VisibilityJudge, poses: np.ndarray) -> list[sp.csr_matrix]:
+def _row_parts(
+    judge: VisibilityJudge, poses: np.ndarray, stop: Callable[[], bool] | None = None
+) -> tuple[list[sp.csr_matrix], int]:
     """The judge's visibility of the poses, (k, F) bool each, :data:`STOP_CHUNK` poses at a
-    time (the working memory stays that of a chunk; the caller stacks them once)."""
-    return [judge(poses[lo : lo + STOP_CHUNK]) for lo in range(0, poses.shape[0], STOP_CHUNK)]
+    time (the working memory stays that of a chunk; the caller stacks them once), until
+    ``stop()`` says the budget is spent (the first chunk always): (the parts, how many poses
+    they hold)."""
+    parts: list[sp.csr_matrix] = []
+    done = 0
+    while done < poses.shape[0] and not (done and stop is not None and stop()):
+        parts.append(judge(poses[done : done + STOP_CHUNK]))
+        done = min(done + STOP_CHUNK, poses.shape[0])
+    return parts, done
 
 
 def paper_viewpoints(
@@ -308,8 +317,9 @@ def paper_viewpoints(
         close to the mesh (the paper did not, and had to clip its way points when flying them).
     stop : callable, optional
         Asked between batches of view points, while each is asked whether it sees its face
-        (the planning budget's ``spent``): once True, the faces not examined get no view point
-        (``stopped`` says so). One view point per face makes this stage's time grow with the
+        and while the kept views' rows are computed (the planning budget's ``spent``): once
+        True, the faces not examined, and those whose view's row is not known, get no view
+        point (``stopped`` says so). One view point per face makes this stage's time grow with the
         face count times the faces each kept view sees; the planning budget bounds it.
     """
     if not (np.isfinite(distance_m) and 0 < distance_m < problem.criteria.d_max_m):
@@ -335,10 +345,15 @@ def paper_viewpoints(
         stopped = done < todo.size
         if enforce_limits and found.any():
             found[found] = feasible_poses(problem, cand[found])
+        kept = np.flatnonzero(found)
+        parts, done = _row_parts(judge, cand[kept], stop)
+        if done < kept.size:  # the budget ran out: views whose rows are not known are dropped
+            found[kept[done:]] = False
+            stopped = True
         poses.append(cand[found])
         names += [camera.name] * int(found.sum())
         targets.append(todo[found])
-        rows += _row_parts(judge, cand[found])
+        rows += parts
         todo = todo[~found]
     if poses:
         all_poses = np.vstack(poses)
