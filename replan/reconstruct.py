@@ -253,7 +253,9 @@ class ReconstructParams:
 
         A field site's cloud is tens of millions of points: meshed this way, the mesh is
         coarser before its long edges are split (``max_edge_m`` stays), and the planners get
-        a mesh whose size grows with the site, not with the laser's density.
+        a mesh whose size grows with the site, not with the laser's density. Its faces are
+        k^2 larger before the split, which multiplies them by up to k^2 more: so does
+        ``max_split_growth``.
         """
         limit = MAX_CELLS if max_cells is None else int(max_cells)
         if limit < 0:
@@ -266,8 +268,11 @@ class ReconstructParams:
             return self
         k = float(np.sqrt(cells / limit))
         tri = self.triangulate
+        # faces k^2 larger before the split to max_edge_m: it multiplies them by up to k^2 more
+        growth = None if self.max_split_growth is None else self.max_split_growth * k * k
         return dataclasses.replace(
             self,
+            max_split_growth=growth,
             thin=dataclasses.replace(self.thin, voxel_m=self.thin.voxel_m * k),
             noise=dataclasses.replace(self.noise, radius_m=self.noise.radius_m * k),
             triangulate=dataclasses.replace(

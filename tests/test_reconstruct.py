@@ -343,6 +343,8 @@ def test_a_cloud_over_more_cells_than_max_cells_is_meshed_at_a_coarser_grid():
     assert scaled.noise.radius_m == pytest.approx(0.08 * k)
     # what is not a point step's length stays: the edge split and the decimation
     assert scaled.max_edge_m == 0.3 and scaled.decimate == params.decimate
+    # larger faces before the split: the split may multiply them k^2 more
+    assert scaled.max_split_growth == pytest.approx(5.0 * k * k)
     assert params.for_cloud(big, 0) is params  # no limit
     by_default = np.sqrt(np.prod(np.ptp(big[:, :2], axis=0)) / 0.05**2 / MAX_CELLS)
     assert params.for_cloud(big).triangulate.cell_m == pytest.approx(0.05 * by_default)
