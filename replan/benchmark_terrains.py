@@ -680,15 +680,40 @@ def _seat(
 
     Where an object meets the floor at a shallow angle, the straight faces joining its foot to
     the floor could poke through it if the floor curved under them; on a plane they cannot.
+    ``x2``, ``y2`` are a regular grid (``np.meshgrid``); only the window the blend reaches is
+    computed (beyond it the floor is unchanged), so a field site's hundreds of seats cost what
+    their windows do.
     """
-    d = np.hypot(x2 - centre_xy[0], y2 - centre_xy[1])
+    reach = radius_m + 0.4
+    cols = np.flatnonzero(np.abs(x2[0] - centre_xy[0]) <= reach)
+    rows = np.flatnonzero(np.abs(y2[:, 0] - centre_xy[1]) <= reach)
+    out = np.array(z, np.float64)
+    if cols.size == 0 or rows.size == 0:
+        return out
+    win = np.s_[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1]
+    x, y, zw = x2[win], y2[win], out[win]
+    d = np.hypot(x - centre_xy[0], y - centre_xy[1])
     inside = d < radius_m
-    a = np.column_stack([x2[inside], y2[inside], np.ones(inside.sum())])
-    coef = np.linalg.lstsq(a, z[inside], rcond=None)[0]
-    plane = coef[0] * x2 + coef[1] * y2 + coef[2]
+    a = np.column_stack([x[inside], y[inside], np.ones(inside.sum())])
+    coef = np.linalg.lstsq(a, zw[inside], rcond=None)[0]
+    plane = coef[0] * x + coef[1] * y + coef[2]
     t = np.clip((d - radius_m) / 0.4, 0.0, 1.0)
     w = 1.0 - t * t * (3.0 - 2.0 * t)
-    return w * plane + (1.0 - w) * z
+    out[win] = w * plane + (1.0 - w) * zw
+    return out
+
+
+def _random_rock(rng: np.random.Generator, floor: _Floor, centre_xy, radius_m: float) -> _Standing:
+    """A :func:`_rock` of random squash, taper and sink, as ``rough`` and the field sites have."""
+    return _rock(
+        rng,
+        floor,
+        centre_xy,
+        radius_m,
+        squash=rng.uniform(0.55, 0.85),
+        taper=rng.uniform(0.25, 0.45),
+        sink=rng.uniform(0.1, 0.25),
+    )
 
 
 # -- rough ----------------------------------------------------------------------------------
@@ -729,18 +754,7 @@ def build_rough(seed: int = 0) -> Terrain:
     for c, r in zip(r_centres, r_radius, strict=True):
         z = _seat(x2, y2, z, c, 1.6 * r + 0.1)
     floor = _Floor(xs, ys, z)
-    rocks = [
-        _rock(
-            rng,
-            floor,
-            c,
-            r,
-            squash=rng.uniform(0.55, 0.85),
-            taper=rng.uniform(0.25, 0.45),
-            sink=rng.uniform(0.1, 0.25),
-        )
-        for c, r in zip(r_centres, r_radius, strict=True)
-    ]
+    rocks = [_random_rock(rng, floor, c, r) for c, r in zip(r_centres, r_radius, strict=True)]
     mesh = _floor_with_objects(floor, rocks)
     description = (
         f"Rough seafloor (seed {seed}): fBm floor about 5 m deep, a {step:.2f} m escarpment, "
@@ -1093,7 +1107,8 @@ _FIELD_PATCH_CELLS = 32
 _FIELD_WET_SHARE = 0.9
 #: Share of the field floor left steeper than :data:`_FIELD_STEEP_DEG` by the choice of its
 #: relief, which is kept within 2-6 % of the side: steep flanks, but a floor that a survey can
-#: follow with a navigation drifting metres over a kilometre (at 12 % of the side, the `sea`
+#: follow with a navigation drifting metres over a kilometre (measured while building them: at
+#: 12 % of the side, the `sea`
 #: survey of field50 at 2 m altitude hit the seabed after 4,539 s of its 22,400).
 _FIELD_STEEP_SHARE = 0.02
 _FIELD_STEEP_DEG = 30.0
@@ -1177,23 +1192,10 @@ def build_field(size_m: float, seed: int = 0) -> Terrain:
     reach = np.concatenate([1.6 * r_rock, np.where(flanges > 0, 0.8, 0.45)])
     centres = _place(rng, reach, 1.0, 0.3, bounds_xy_m=bounds, allowed=gentle)
     for c, r in zip(centres, reach, strict=True):
-        # a planar seat under each object (see _seat), computed in its window only
-        w = (np.abs(x2[0] - c[0]) <= r + 0.6, np.abs(ys - c[1]) <= r + 0.6)
-        jj, ii = np.flatnonzero(w[1]), np.flatnonzero(w[0])
-        win = np.s_[jj[0] : jj[-1] + 1, ii[0] : ii[-1] + 1]
-        z[win] = _seat(x2[win], y2[win], z[win], c, r + 0.1)
+        z = _seat(x2, y2, z, c, r + 0.1)
     floor = _Floor(xs, ys, z)
     objects = [
-        _rock(
-            rng,
-            floor,
-            c,
-            r,
-            squash=rng.uniform(0.55, 0.85),
-            taper=rng.uniform(0.25, 0.45),
-            sink=rng.uniform(0.1, 0.25),
-        )
-        for c, r in zip(centres[:n_rocks], r_rock, strict=True)
+        _random_rock(rng, floor, c, r) for c, r in zip(centres[:n_rocks], r_rock, strict=True)
     ]
     objects += [
         _chimney(rng, floor, c, rng.uniform(0.9, 2.0), int(k))

@@ -213,10 +213,11 @@ class DecimateParams:
 #: The most x-y cells of the triangulation's grid over a cloud's horizontal extent before it is
 #: meshed at a coarser grid (:meth:`ReconstructParams.for_cloud`). A tank-size cloud (12 m x
 #: 6.8 m: 33 k cells of 5 cm) and field20's (160 k) are below it and unchanged. On field50's
-#: `sea` survey at 3 m (19.5 M points, 1 M cells) the limit, a factor of 2 in the lengths, took
-#: the reconstruction from 111 s to 36 s and 464 k faces to 247 k, its mean error from 16.9 to
-#: 17.4 cm (p95 64.7 and 64.5 cm). A module constant, not a field of the parameters, so that the
-#: run ids of the committed experiments (which hash the parameters) stay what they were.
+#: `sea` survey at 3 m (`replan bench field --terrain field50`, side by side: 1 M cells, a factor
+#: of 2 in the lengths) the reconstruction took 97 s instead of 201 s, 247 k faces instead of
+#: 464 k, mean error 17.4 cm instead of 16.9 (p95 64.5 and 64.7 cm). A module constant, not a
+#: field of the parameters, so that the run ids of the committed experiments (which hash the
+#: parameters) stay what they were.
 MAX_CELLS = 250_000
 
 

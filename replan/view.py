@@ -574,34 +574,24 @@ def _overlay_traces(go, scene: Scene, scene_id: str, first: bool) -> list:
         trace.update(legendgroup=group, showlegend=first, scene=scene_id)
         traces.append(trace)
 
-    if scene.survey_path.shape[0]:
-        p = scene.survey_path
-        add(
-            go.Scatter3d(
-                x=p[:, 0],
-                y=p[:, 1],
-                z=p[:, 2],
-                mode="lines",
-                line={"color": SURVEY_COLOUR, "width": 3},
-                name="survey path",
-                hoverinfo="name",
-            ),
-            "survey",
-        )
-    if scene.path.shape[0]:
-        p = scene.path
-        add(
-            go.Scatter3d(
-                x=p[:, 0],
-                y=p[:, 1],
-                z=p[:, 2],
-                mode="lines",
-                line={"color": PATH_COLOUR, "width": 7},
-                name="re-observation path",
-                hoverinfo="name",
-            ),
-            "path",
-        )
+    for p, colour, width, name, group in (
+        (scene.survey_path, SURVEY_COLOUR, 3, "survey path", "survey"),
+        (scene.path, PATH_COLOUR, 7, "re-observation path", "path"),
+    ):
+        if p.shape[0]:
+            line = {"color": colour, "width": width}
+            add(
+                go.Scatter3d(
+                    x=p[:, 0],
+                    y=p[:, 1],
+                    z=p[:, 2],
+                    mode="lines",
+                    line=line,
+                    name=name,
+                    hoverinfo="name",
+                ),
+                group,
+            )
     w = scene.waypoints
     if w.shape[0]:
         hover = [
