@@ -1,5 +1,7 @@
 # Two commands on a fresh machine: `make demo` runs the main job, `make test` runs the tests.
-# Each creates .venv and (re)installs the project only when pyproject.toml has changed.
+# Each creates .venv and (re)installs the project only when pyproject.toml or constraints.txt has
+# changed. constraints.txt pins every package at the version the committed results were made
+# with (a solver's new release breaks ties differently: highspy 1.16.1 changed two ILP plans).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -10,12 +12,12 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
-$(VENV)/.installed: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e .
+$(VENV)/.installed: pyproject.toml constraints.txt | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e .
 	touch $@
 
-$(VENV)/.installed-test: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+$(VENV)/.installed-test: pyproject.toml constraints.txt | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test]'
 	touch $@ $(VENV)/.installed
 
 demo: $(VENV)/.installed

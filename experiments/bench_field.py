@@ -2,14 +2,16 @@
 
 A field site (``field20``, ``field50``, ``field100``, ``field200``: real GEBCO 2022 bathymetry with
 rocks and chimneys, :func:`replan.benchmark_terrains.build_field`) is surveyed by Tri-TON (its
-limits: the site's area with the vehicle's altitude window), by default in the `sea` profile at 3 m
+limits: the site's area with the vehicle's altitude window), by default in the `sea` profile at 2 m
 with the comparison's survey. Printed: the survey casting its rays all at once against a few
 samples at a time (time, peak memory, side by side), the reconstruction at the laser's grid
-against the grid ``replan.reconstruct.MAX_CELLS`` allows (time, memory, faces, error), the survey
-simulation, the reconstruction and evaluation (per step), the `paper` plan (per stage), peak
-memory, and the `paper` plan with the believed mesh's clearance index (fcl hierarchy, centres'
-tree) and its face grids (for a subset of faces) built once per mesh and subset (now) against
-once per clearance field and per visibility call (before), side by side in this process.
+against the grid ``replan.reconstruct.MAX_CELLS`` allows (time, memory, faces, error), every
+return logged and thinned on site against the returns thinned as they are logged (time,
+memory, faces, error), the survey simulation, the reconstruction and evaluation (per step),
+the `paper` plan (per stage), peak memory, and the `paper` plan with the believed mesh's
+clearance index (fcl hierarchy, centres' tree) and its face grids (for a subset of faces)
+built once per mesh and subset (now) against once per clearance field and per visibility call
+(before), side by side in this process.
 
 Run: ``replan bench field [--terrain field50] [--repeats N] [--profile-out FILE]`` (the last
 writes a cProfile of the survey and calculation phase, for ``python -m pstats``).
@@ -98,13 +100,47 @@ def _reconstruct_grid(site, log) -> None:
         )
 
 
+def _online_thinning(site, vehicle, config) -> None:
+    """The survey logging every return and the reconstruction thinning them on site (before)
+    against the survey thinning its returns as it logs them (now, :class:`replan.reconstruct.
+    OnlineThin`, as :func:`replan.mission.observe_initial` does past ``MAX_CELLS``), side by
+    side: survey and reconstruction time, peak memory of both, points, faces, error."""
+    from experiments.worker import _peak_rss_gb as peak
+    from experiments.worker import _reset_peak_rss as reset
+    from replan.reconstruct import reconstruct_mesh_timed, reconstruction_error
+
+    wp = survey_waypoints(site, vehicle, config)
+    x0, x1, y0, y1 = site.bounds_xy_m
+    params = config.reconstruct.for_span((x1 - x0, y1 - y0))
+    for label, voxel in {
+        "every return logged, thinned on site (before)": None,
+        f"thinned at {params.thin.voxel_m * 100:.1f} cm as logged (now)": params.thin.voxel_m,
+    }.items():
+        reset()
+        clock = time.perf_counter()
+        log = simulate_survey(site, vehicle, wp, seed=0, profile=config.profile, thin_voxel_m=voxel)
+        survey_s = time.perf_counter() - clock
+        clock = time.perf_counter()
+        if voxel is None:
+            rec = reconstruct_mesh_timed(log.points, config.reconstruct)
+        else:
+            rec = reconstruct_mesh_timed(log.points, params, thinned=True)
+        rec_s = time.perf_counter() - clock
+        err = reconstruction_error(rec.mesh, site)
+        print(
+            f"  {label}: survey {survey_s:.1f} s ({log.n_points / 1e6:.2f} M points), "
+            f"reconstruction {rec_s:.1f} s ({rec.mesh.n_faces} faces, error mean "
+            f"{err.mean_m * 100:.1f} cm, p95 {err.p95_m * 100:.1f} cm), peak memory "
+            f"{peak():.2f} GB"
+        )
+        del log, rec
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--terrain", default="field50", help="a field site (field50)")
     parser.add_argument("--profile", default="sea", help="error profile (sea)")
-    parser.add_argument(
-        "--survey-altitude", type=float, default=3.0, help="m (3: at 2 a sea survey collides)"
-    )
+    parser.add_argument("--survey-altitude", type=float, default=2.0, help="m (2)")
     parser.add_argument("--profile-out", type=Path, help="write a cProfile of the survey here")
     parser.add_argument("--repeats", type=int, default=2, help="plans per variant (2)")
     args = parser.parse_args(argv)
@@ -120,6 +156,7 @@ def main(argv: list[str] | None = None) -> int:
         profile=args.profile, survey_altitude_m=args.survey_altitude, **compare.SURVEY
     )
     _reconstruct_grid(site, _survey_memory(site, vehicle, config))
+    _online_thinning(site, vehicle, config)
     profiler = cProfile.Profile() if args.profile_out else None
     clock = time.perf_counter()
     if profiler:

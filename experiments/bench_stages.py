@@ -19,7 +19,9 @@ each. The "before" code paths are kept here (:data:`BEFORE`) and swapped in for 
 - the hull of every candidate in the clearance band measured (now not those whose bottom is
   nearer the mesh than the clearance, :meth:`replan.clearance.ClearanceField.
   hull_clearance_bound`);
-- the transit's hull placements measured as often as met (now once per plan: ``known``);
+- the transit's hull placements measured by fcl, each as often as met (now once per plan:
+  ``known``, and not those whose reference point is farther from the mesh than the cap and
+  the hull's reach: one vectorised distance);
 - the grouping's links between cubes of faces tested pair by pair in Python (now all pairs of
   small cubes at once).
 
@@ -313,12 +315,30 @@ def _hull_keeps_clearance_before(problem, poses):
     return ok
 
 
-_HULL_CLEARANCE_NOW = clearance.ClearanceField.hull_clearance
-
-
 def _hull_clearance_before(self, hull, poses, cap_m=None, *, known=None):
-    """``ClearanceField.hull_clearance`` before: every placement measured, none remembered."""
-    return _HULL_CLEARANCE_NOW(self, hull, poses, cap_m)
+    """``ClearanceField.hull_clearance`` before: every placement measured by fcl (none settled
+    by the reference point's distance), none remembered."""
+    import fcl
+
+    from replan.geometry import yaw_rotation
+
+    p = as_poses(poses, name="hull poses")
+    cap = self.cap_m if cap_m is None else float(cap_m)
+    out = np.full(p.shape[0], cap)
+    size = np.array([hull.length_m, hull.width_m, hull.height_m])
+    body = fcl.CollisionObject(fcl.Box(*size))
+    grown = fcl.CollisionObject(fcl.Box(*(size + 2.0 * cap)))
+    request, overlap = fcl.DistanceRequest(), fcl.CollisionRequest()
+    rots = yaw_rotation(p[:, 3])
+    centres = p[:, :3] + rots @ np.asarray(hull.centre_offset_m)
+    for i in range(p.shape[0]):
+        where = fcl.Transform(rots[i], centres[i])
+        grown.setTransform(where)
+        if fcl.collide(grown, self._fcl_mesh, overlap, fcl.CollisionResult()):
+            body.setTransform(where)
+            d = fcl.distance(body, self._fcl_mesh, request, fcl.DistanceResult())
+            out[i] = min(max(d, 0.0), cap)
+    return out
 
 
 #: (owner, attribute, the value before): what a "before" run swaps in.

@@ -16,8 +16,8 @@ Each plan gets a fresh copy of the problem (its mesh's caches cold, as a tile wo
 A whole plan that does not fit in memory is reported as failed and the tiled ones still run.
 
 Run: ``replan bench tiling [--terrain T] [--tile-m M] [--workers N ...] [--planner P]
-[--profile ideal|tank|sea] [--time-limit-s S]`` (default: ``tank``, 4 m tiles, 1 worker,
-``paper``, ``sea``, 50 s).
+[--profile ideal|tank|sea] [--time-limit-s S] [--no-whole]`` (default: ``tank``, 4 m tiles,
+1 worker, ``paper``, ``sea``, 50 s).
 """
 
 from __future__ import annotations
@@ -115,6 +115,9 @@ def main(argv: list[str] | None = None) -> int:
         default=[1],
         help="tiles planned at once; several values: one tiled plan each (1)",
     )
+    parser.add_argument(
+        "--no-whole", action="store_true", help="plan in tiles only (a site too big whole)"
+    )
     parser.add_argument("--planner", default="paper", help="a registered planner (paper)")
     parser.add_argument("--profile", default="sea", choices=sorted(PROFILES), help="(sea)")
     parser.add_argument(
@@ -140,12 +143,13 @@ def main(argv: list[str] | None = None) -> int:
     planner = planners.make(args.planner)
     rows = []
     clock = time.perf_counter()
+    whole_row = None
     try:
-        whole = planner.plan(fresh_copy(problem), seed=0)
+        whole = None if args.no_whole else planner.plan(fresh_copy(problem), seed=0)
     except MemoryError as exc:
         print(f"whole: failed ({type(exc).__name__}: {exc}); the tiled plans still run")
-        whole_row = None
-    else:
+        whole = None
+    if whole is not None:
         whole_row = _row("whole", problem, whole, time.perf_counter() - clock, 1)
         rows.append(whole_row)
     for workers in args.workers:
@@ -159,6 +163,11 @@ def main(argv: list[str] | None = None) -> int:
             blank = {"status": "", "tiles": None, "min_clearance_m": None, "legs_too_close": None}
             rows.append({"plan": "  tiled / whole"} | blank | ratio)
     print(_table(rows).to_string(index=False))
+    from experiments.worker import _peak_rss_gb
+
+    print(
+        f"peak memory of this process (survey, calculation phase, plans): {_peak_rss_gb():.2f} GB"
+    )
     return 0
 
 

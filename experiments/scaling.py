@@ -20,7 +20,16 @@ whose planning time passes ``--planner-budget-s`` at one size is not run at the 
 Writes ``results/scaling/``: ``scaling.csv`` (one row per size, component and stage),
 ``scaling.png`` and ``exponents.md``.
 
-Run: ``replan experiment scaling [--quick]`` (``--replot``: redo the fits, figure and
+``--field``: the field sites instead (:func:`replan.benchmark_terrains.build_field` at sides of
+:data:`FIELD_SIDES`, 20-100 m, 26 k-594 k true faces), each through the mission's own
+calculation phase as ``compare`` runs it on a field site: the `sea` survey at
+:data:`FIELD_SURVEY_ALTITUDE_M` (simulated: ``survey``), the reconstruction (its returns
+thinned as they were logged), the evaluation and every stage of ``paper`` and of
+:data:`FIELD_CONTENDER`, each with the default planning budget, plotted and fitted against the
+true faces; and the process's peak memory over each site's calculation phase. Writes
+``results/scaling/field/``.
+
+Run: ``replan experiment scaling [--quick] [--field]`` (``--replot``: redo the fits, figure and
 ``exponents.md`` from an existing ``scaling.csv``).
 """
 
@@ -36,6 +45,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from scipy.interpolate import RectBivariateSpline
+from tqdm import tqdm
 
 import planners
 from experiments import store
@@ -88,6 +98,18 @@ POINTS_PER_CELL = 3
 DECIMATE_KEEP = 0.2
 #: Standard deviation of the noise added to the sampled cloud, metres (a light-section scanner's).
 CLOUD_NOISE_M = 0.005
+
+
+#: ``--field``: the sides of the field sites timed, metres (``--quick``: the two smallest).
+FIELD_SIDES = (20.0, 35.0, 50.0, 70.0, 100.0)
+QUICK_FIELD_SIDES = (20.0, 30.0)
+#: The field sites' survey altitude: at 2 m the `sea` survey holds its height over the seabed
+#: it is truly over (:class:`replan.survey.AltitudeHold`) and its images are lit.
+FIELD_SURVEY_ALTITUDE_M = 2.0
+#: The contender timed beside ``paper`` on the field sites.
+FIELD_CONTENDER = "cost-benefit"
+#: A field plan's stages, as the plan names them.
+FIELD_STAGES = ("start", "group", "viewpoints", "select", "order", "transit")
 
 
 @dataclass(frozen=True)
@@ -330,6 +352,91 @@ def run(
     return pd.DataFrame(rows)
 
 
+def time_site(side_m: float, planner_names: Sequence[str], seed: int = 0) -> list[dict]:
+    """Tidy rows of one field site's calculation phase (see the module docstring)."""
+    from experiments import compare
+    from experiments.worker import _peak_rss_gb, _reset_peak_rss
+    from replan.benchmark_terrains import build_field
+    from replan.mission import MissionConfig, observe_initial
+
+    site = build_field(side_m, seed)
+    config = MissionConfig(
+        profile="sea", survey_altitude_m=FIELD_SURVEY_ALTITUDE_M, **compare.SURVEY
+    )
+    _reset_peak_rss()
+    clock = time.perf_counter()
+    onsite = observe_initial(site, TRI_TON, config, seed)
+    observed_s = time.perf_counter() - clock
+    steps = onsite.stage_times_s
+    base = {
+        "target_faces": int(side_m),
+        "side_m": side_m,
+        "faces": site.mesh.n_faces,
+        "mesh_faces": onsite.mesh.n_faces,
+        "seed": seed,
+        "status": "ok",
+        "note": "",
+        "points": onsite.survey.n_points,
+        "n_images": len(onsite.survey.images),
+        "uncovered": int(onsite.report.uncovered.size),
+    }
+    rows = []
+
+    def row(component: str, stage: str, time_s: float, **extra) -> None:
+        rows.append(base | {"component": component, "stage": stage, "time_s": time_s} | extra)
+
+    row("survey", "survey", observed_s - sum(steps.values()))
+    row("reconstruct", "reconstruct", steps["reconstruct"])
+    row("evaluate", "evaluate", steps["evaluate"])
+    problem = PlanningProblem(  # as replan.mission.run_mission builds it
+        mesh=onsite.mesh,
+        report=onsite.report,
+        vehicle=TRI_TON,
+        start=onsite.start,
+        criteria=config.judging,
+        turn_weight_m_per_rad=config.turn_weight_m_per_rad,
+        limits=site.limits(TRI_TON),
+        clearance_m=config.clearance_m,
+        time_limit_s=config.planner_time_limit_s,
+    )
+    for name in planner_names:
+        plan, plan_s = _best_of(1, lambda n=name: planners.make(n).plan(problem, seed=seed))
+        extra = {"waypoints": plan.n_waypoints}
+        for stage in FIELD_STAGES:
+            if stage in plan.stage_times_s:
+                row(name, STAGE_OF.get(stage, stage), plan.stage_times_s[stage], **extra)
+        row(name, "plan", plan_s, **extra)
+        rows[-1]["status"] = plan.status
+        calc = steps["reconstruct"] + steps["evaluate"] + plan_s
+        row(name, "calculation", calc, **extra, peak_rss_gb=_peak_rss_gb())
+        rows[-1]["status"] = plan.status
+    return rows
+
+
+def run_field(
+    sides: Sequence[float] = FIELD_SIDES,
+    planner_names: Sequence[str] = ("paper", FIELD_CONTENDER),
+    seed: int = 0,
+    progress: bool = True,
+) -> pd.DataFrame:
+    """:func:`time_site` at every side."""
+    rows: list[dict] = []
+    for side in tqdm(sorted(sides), desc="field sites", unit="site", disable=not progress):
+        clock = time.perf_counter()
+        out = time_site(side, planner_names, seed)
+        rows += out
+        calc = ", ".join(
+            f"{r['component']} {r['time_s']:.1f} s ({r['status']}, {r['peak_rss_gb']:.2f} GB)"
+            for r in out
+            if r["stage"] == "calculation"
+        )
+        tqdm.write(
+            f"  {side:g} m, {out[0]['faces']} faces: calculation phase {calc}; "
+            f"all in {time.perf_counter() - clock:.0f} s"
+        )
+    return pd.DataFrame(rows)
+
+
 #: The series plotted and fitted: (panel, component, stage, x column).
 SERIES = (
     ("calculation phase", "evaluate", "evaluate", "faces"),
@@ -345,12 +452,28 @@ SERIES = (
 )
 
 
-def exponents(table: pd.DataFrame) -> pd.DataFrame:
-    """The fitted power law of every series in :data:`SERIES` present in ``table``: over all
+#: ``--field``'s series: the calculation phase (and the simulated survey), and each planner's
+#: stages, against the true faces.
+FIELD_SERIES = (
+    ("calculation phase", "survey", "survey", "faces"),
+    ("calculation phase", "reconstruct", "reconstruct", "faces"),
+    ("calculation phase", "evaluate", "evaluate", "faces"),
+    ("calculation phase", "paper", "calculation", "faces"),
+    ("calculation phase", FIELD_CONTENDER, "calculation", "faces"),
+    *(
+        (name, name, STAGE_OF.get(stage, stage), "faces")
+        for name in ("paper", FIELD_CONTENDER)
+        for stage in FIELD_STAGES
+    ),
+)
+
+
+def exponents(table: pd.DataFrame, series: Sequence[tuple] = SERIES) -> pd.DataFrame:
+    """The fitted power law of every series in ``series`` present in ``table``: over all
     sizes (``exponent``, ``coefficient_s``) and over the larger half of them (``exponent_large``,
     from ``faces_large_min`` up; see :data:`LARGE_FRACTION`)."""
     rows = []
-    for _, component, stage, x in SERIES:
+    for _, component, stage, x in series:
         sel = table[(table["component"] == component) & (table["stage"] == stage)]
         sel = sel[sel["status"] != "skipped"].dropna(subset=["time_s", x])
         if sel.empty:
@@ -379,23 +502,29 @@ def exponents(table: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def save_figure(table: pd.DataFrame, fits: pd.DataFrame, path: Path) -> Path:
-    """Log-log time against faces, one panel per group of :data:`SERIES`, fits dashed."""
+def save_figure(
+    table: pd.DataFrame, fits: pd.DataFrame, path: Path, series: Sequence[tuple] = SERIES
+) -> Path:
+    """Log-log time against faces, one panel per group of ``series``, fits dashed."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    panels = list(dict.fromkeys(s[0] for s in SERIES))
+    panels = list(dict.fromkeys(s[0] for s in series))
     fig = Figure(figsize=(5.2 * len(panels), 4.6))
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, len(panels), sharey=True)
     for ax, panel in zip(np.atleast_1d(axes), panels, strict=True):
-        for k, (_, component, stage, x) in enumerate(s for s in SERIES if s[0] == panel):
+        for k, (_, component, stage, x) in enumerate(s for s in series if s[0] == panel):
             sel = table[(table["component"] == component) & (table["stage"] == stage)]
             sel = sel[sel["status"] != "skipped"].dropna(subset=["time_s", x]).sort_values(x)
             if sel.empty:
                 continue
             fit = fits[(fits["component"] == component) & (fits["stage"] == stage)].iloc[0]
-            name = {component: component, "plan": f"{component} (all stages)"}.get(stage, stage)
+            name = {
+                component: component,
+                "plan": f"{component} (all stages)",
+                "calculation": f"{component} (mesh + evaluate + plan)",
+            }.get(stage, stage)
             label = f"{name}: k = {fit['exponent']:.2f}"
             if np.isfinite(fit["exponent_large"]):
                 label += f" (large F: {fit['exponent_large']:.2f})"
@@ -406,7 +535,7 @@ def save_figure(table: pd.DataFrame, fits: pd.DataFrame, path: Path) -> Path:
                 ys = fit["coefficient_s"] * xs ** fit["exponent"]
                 ax.loglog(xs, ys, "--", color=color, lw=0.8, alpha=0.7)
         ax.set_title(panel)
-        built = any(s[0] == panel and s[3] == "mesh_faces" for s in SERIES)
+        built = any(s[0] == panel and s[3] == "mesh_faces" for s in series)
         ax.set_xlabel("faces (reconstruct: of the mesh it built)" if built else "faces")
         ax.grid(True, which="both", alpha=0.25)
         ax.legend(fontsize=7.5, loc="upper left")
@@ -448,6 +577,35 @@ def exponents_markdown(fits: pd.DataFrame, table: pd.DataFrame, header: str) -> 
     return "\n".join(lines) + "\n"
 
 
+def field_markdown(table: pd.DataFrame) -> str:
+    """Per field site: its faces, the survey's time and the calculation phase of each planner
+    (time, status, way points, peak memory), as a table."""
+    lines = [
+        "",
+        "## Per site",
+        "",
+        "Calculation phase = reconstruction + evaluation + plan, each planner with the "
+        "default planning budget. Peak memory: the process's, over the survey simulation and "
+        "the calculation phase.",
+        "",
+        "| side (m) | true faces | believed faces | uncovered | survey (s) | reconstruct (s) "
+        "| evaluate (s) | planner | plan (s) | calculation (s) | status | way points "
+        "| peak memory (GB) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for side, site in table.groupby("side_m", sort=True):
+        t = {(r.component, r.stage): r.time_s for r in site.itertuples()}
+        for r in site[site["stage"] == "calculation"].itertuples():
+            lines.append(
+                f"| {side:g} | {r.faces} | {r.mesh_faces} | {r.uncovered} | "
+                f"{t[('survey', 'survey')]:.1f} | {t[('reconstruct', 'reconstruct')]:.1f} | "
+                f"{t[('evaluate', 'evaluate')]:.1f} | {r.component} | "
+                f"{t[(r.component, 'plan')]:.1f} | {r.time_s:.1f} | {r.status} | "
+                f"{r.waypoints} | {r.peak_rss_gb:.2f} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="three small sizes (under a minute)")
@@ -456,6 +614,12 @@ def main(argv: list[str] | None = None) -> int:
         type=arg_type(SIZE_RANGE, "sizes"),
         nargs="+",
         help=f"target face counts, each {SIZE_RANGE.describe()}",
+    )
+    parser.add_argument(
+        "--field",
+        action="store_true",
+        help=f"the field sites ({', '.join(f'{s:g}' for s in FIELD_SIDES)} m) through the "
+        "mission's calculation phase, into OUT/field/",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
@@ -469,23 +633,34 @@ def main(argv: list[str] | None = None) -> int:
         "--replot", action="store_true", help="fit and plot OUT/scaling.csv again, run nothing"
     )
     args = parser.parse_args(argv)
+    if args.field and args.sizes:
+        parser.error("--sizes are face counts of the fBm series; --field runs FIELD_SIDES")
+    if args.field:
+        args.out = args.out / "field"
     args.out = store.quick_folder(args.out, args.quick)  # a quick run never over the full one
-    sizes = args.sizes or (QUICK_SIZES if args.quick else SIZES)
+    series = FIELD_SERIES if args.field else SERIES
+    if args.field:
+        sizes = QUICK_FIELD_SIDES if args.quick else FIELD_SIDES
+    else:
+        sizes = args.sizes or (QUICK_SIZES if args.quick else SIZES)
     host = f"{platform.node()} ({platform.machine()}, python {platform.python_version()})"
     clock = time.perf_counter()
     if args.replot:
         table = pd.read_csv(args.out / "scaling.csv", keep_default_na=False, na_values=[""])
         sizes = sorted(table["target_faces"].unique())
+    elif args.field:
+        print(f"field scaling on {host}: sides {', '.join(f'{s:g}' for s in sizes)} m")
+        table = run_field(sizes, seed=args.seed)
     else:
         print(f"scaling on {host}: sizes {', '.join(map(str, sizes))} faces")
         table = run(sizes, seed=args.seed, planner_budget_s=args.planner_budget_s)
     wall_s = time.perf_counter() - clock
-    fits = exponents(table)
+    fits = exponents(table, series)
     args.out.mkdir(parents=True, exist_ok=True)
     if not args.replot:
         with store.atomic_write(args.out / "scaling.csv") as tmp:
             table.to_csv(tmp, index=False)
-    save_figure(table, fits, args.out / "scaling.png")
+    save_figure(table, fits, args.out / "scaling.png", series)
     previous = args.out / "exponents.md"
     ran = f"run in {wall_s:.0f} s"
     if args.replot and previous.exists():
@@ -493,15 +668,23 @@ def main(argv: list[str] | None = None) -> int:
         ran = next(
             (line for line in previous.read_text().splitlines() if line.startswith("Host ")), ran
         )
-    header = (
-        ran
-        if ran.startswith("Host ")
-        else (
+    if ran.startswith("Host "):
+        header = ran
+    elif args.field:
+        header = (
+            f"Host {host}; seed {args.seed}; field sites of {', '.join(f'{s:g}' for s in sizes)}"
+            f" m (`sea`, {FIELD_SURVEY_ALTITUDE_M:g} m survey); planners paper, "
+            f"{FIELD_CONTENDER} at their defaults; {ran}."
+        )
+    else:
+        header = (
             f"Host {host}; seed {args.seed}; sizes {', '.join(map(str, sizes))} (target faces); "
             f"planners {', '.join(f'{k} {v}' for k, v in PLANNERS.items())}; {ran}."
         )
-    )
-    store.write_text(args.out / "exponents.md", exponents_markdown(fits, table, header))
+    markdown = exponents_markdown(fits, table, header)
+    if args.field:
+        markdown += field_markdown(table)
+    store.write_text(args.out / "exponents.md", markdown)
     print("\nfitted exponents, t = a F^k:")
     print(
         fits[["component", "stage", "exponent", "exponent_large", "points_fitted", "time_max_s"]]

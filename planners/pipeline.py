@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
 import time
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
@@ -142,8 +143,9 @@ class Recorder:
 #: that a comparison separates what candidates buy from what selection and ordering buy.
 CANDIDATE_STAGES: dict[str, Any] = {}
 
-#: How many times the transit is re-run after dropping the way points it reached only through
-#: the mesh (each round the legs to their successors are new).
+#: Rounds of repair the transit gets whatever the budget: after each, the way points it reached
+#: only through the mesh are dropped and the transit re-run (the legs to their successors are
+#: new); more rounds while the budget lasts (on vents at sea, seed 3, three left a leg through).
 MAX_REPAIRS = 3
 
 
@@ -527,11 +529,15 @@ class Pipeline:
         with record.stage("transit") as entry:
             legs = transit.legs(problem, plan.poses, seed, budget, record)
             dropped = 0
-            for _ in range(MAX_REPAIRS):
+            for repair in itertools.count():
                 # a way point the transit reaches only through the mesh is dropped, its faces
-                # with it, while others remain: a flyable plan that images less
+                # with it, while others remain: a flyable plan that images less (each round
+                # drops at least one, and the legs to their successors are new); past
+                # MAX_REPAIRS rounds, only while the budget lasts
                 through = legs.clearance <= 0
                 if not through.any() or through.all():
+                    break
+                if repair >= MAX_REPAIRS and budget.spent():
                     break
                 kept = tuple(w for w, t in zip(plan.waypoints, through, strict=True) if not t)
                 plan = dataclasses.replace(plan, waypoints=kept, legs=())

@@ -597,7 +597,8 @@ def _join(
     first leg of each tile (from its entry) replaced by a leg of the pipeline's transit from the
     last way point before it (the start for the first; :func:`_connection`), its first way
     points dropped while that leg reaches them only through the believed mesh (as the pipeline
-    repairs its own legs, at most :data:`planners.pipeline.MAX_REPAIRS` of them)."""
+    repairs its own legs: :data:`planners.pipeline.MAX_REPAIRS` of them, more while the budget
+    lasts)."""
     transit = pipeline.transit.prepare(problem)
     waypoints: list = []
     legs: list[np.ndarray] = []
@@ -619,7 +620,9 @@ def _join(
                     leg, leg_clearance, via = _connection(
                         transit, problem, end, tile, plan, first, budget, record
                     )
-                    last = first + 1 >= plan.n_waypoints or first >= MAX_REPAIRS
+                    last = first + 1 >= plan.n_waypoints or (
+                        first >= MAX_REPAIRS and budget.spent()
+                    )
                     if leg_clearance > 0 or last:
                         break
                     first += 1

@@ -37,6 +37,9 @@ _POINTS_PER_CHUNK = 2048
 #: bound (:meth:`_MeshIndex.lower_bound_m`) and of the exact distance, so no candidate that
 #: could hold the minimum is skipped.
 _SLACK_M = 1e-7
+#: :meth:`ClearanceField.hull_clearance` leaves to fcl every hull whose reference point is not
+#: this much beyond the cap and the hull's reach (far above the two distances' rounding).
+_FAR_SLACK_M = 1e-6
 
 
 def point_triangle_distance(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -353,6 +356,7 @@ class ClearanceField:
         out = np.full(p.shape[0], cap)
         if p.shape[0] == 0:
             return out
+        far = self._beyond(hull, p, cap)
         size = np.array([hull.length_m, hull.width_m, hull.height_m])
         body = fcl.CollisionObject(fcl.Box(*size))
         # the box grown by the cap holds every point within the cap of the hull: if it meets
@@ -368,6 +372,10 @@ class ClearanceField:
                 if key in known:
                     out[i] = known[key]
                     continue
+            if far[i]:  # the cap, as fcl would say
+                if known is not None:
+                    known[key] = out[i]
+                continue
             where = fcl.Transform(rots[i], centres[i])
             grown.setTransform(where)
             if fcl.collide(grown, mesh, overlap, fcl.CollisionResult()):
@@ -378,6 +386,13 @@ class ClearanceField:
             if known is not None:
                 known[key] = out[i]
         return out
+
+    def _beyond(self, hull: Hull, p: np.ndarray, cap: float) -> np.ndarray:
+        """(n,) bool: the hull at each pose is surely farther than ``cap`` from the mesh (its
+        reference point is farther than the cap and the hull's reach): one vectorised point
+        distance settles it, no fcl call, the same answer (the cap)."""
+        far_m = cap + hull.reach_m + _FAR_SLACK_M
+        return ClearanceField(self.mesh, cap_m=far_m).distance(p[:, :3]) >= far_m
 
     def hull_clearance_bound(self, hull: Hull, poses: np.ndarray) -> np.ndarray:
         """(n,) float64: an upper bound on the distance from the hull at each pose to the mesh

@@ -386,17 +386,32 @@ def observe_initial(
 ) -> OnSite:
     """Fly the lawn-mower survey, reconstruct the mesh and evaluate its coverage;
     ``on_stage(name)`` is told as each stage starts (``survey``, ``reconstruct``,
-    ``evaluate``), for progress displays."""
+    ``evaluate``), for progress displays.
+
+    A site whose area holds more than :data:`replan.reconstruct.MAX_CELLS` cells of the
+    triangulation's grid (a field site) is meshed at the coarser grid
+    :meth:`~replan.reconstruct.ReconstructParams.for_span` gives for it, and its returns are
+    thinned at that grid's voxel as they are logged (:class:`~replan.reconstruct.OnlineThin`)."""
     stage = on_stage or _no_stage
     stage("survey")
     waypoints = survey_waypoints(terrain, vehicle, config)
+    x0, x1, y0, y1 = terrain.bounds_xy_m
+    params = config.reconstruct.for_span((x1 - x0, y1 - y0))
+    online = params is not config.reconstruct and not config.plan_on_truth
     survey = simulate_survey(
-        terrain, vehicle, waypoints, seed=_seeds(seed, 1)[0], profile=config.profile
+        terrain,
+        vehicle,
+        waypoints,
+        seed=_seeds(seed, 1)[0],
+        profile=config.profile,
+        thin_voxel_m=params.thin.voxel_m if online else None,
     )
     stage("reconstruct")
     clock = time.perf_counter()
     if config.plan_on_truth:
         mesh = terrain.mesh
+    elif online:
+        mesh = reconstruct_mesh(survey.points, params, thinned=True)
     else:
         mesh = reconstruct_mesh(survey.points, config.reconstruct)
     reconstruct_s = time.perf_counter() - clock

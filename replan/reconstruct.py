@@ -46,6 +46,7 @@ __all__ = [
     "Reconstruction",
     "ReconstructionError",
     "voxel_thin",
+    "OnlineThin",
     "remove_noise",
     "grid_thin_xy",
     "top_layer",
@@ -258,13 +259,19 @@ class ReconstructParams:
         k^2 larger before the split, which multiplies them by up to k^2 more: so does
         ``max_split_growth``.
         """
+        if len(points) == 0:
+            return self
+        return self.for_span(np.ptp(np.asarray(points)[:, :2], axis=0), max_cells)
+
+    def for_span(self, span_xy_m, max_cells: int | None = None) -> ReconstructParams:
+        """:meth:`for_cloud` for a cloud spanning ``span_xy_m`` (x, y) metres: a site's area
+        before its survey (the voxel size a survey thins at as it logs, :class:`OnlineThin`)."""
         limit = MAX_CELLS if max_cells is None else int(max_cells)
         if limit < 0:
             raise ValueError(f"max_cells={max_cells} must be >= 0 (0: no limit)")
-        if limit == 0 or len(points) == 0:
+        if limit == 0:
             return self
-        span = np.ptp(np.asarray(points)[:, :2], axis=0)
-        cells = float(np.prod(span)) / self.triangulate.cell_m**2
+        cells = float(np.prod(np.asarray(span_xy_m, np.float64))) / self.triangulate.cell_m**2
         if cells <= limit:
             return self
         k = float(np.sqrt(cells / limit))
@@ -355,6 +362,89 @@ def voxel_thin(
     counts = np.bincount(group)
     centroid = np.column_stack([np.bincount(group, weights=p[:, k]) / counts for k in range(3)])
     return centroid, counts.astype(np.int64)
+
+
+class OnlineThin:
+    """Voxel thinning of a cloud that arrives a piece at a time, as a vehicle thins its laser
+    returns while it logs them: a field site's survey is tens of millions of returns (field100:
+    81 M, 4 GB as :class:`~replan.survey.SurveyLog` holds them), its thinned cloud a few.
+
+    The centroid of the returns in each cube of side ``voxel_m`` of a grid anchored at the
+    world's origin (a grid fixed before the first return; :func:`voxel_thin` anchors its grid
+    at the cloud's lowest corner, known only at the end), in order of the voxel's (i, j, k).
+    Each piece is reduced to its voxels as it comes; voxels met by several pieces (a track's
+    neighbour, a crossing) are merged at the end.
+
+    Each voxel also keeps the index of its first return (lowest ``order`` given with it) and
+    how many of its returns were flagged (:meth:`add`'s ``flags``).
+    """
+
+    #: Voxel indices per axis: +-2^20 (84 km at 8 cm), packed into one int64 key.
+    _BITS = 21
+
+    def __init__(self, voxel_m: float):
+        _positive("OnlineThin", "voxel_m", voxel_m)
+        self.voxel_m = float(voxel_m)
+        self._parts: list[tuple[np.ndarray, ...]] = []
+
+    def _keys(self, p: np.ndarray) -> np.ndarray:
+        half = 1 << (self._BITS - 1)
+        ijk = np.floor(p / self.voxel_m).astype(np.int64)
+        if ijk.size and (np.abs(ijk).max() >= half):
+            raise ValueError(
+                f"OnlineThin: a point lies more than {half * self.voxel_m:.0f} m from the origin"
+            )
+        ijk += half
+        return (ijk[:, 0] << (2 * self._BITS)) | (ijk[:, 1] << self._BITS) | ijk[:, 2]
+
+    @staticmethod
+    def _reduce(key, sums, count, flagged, first):
+        """One row per distinct key (sorted): sums, counts and flags added, the first kept
+        (sums in the rows' order within a key: the same input, the same sums)."""
+        order = np.argsort(key)
+        sorted_key = key[order]
+        new = np.r_[True, sorted_key[1:] != sorted_key[:-1]]
+        start = np.flatnonzero(new)
+        group = np.empty(len(key), np.int64)
+        group[order] = np.cumsum(new) - 1
+        m = len(start)
+        return (
+            sorted_key[start],
+            np.column_stack(
+                [np.bincount(group, weights=sums[:, c], minlength=m) for c in range(3)]
+            ),
+            np.bincount(group, weights=count, minlength=m).astype(np.int64),
+            np.bincount(group, weights=flagged, minlength=m).astype(np.int64),
+            np.minimum.reduceat(first[order], start),
+        )
+
+    def add(self, points: np.ndarray, order: np.ndarray, flags: np.ndarray) -> None:
+        """Thin one piece: points (n, 3), each return's place in the whole log (n,) int64
+        (unique, e.g. the ray's index) and a flag per return (n,) bool."""
+        p = _as_cloud(points)
+        if p.shape[0] == 0:
+            return
+        n = p.shape[0]
+        self._parts.append(
+            self._reduce(
+                self._keys(p),
+                p,
+                np.ones(n, np.int64),
+                np.asarray(flags, bool).astype(np.int64),
+                np.asarray(order, np.int64),
+            )
+        )
+
+    def result(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """centroids (Q, 3) float64, counts (Q,) int64 (returns per voxel), flagged (Q,) int64
+        (flagged returns per voxel), first (Q,) int64 (the ``order`` of its first return)."""
+        if not self._parts:
+            z = np.zeros(0, np.int64)
+            return np.zeros((0, 3)), z, z.copy(), z.copy()
+        merged = self._reduce(*(np.concatenate(c) for c in zip(*self._parts, strict=True)))
+        self._parts = [merged]
+        _, sums, count, flagged, first = merged
+        return sums / count[:, None], count, flagged, first
 
 
 def _grid_groups(p: np.ndarray, cell_m: float) -> tuple[np.ndarray, int]:
@@ -778,10 +868,18 @@ class Reconstruction:
 
 
 def reconstruct_mesh_timed(
-    points: np.ndarray, params: ReconstructParams | None = None, max_cells: int | None = None
+    points: np.ndarray,
+    params: ReconstructParams | None = None,
+    max_cells: int | None = None,
+    thinned: bool = False,
 ) -> Reconstruction:
     """:func:`reconstruct_mesh`, also returning each step's time and the counts between steps;
     ``max_cells`` as :meth:`ReconstructParams.for_cloud` takes it (default :data:`MAX_CELLS`).
+
+    ``thinned``: the points are voxel centroids already, thinned at ``params.thin.voxel_m`` as
+    they were logged (:class:`OnlineThin`, with the parameters the survey's area gave,
+    :meth:`ReconstructParams.for_span`): ``params`` are taken as they are, the thinning step
+    is skipped (0 s).
 
     Raises
     ------
@@ -793,17 +891,17 @@ def reconstruct_mesh_timed(
         raise ValueError(f"params must be a ReconstructParams; got {type(params).__name__}")
     p = _as_cloud(points)
     _check_spread_xy(p)
-    params = params.for_cloud(p, max_cells)
+    params = params if thinned else params.for_cloud(p, max_cells)
     step_s: dict[str, float] = {}
     counts = {"points_in": int(p.shape[0])}
 
     t = time.perf_counter()
-    thinned, _ = voxel_thin(p, params.thin)
+    sparse = p if thinned else voxel_thin(p, params.thin)[0]
     step_s["voxel_thin"] = time.perf_counter() - t
-    counts["points_thinned"] = int(thinned.shape[0])
+    counts["points_thinned"] = int(sparse.shape[0])
 
     t = time.perf_counter()
-    denoised, _ = remove_noise(thinned, params.noise)
+    denoised, _ = remove_noise(sparse, params.noise)
     step_s["remove_noise"] = time.perf_counter() - t
     counts["points_denoised"] = int(denoised.shape[0])
 
@@ -834,7 +932,9 @@ def reconstruct_mesh_timed(
     return Reconstruction(mesh, step_s, counts, denoised)
 
 
-def reconstruct_mesh(points: np.ndarray, params: ReconstructParams | None = None) -> Mesh:
+def reconstruct_mesh(
+    points: np.ndarray, params: ReconstructParams | None = None, thinned: bool = False
+) -> Mesh:
     """The mesh the vehicle builds on site from its point cloud (Fig. 2).
 
     Thin (voxel grid) -> remove noise -> 2.5-D Delaunay -> QEM decimation -> split long edges.
@@ -845,6 +945,8 @@ def reconstruct_mesh(points: np.ndarray, params: ReconstructParams | None = None
     ----------
     points : (P, 3) float64
     params : ReconstructParams, optional
+    thinned : bool
+        The points were thinned as they were logged (:func:`reconstruct_mesh_timed`).
 
     Returns
     -------
@@ -855,7 +957,7 @@ def reconstruct_mesh(points: np.ndarray, params: ReconstructParams | None = None
     ValueError
         On fewer than 3 points, points collinear in x-y, NaNs, or parameters out of range.
     """
-    return reconstruct_mesh_timed(points, params).mesh
+    return reconstruct_mesh_timed(points, params, thinned=thinned).mesh
 
 
 # -- accuracy -------------------------------------------------------------------------------------

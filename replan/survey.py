@@ -25,6 +25,7 @@ from replan.errors import profile as error_profile
 from replan.geometry import as_poses, wrap_angle, yaw_rotation
 from replan.images import Image
 from replan.motion import Motion, hover_motion
+from replan.reconstruct import OnlineThin
 from replan.terrain import Terrain
 from replan.vehicle import TRI_TON, Camera, Vehicle
 
@@ -160,6 +161,9 @@ class SurveyLog:
     points : (P, 3) float64
         Laser returns in the world frame, as the vehicle computes them from its navigation
         estimate (equal to the true pose when navigation is perfect).
+        Thinned as logged (``thin_voxel_m`` > 0): one centroid per voxel
+        (:class:`~replan.reconstruct.OnlineThin`), and the per-point fields below are those
+        of the voxel's first return, the outlier flag its returns' majority.
     point_track : (P,) int64
         Survey track each point was measured on (see :func:`leg_tracks`), for colouring as the
         paper's Fig. 15 does.
@@ -183,6 +187,8 @@ class SurveyLog:
         The flight itself (estimate, navigation error at its end, collision).
     profile : str
         The error profile it was flown in.
+    thin_voxel_m : float
+        The voxel the returns were thinned at as they were logged; 0: every return kept.
     """
 
     points: np.ndarray
@@ -197,6 +203,7 @@ class SurveyLog:
     n_rays: int
     flight: Flight | None = field(default=None, repr=False)
     profile: str = "ideal"
+    thin_voxel_m: float = 0.0
 
     @property
     def collided(self) -> bool:
@@ -391,6 +398,76 @@ def _densify(
     return xy_all[~same], yaw_all[~same], corner_all[~same]
 
 
+def _terrain_top(
+    terrain: Terrain, lo: np.ndarray, hi: np.ndarray, radius_m: float, cell_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x, y and the highest terrain within ``radius_m`` (a max filter, -inf where there is no
+    surface) on a grid of ``cell_m`` over the box ``lo``..``hi``."""
+    gx = np.arange(lo[0], hi[0] + cell_m, cell_m)
+    gy = np.arange(lo[1], hi[1] + cell_m, cell_m)
+    mx, my = np.meshgrid(gx, gy)
+    dem = terrain.surface_z(np.column_stack([mx.ravel(), my.ravel()])).reshape(mx.shape)
+    if np.isnan(dem).all():
+        raise ValueError(f"terrain {terrain.name!r} has no surface beneath the survey path")
+    dem = np.where(np.isnan(dem), -np.inf, dem)
+    # disc of radius_m plus one cell, so nearest-cell look-ups stay conservative
+    r = int(np.ceil(radius_m / cell_m)) + 1
+    oy, ox = np.mgrid[-r : r + 1, -r : r + 1]
+    disc = (ox**2 + oy**2) * cell_m**2 <= (radius_m + cell_m) ** 2
+    return gx, gy, ndimage.maximum_filter(dem, footprint=disc, mode="nearest")
+
+
+@dataclass(frozen=True, eq=False)
+class AltitudeHold:
+    """A survey's altitude control as a vehicle flies it: the plan's depth at each point of a
+    track is a height over the seabed there (:func:`lawnmower`: over the highest terrain within
+    ``follow_radius_m``), the echo sounder (the DVL's beams) measures the height over the
+    seabed the vehicle is truly over, and the controller holds the planned height: the depth
+    moves by top(true x-y) - top(commanded x-y), ``top`` the highest terrain within the
+    terrain-following radius, interpolated on a grid of a few cm. Where navigation has
+    drifted, the vehicle is over other ground than the plan's, and its depth follows that
+    ground. (Holding the planned depth instead, a 2 m survey of field50 at sea met a rock
+    after 13,195 s, 2.9 m of drift.)
+
+    Attributes
+    ----------
+    gx, gy : (nx,), (ny,) float64
+        The grid's x and y.
+    top : (ny, nx) float64
+        The highest terrain within the radius of each node; NaN where there is no surface
+        (no echo: the depth is held there).
+    """
+
+    gx: np.ndarray
+    gy: np.ndarray
+    top: np.ndarray
+
+    @classmethod
+    def over(cls, terrain: Terrain, waypoints: np.ndarray, radius_m: float = 1.0) -> AltitudeHold:
+        """The hold over the survey's way points' area, with room for navigation drift."""
+        cell_m = min(0.1, radius_m / 2.0)
+        margin = radius_m + cell_m + HOLD_MARGIN_M
+        xy = np.asarray(waypoints, np.float64)[:, :2]
+        gx, gy, top = _terrain_top(
+            terrain, xy.min(axis=0) - margin, xy.max(axis=0) + margin, radius_m, cell_m
+        )
+        return cls(gx, gy, np.where(np.isfinite(top), top, np.nan))
+
+    def _at(self, xy: np.ndarray) -> np.ndarray:
+        fx = np.clip((xy[:, 0] - self.gx[0]) / (self.gx[1] - self.gx[0]), 0, len(self.gx) - 1)
+        fy = np.clip((xy[:, 1] - self.gy[0]) / (self.gy[1] - self.gy[0]), 0, len(self.gy) - 1)
+        return ndimage.map_coordinates(self.top, [fy, fx], order=1, mode="nearest")
+
+    def depth_change(self, true_xy: np.ndarray, commanded_xy: np.ndarray) -> np.ndarray:
+        """(n,) metres the depth moves to keep the planned height over the true seabed."""
+        dz = self._at(true_xy) - self._at(commanded_xy)
+        return np.where(np.isfinite(dz), dz, 0.0)
+
+
+#: How far beyond the survey's way points the altitude hold's grid reaches (navigation drift).
+HOLD_MARGIN_M = 10.0
+
+
 def _follow_terrain(
     terrain: Terrain,
     xy: np.ndarray,
@@ -402,18 +479,7 @@ def _follow_terrain(
     cell_m = min(0.1, radius_m / 2.0)
     lo = np.minimum(xy.min(axis=0), [area[0][0], area[1][0]]) - radius_m - cell_m
     hi = np.maximum(xy.max(axis=0), [area[0][1], area[1][1]]) + radius_m + cell_m
-    gx = np.arange(lo[0], hi[0] + cell_m, cell_m)
-    gy = np.arange(lo[1], hi[1] + cell_m, cell_m)
-    mx, my = np.meshgrid(gx, gy)
-    dem = terrain.surface_z(np.column_stack([mx.ravel(), my.ravel()])).reshape(mx.shape)
-    if np.isnan(dem).all():
-        raise ValueError(f"terrain {terrain.name!r} has no surface beneath the survey path")
-    dem = np.where(np.isnan(dem), -np.inf, dem)
-    # disc of radius_m plus one cell, so nearest-cell look-ups below stay conservative
-    r = int(np.ceil(radius_m / cell_m)) + 1
-    oy, ox = np.mgrid[-r : r + 1, -r : r + 1]
-    disc = (ox**2 + oy**2) * cell_m**2 <= (radius_m + cell_m) ** 2
-    top = ndimage.maximum_filter(dem, footprint=disc, mode="nearest")
+    gx, gy, top = _terrain_top(terrain, lo, hi, radius_m, cell_m)
 
     # the path's arc length, finely resampled for the running mean
     seg = np.hypot(*np.diff(xy, axis=0).T)
@@ -639,9 +705,11 @@ def _fly(
     control_rate_hz: float,
     truth_field: ClearanceField | None,
     sample_every_s: float | None = None,
+    hold: AltitudeHold | None = None,
 ) -> _Flown:
     """The flight, and its poses on the fine time grid (which holds the trajectory's times,
-    the images' and, every ``sample_every_s``, the terrain samples')."""
+    the images' and, every ``sample_every_s``, the terrain samples'); with ``hold``, the depth
+    follows the seabed truly beneath (a survey)."""
     rng_reach, rng_control, rng_nav, rng_image = rngs
     reached = _reach(prof, rng_reach, wp, mask)
     motion = hover_motion(reached, vehicle.speed_mps, vehicle.yaw_rate_rps, t0_s)
@@ -657,10 +725,15 @@ def _fly(
         sample_t = np.arange(t0_s, end + 1e-9, sample_every_s)
     grid = np.unique(np.concatenate([traj_t, image_t, sample_t]))
     est = motion.poses_at(grid)
+    commanded_xy = est[:, :2].copy()
     est[:, :3] += control_error(prof, rng_control, grid)
     # the error is driven by the true displacement, which the estimate's equals to first order
     error, nav_end = nav.advance(prof, rng_nav, grid, est[:, :2] - np.asarray(nav.error[:2]))
     true = est - error
+    if hold is not None:
+        dz = hold.depth_change(true[:, :2], commanded_xy)
+        est[:, 2] += dz
+        true[:, 2] += dz
     true[:, 3] = wrap_angle(true[:, 3])
 
     collision_t, min_clear = None, float("nan")
@@ -750,6 +823,7 @@ def simulate_survey(
     control_rate_hz: float = 2.0,
     collisions: bool = True,
     truth_field: ClearanceField | None = None,
+    thin_voxel_m: float | None = None,
 ) -> SurveyLog:
     """Fly a survey and simulate what the light-section ranging system and the cameras record.
 
@@ -786,6 +860,10 @@ def simulate_survey(
         Check the hull against the true terrain (a contact ends the survey there).
     truth_field : ClearanceField, optional
         The true terrain's field, to reuse.
+    thin_voxel_m : float, optional
+        Thin the returns as they are logged, one centroid per voxel of this side
+        (:class:`~replan.reconstruct.OnlineThin`; a field site's survey, whose every return
+        would not fit in memory); None: log every return.
 
     Returns
     -------
@@ -832,6 +910,7 @@ def simulate_survey(
         control_rate_hz,
         field_,
         vehicle.terrain_sample_s,
+        None if prof.navigates_perfectly else AltitudeHold.over(terrain, wp),
     )
     flight, sample_t = flown.flight, flown.sample_s
     at = np.searchsorted(flown.grid_s, sample_t)
@@ -850,6 +929,7 @@ def simulate_survey(
     rng_spread = np.random.Generator(copy.deepcopy(rng_outlier.bit_generator))
     rng_spread.bit_generator.advance(n_rays)
     parts: list[tuple[np.ndarray, ...]] = []
+    thinner = None if thin_voxel_m is None else OnlineThin(thin_voxel_m)
     step = max(1, SURVEY_RAY_CHUNK // per_sample)
     for lo in range(0, n_s, step):
         samples = np.arange(lo, min(lo + step, n_s))
@@ -863,18 +943,24 @@ def simulate_survey(
             rng_m = np.where(is_outlier, outlier_range * dist, dist + rng_noise)
         hit = np.isfinite(dist) & (rng_m > 0)
         points = origins[hit] + rng_m[hit, None] * dirs[hit]
-        ray_sample = np.repeat(samples, per_sample)[hit]
-        ray_laser = np.tile(np.repeat(np.arange(n_l, dtype=np.int64), n_r), len(samples))[hit]
+        ray = lo * per_sample + np.flatnonzero(hit)  # each return's ray, in the whole survey
+        ray_sample = ray // per_sample
         points = _log_points(points, poses[ray_sample], logged[ray_sample])
-        parts.append((points, ray_sample, ray_laser, is_outlier[hit]))
-    points, ray_sample, ray_laser, outlier = (
-        np.concatenate([p[i] for p in parts]) if parts else empty
-        for i, empty in enumerate(
-            (np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, bool))
+        if thinner is not None:
+            thinner.add(points, ray, is_outlier[hit])
+        else:
+            parts.append((points, ray, is_outlier[hit]))
+    if thinner is not None:
+        points, count, flagged, ray = thinner.result()
+        outlier = 2 * flagged > count
+    else:
+        points, ray, outlier = (
+            np.concatenate([p[i] for p in parts]) if parts else empty
+            for i, empty in enumerate((np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, bool)))
         )
-    )
+    ray_sample, ray_laser = ray // per_sample, (ray % per_sample) // n_r
     rng_outlier.bit_generator.state = rng_spread.bit_generator.state
-    del parts
+    del parts, thinner
 
     return SurveyLog(
         points=points,
@@ -889,6 +975,7 @@ def simulate_survey(
         n_rays=int(n_rays),
         flight=flight,
         profile=prof.name,
+        thin_voxel_m=0.0 if thin_voxel_m is None else float(thin_voxel_m),
     )
 
 

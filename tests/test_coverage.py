@@ -662,7 +662,9 @@ def test_quality_with_imaging_is_eq6_on_the_pairs_that_stay():
     assert ((q_phys != 0) != vis).nnz == 0
     assert 0 < q_phys.nnz < q_today.nnz
     kept = q_phys.tocoo()
-    assert np.array_equal(kept.data, np.asarray(q_today[kept.row, kept.col]).ravel())
+    # (to the last bits: the two paths vectorise the same products differently, and which
+    # SIMD kernels numpy picks depends on the CPU)
+    np.testing.assert_allclose(kept.data, np.asarray(q_today[kept.row, kept.col]).ravel(), 1e-12)
 
 
 def test_best_image_skips_a_nearer_image_blurred_by_a_turn():

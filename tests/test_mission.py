@@ -18,6 +18,7 @@ from replan.mission import (
     WAYPOINT_HANDLING,
     MissionConfig,
     MissionResult,
+    observe_initial,
     run_mission,
     survey_waypoints,
 )
@@ -165,3 +166,24 @@ def test_credited_survey_has_more_tracks_than_the_papers():
 def test_judging_adds_the_profiles_imaging_physics():
     assert MissionConfig(profile="ideal").judging.imaging is None
     assert MissionConfig(profile="tank").judging.imaging is PROFILES["tank"].imaging
+
+
+def test_a_site_past_max_cells_is_thinned_as_its_survey_logs(monkeypatch):
+    import replan.reconstruct as reconstruct
+
+    site, config = _tank(), MissionConfig(profile="tank")
+    whole = observe_initial(site, TRI_TON, config, seed=2)
+    assert whole.survey.thin_voxel_m == 0.0  # the tank: 33 k cells, every return logged
+    monkeypatch.setattr(reconstruct, "MAX_CELLS", 10_000)
+    online = observe_initial(site, TRI_TON, config, seed=2)
+    k = np.sqrt(12.0 * 6.8 / 0.05**2 / 10_000)
+    assert online.survey.thin_voxel_m == pytest.approx(0.02 * k)
+    assert online.survey.n_points < whole.survey.n_points / 5
+    # as good a mesh as thinning the whole log on site gives (the grids' anchors differ: the
+    # mean error moves 2.1-3.1 cm with the anchor alone, the 95th percentiles a few mm)
+    batch = reconstruct.reconstruct_mesh(whole.survey.points)
+    err_online = reconstruct.reconstruction_error(online.mesh, site)
+    err_batch = reconstruct.reconstruction_error(batch, site)
+    assert online.mesh.n_faces == pytest.approx(batch.n_faces, rel=0.1)
+    assert err_online.terrain_to_mesh_p95_m < 1.15 * err_batch.terrain_to_mesh_p95_m
+    assert err_online.p95_m < 1.25 * err_batch.p95_m

@@ -12,6 +12,7 @@ from replan.reconstruct import (
     MAX_CELLS,
     DecimateParams,
     NoiseParams,
+    OnlineThin,
     ReconstructParams,
     ThinParams,
     TriangulateParams,
@@ -350,3 +351,35 @@ def test_a_cloud_over_more_cells_than_max_cells_is_meshed_at_a_coarser_grid():
     assert params.for_cloud(big).triangulate.cell_m == pytest.approx(0.05 * by_default)
     with pytest.raises(ValueError, match=r"max_cells=-1 must be >= 0 \(0: no limit\)"):
         params.for_cloud(big, -1)
+    # a site's area gives the parameters its cloud will
+    assert params.for_span(np.ptp(big[:, :2], axis=0), 10_000) == scaled
+
+
+def test_thinning_a_cloud_as_it_comes_equals_thinning_it_whole():
+    rng = np.random.default_rng(4)
+    p = rng.uniform([0, 0, -1], [1, 0.5, -0.8], (5_000, 3))
+    p = np.vstack([[0.0, 0.0, -1.0], p])  # the lowest corner on the origin's grid...
+    whole, counts = voxel_thin(p, ThinParams(0.05))  # ...so the two grids are one
+    flags = rng.random(len(p)) < 0.3
+    order = rng.permutation(len(p))  # each point's place in the log
+    one = OnlineThin(0.05)
+    one.add(p, order, flags)
+    pieces = OnlineThin(0.05)
+    for part in np.array_split(np.arange(len(p)), 7):
+        pieces.add(p[part], order[part], flags[part])
+    centroid, n, flagged, first = one.result()
+    np.testing.assert_array_equal(centroid, whole)  # one piece: the very same sums
+    np.testing.assert_array_equal(n, counts)
+    for got, want in zip(pieces.result(), (centroid, n, flagged, first), strict=True):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    # the first return and the flags of one voxel, counted by hand
+    _, voxel = np.unique(np.floor(p / 0.05).astype(int), axis=0, return_inverse=True)
+    assert first[0] == order[voxel.ravel() == 0].min()
+    assert flagged[0] == flags[voxel.ravel() == 0].sum()
+
+
+def test_online_thinning_bad_input_raises():
+    with pytest.raises(ValueError, match=r"OnlineThin: voxel_m=0.0 must be positive"):
+        OnlineThin(0.0)
+    with pytest.raises(ValueError, match=r"more than 83886 m from the origin"):
+        OnlineThin(0.08).add(np.array([[9e4, 0.0, 0.0]]), np.zeros(1, int), np.zeros(1, bool))

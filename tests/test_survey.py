@@ -273,3 +273,61 @@ def test_casting_the_survey_in_chunks_changes_nothing(flat, monkeypatch):
     assert whole.n_rays == chunked.n_rays and whole.point_is_outlier.any()
     for name in ("points", "point_track", "point_laser", "point_time_s", "point_is_outlier"):
         np.testing.assert_array_equal(getattr(whole, name), getattr(chunked, name), err_msg=name)
+
+
+def test_a_survey_thinned_as_it_logs_holds_the_thinned_returns(flat, monkeypatch):
+    import replan.survey as survey_module
+    from replan.reconstruct import OnlineThin
+
+    wp = lawnmower(flat)
+    raw = simulate_survey(flat, TRI_TON, wp, seed=3, profile="sea")
+    monkeypatch.setattr(survey_module, "SURVEY_RAY_CHUNK", 2 * 800 * 7 + 5)  # 7 samples a piece
+    thin = simulate_survey(flat, TRI_TON, wp, seed=3, profile="sea", thin_voxel_m=0.1)
+    whole = OnlineThin(0.1)
+    whole.add(raw.points, np.arange(raw.n_points), raw.point_is_outlier)
+    centroid, count, flagged, first = whole.result()
+    assert thin.thin_voxel_m == 0.1 and raw.thin_voxel_m == 0.0
+    assert thin.n_rays == raw.n_rays and raw.n_points > 5 * thin.n_points
+    np.testing.assert_allclose(thin.points, centroid, rtol=0, atol=1e-9)
+    # each voxel's fields are its first return's, its outlier flag the majority's
+    np.testing.assert_array_equal(thin.point_track, raw.point_track[first])
+    np.testing.assert_array_equal(thin.point_laser, raw.point_laser[first])
+    np.testing.assert_array_equal(thin.point_time_s, raw.point_time_s[first])
+    np.testing.assert_array_equal(thin.point_is_outlier, 2 * flagged > count)
+    assert thin.point_is_outlier.any()
+
+
+def test_a_drifted_survey_holds_its_height_over_the_seabed_it_is_truly_over(monkeypatch):
+    import replan.survey as survey_module
+
+    # a 30 % slope across the tracks, and a navigation walk of metres: the vehicle truly
+    # drifts across the slope as it flies, over ground up to some 0.7 m higher or lower
+    x, y = np.meshgrid(np.arange(0, 24.01, 0.2), np.arange(-4, 4.01, 0.2))
+    slope = from_heightmap(-12.0 + 0.3 * y, 0.2, (0.0, -4.0), name="slope")
+    wp = lawnmower(slope, heading="x")
+    profile = IDEAL.replace(nav_walk_m_per_sqrt_m=0.2, outlier_fraction=0.0, range_sigma_m=0.0)
+    ranging = RangingParams(rays_per_laser=20)
+
+    held = simulate_survey(slope, TRI_TON, wp, seed=1, profile=profile, ranging=ranging)
+    monkeypatch.setattr(survey_module.AltitudeHold, "over", classmethod(lambda *a, **k: None))
+    open_loop = simulate_survey(slope, TRI_TON, wp, seed=1, profile=profile, ranging=ranging)
+    # the height the plan asks for, over the ground beneath the belief (the depth held: the
+    # open loop's estimate is the command)...
+    command = open_loop.flight.estimate[:, 1:4]
+    planned = command[:, 2] - slope.surface_z(command[:, :2])
+
+    def height_error(log):  # ...and the true height's error
+        true = log.flight.trajectory[:, 1:4]
+        return true[:, 2] - slope.surface_z(true[:, :2]) - planned
+
+    np.testing.assert_allclose(held.flight.estimate[:, 1:3], command[:, :2])  # the same x-y
+    drift = np.linalg.norm(held.flight.trajectory[:, 1:3] - command[:, :2], axis=1)
+    assert drift.max() > 2.0
+    # (off the terrain's edge there is no ground, and nothing to hold: NaN)
+    assert np.nanmax(np.abs(height_error(open_loop))) > 0.5  # depth held: height drifts with it
+    # height held: exactly over the slope, to a few cm where the seabed ends within the
+    # terrain-following radius
+    held_error = np.abs(height_error(held))
+    assert np.nanpercentile(held_error, 90) < 1e-9 and np.nanmax(held_error) < 0.05
+    # the depth sensor sees the depth the controller moved to: estimate and truth agree in z
+    np.testing.assert_allclose(held.flight.trajectory[:, 3], held.flight.estimate[:, 3])
