@@ -16,8 +16,9 @@ Each plan gets a fresh copy of the problem (its mesh's caches cold, as a tile wo
 A whole plan that does not fit in memory is reported as failed and the tiled ones still run.
 
 Run: ``replan bench tiling [--terrain T] [--tile-m M] [--workers N ...] [--planner P]
-[--profile ideal|tank|sea] [--time-limit-s S] [--no-whole]`` (default: ``tank``, 4 m tiles,
-1 worker, ``paper``, ``sea``, 50 s).
+[--profile ideal|tank|sea] [--time-limit-s S] [--no-whole] [--dask-local N | --scheduler URL]``
+(default: ``tank``, 4 m tiles, 1 worker, ``paper``, ``sea``, 50 s; the Dask options add one
+tiled plan on that cluster).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import time
 import pandas as pd
 
 import planners
+from experiments.runner import executor_from_args
 from planners.tiling import TILE_M, TILING_CONSTRAINTS, plan_tiles
 from replan import terrain as terrains
 from replan.cost import plan_cost
@@ -118,6 +120,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--no-whole", action="store_true", help="plan in tiles only (a site too big whole)"
     )
+    dask = parser.add_mutually_exclusive_group()
+    dask.add_argument(
+        "--dask-local",
+        type=arg_type(TILING_CONSTRAINTS["tile_workers"], "dask_local"),
+        metavar="N",
+        help="also plan the tiles on a Dask LocalCluster of N single-thread workers",
+    )
+    dask.add_argument("--scheduler", metavar="URL", help="also plan the tiles on this Dask cluster")
     parser.add_argument("--planner", default="paper", help="a registered planner (paper)")
     parser.add_argument("--profile", default="sea", choices=sorted(PROFILES), help="(sea)")
     parser.add_argument(
@@ -152,11 +162,19 @@ def main(argv: list[str] | None = None) -> int:
     if whole is not None:
         whole_row = _row("whole", problem, whole, time.perf_counter() - clock, 1)
         rows.append(whole_row)
-    for workers in args.workers:
+    runs = [(f"tiled, {workers} workers", workers) for workers in args.workers]
+    if args.dask_local or args.scheduler:
+        runs.append((f"tiled, Dask {args.scheduler or 'local'}", "dask"))
+    for label, workers in runs:
         clock = time.perf_counter()
-        tiled = plan_tiles(planner, fresh_copy(problem), 0, args.tile_m, workers=workers)
+        if workers == "dask":
+            with executor_from_args(args) as client:
+                clock = time.perf_counter()  # the cluster's start is not the plan's
+                tiled = plan_tiles(planner, fresh_copy(problem), 0, args.tile_m, executor=client)
+        else:
+            tiled = plan_tiles(planner, fresh_copy(problem), 0, args.tile_m, workers=workers)
         calc_s = time.perf_counter() - clock
-        row = _row(f"tiled, {workers} workers", problem, tiled.plan, calc_s, len(tiled.tiles))
+        row = _row(label, problem, tiled.plan, calc_s, len(tiled.tiles))
         rows.append(row)
         if whole_row is not None:
             ratio = {k: row[k] / whole_row[k] if whole_row[k] else float("nan") for k in FIGURES}

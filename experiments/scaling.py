@@ -601,7 +601,7 @@ def field_markdown(table: pd.DataFrame) -> str:
                 f"{t[('survey', 'survey')]:.1f} | {t[('reconstruct', 'reconstruct')]:.1f} | "
                 f"{t[('evaluate', 'evaluate')]:.1f} | {r.component} | "
                 f"{t[(r.component, 'plan')]:.1f} | {r.time_s:.1f} | {r.status} | "
-                f"{r.waypoints} | {r.peak_rss_gb:.2f} |"
+                f"{int(r.waypoints)} | {r.peak_rss_gb:.2f} |"
             )
     return "\n".join(lines) + "\n"
 

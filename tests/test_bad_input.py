@@ -125,6 +125,7 @@ def re_search(pattern: str, text: str) -> bool:
         (["--sizes", "1e3"], r"sizes='1e3' must be an integer"),
         (["--planner-budget-s", "-1"], r"planner_budget_s='-1' must be a number in \(0, 86400\]"),
         (["--planner-budget-s", "inf"], r"planner_budget_s='inf' must be a number"),
+        (["--field", "--sizes", "1000"], r"--sizes are face counts of the fBm series"),
     ],
 )
 def test_scaling_options_have_bounds(capsys, argv, message):

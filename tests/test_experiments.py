@@ -35,6 +35,33 @@ def test_power_fit_leaves_out_times_under_the_floor_and_non_finite_ones():
     assert fit.n_points == 3
 
 
+def test_field_series_are_fitted_against_the_true_faces_and_tabulated_per_site():
+    rows = []
+    for side, faces in ((20.0, 25_000), (50.0, 150_000), (100.0, 600_000)):
+        base = {"side_m": side, "target_faces": int(side), "faces": faces, "status": "ok"}
+        base |= {"mesh_faces": faces + 1, "uncovered": faces // 10, "note": ""}
+        times = {("survey", "survey"): 1e-4 * faces, ("reconstruct", "reconstruct"): 3e-5 * faces}
+        times[("evaluate", "evaluate")] = 1e-6 * faces**1.1
+        for name in ("paper", scaling.FIELD_CONTENDER):
+            for stage in ("viewpoints", "transit", "plan"):
+                times[(name, stage)] = 2e-5 * faces**1.05
+            times[(name, "calculation")] = 5e-5 * faces
+        for (component, stage), t in times.items():
+            extra = {"waypoints": 7, "peak_rss_gb": 1.5} if component in ("paper",) else {}
+            if component == scaling.FIELD_CONTENDER:
+                extra = {"waypoints": 9, "peak_rss_gb": 1.75}
+            rows.append(base | {"component": component, "stage": stage, "time_s": t} | extra)
+    table = pd.DataFrame(rows)
+    fits = scaling.exponents(table, scaling.FIELD_SERIES).set_index(["component", "stage"])
+    assert fits.loc[("evaluate", "evaluate"), "exponent"] == pytest.approx(1.1, abs=1e-9)
+    assert fits.loc[("paper", "transit"), "exponent"] == pytest.approx(1.05, abs=1e-9)
+    assert fits.loc[("survey", "survey"), "faces_max"] == 600_000
+    text = scaling.field_markdown(table)
+    line = next(x for x in text.splitlines() if x.startswith("| 100 |") and "| paper |" in x)
+    assert "| 600000 | 600001 | 60000 | 60.0 | 18.0 |" in line and line.endswith("| 7 | 1.50 |")
+    assert sum(x.startswith("| ") and x[2].isdigit() for x in text.splitlines()) == 6
+
+
 def test_power_fit_needs_two_face_counts_and_positive_faces():
     assert np.isnan(scaling.fit_power_law([1e3, 1e3], [0.1, 0.2]).exponent)
     with pytest.raises(ValueError, match="positive"):
