@@ -22,7 +22,7 @@ from scipy import ndimage
 from replan.clearance import ClearanceField
 from replan.errors import ErrorProfile, NavState, control_error
 from replan.errors import profile as error_profile
-from replan.geometry import as_poses, wrap_angle, yaw_rotation
+from replan.geometry import as_poses, wrap_angle
 from replan.images import Image
 from replan.motion import Motion, hover_motion
 from replan.reconstruct import OnlineThin
@@ -980,9 +980,17 @@ def simulate_survey(
 
 
 def _log_points(points: np.ndarray, true: np.ndarray, logged: np.ndarray) -> np.ndarray:
-    """Re-express points measured from the true poses in the frame of the logged estimate."""
-    rot = yaw_rotation(logged[:, 3] - true[:, 3])
-    return logged[:, :3] + np.einsum("nij,nj->ni", rot, points - true[:, :3])
+    """Re-express points measured from the true poses in the frame of the logged estimate (a
+    rotation about z by the heading error, written out: no (n, 3, 3) matrices; the same
+    numbers as :func:`~replan.geometry.yaw_rotation`'s, bit for bit)."""
+    turn = logged[:, 3] - true[:, 3]
+    c, s = np.cos(turn), np.sin(turn)
+    rel = points - true[:, :3]
+    out = np.empty_like(rel)
+    out[:, 0] = logged[:, 0] + (c * rel[:, 0] - s * rel[:, 1])
+    out[:, 1] = logged[:, 1] + (s * rel[:, 0] + c * rel[:, 1])
+    out[:, 2] = logged[:, 2] + rel[:, 2]
+    return out
 
 
 #: Rays :func:`simulate_survey` casts at a time (whole terrain samples; about 200 MB of rays).

@@ -331,3 +331,16 @@ def test_a_drifted_survey_holds_its_height_over_the_seabed_it_is_truly_over(monk
     assert np.nanpercentile(held_error, 90) < 1e-9 and np.nanmax(held_error) < 0.05
     # the depth sensor sees the depth the controller moved to: estimate and truth agree in z
     np.testing.assert_allclose(held.flight.trajectory[:, 3], held.flight.estimate[:, 3])
+
+
+def test_logged_points_are_the_rotation_by_the_heading_error_bit_for_bit():
+    from replan.geometry import yaw_rotation
+    from replan.survey import _log_points
+
+    rng = np.random.default_rng(8)
+    points = rng.normal(size=(5_000, 3)) * 5
+    true = np.column_stack([rng.normal(size=(5_000, 3)), rng.uniform(-3, 3, 5_000)])
+    logged = true + np.column_stack([rng.normal(size=(5_000, 3)) * 0.1, rng.normal(size=5_000)])
+    rot = yaw_rotation(logged[:, 3] - true[:, 3])
+    by_matrices = logged[:, :3] + np.einsum("nij,nj->ni", rot, points - true[:, :3])
+    np.testing.assert_array_equal(_log_points(points, true, logged), by_matrices)
