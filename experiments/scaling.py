@@ -36,9 +36,11 @@ Run: ``replan experiment scaling [--quick] [--field]`` (``--replot``: redo the f
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import platform
 import time
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -419,11 +421,15 @@ def run_field(
     seed: int = 0,
     progress: bool = True,
 ) -> pd.DataFrame:
-    """:func:`time_site` at every side."""
+    """:func:`time_site` at every side, each in a new process: a site's peak memory is its
+    own, not the heap the sites before it left behind (measured in one process, field100's
+    peak read 5.0 GB)."""
     rows: list[dict] = []
+    spawn = multiprocessing.get_context("spawn")
     for side in tqdm(sorted(sides), desc="field sites", unit="site", disable=not progress):
         clock = time.perf_counter()
-        out = time_site(side, planner_names, seed)
+        with ProcessPoolExecutor(1, mp_context=spawn) as pool:
+            out = pool.submit(time_site, side, tuple(planner_names), seed).result()
         rows += out
         calc = ", ".join(
             f"{r['component']} {r['time_s']:.1f} s ({r['status']}, {r['peak_rss_gb']:.2f} GB)"

@@ -119,9 +119,13 @@ def insertion_greedy(
     gain_m2 = V @ areas
     covered = np.zeros(faces.size, bool)
     path = [np.asarray(start, np.float64)[:4]]
-    to_path = cross_cost(nodes.pose, path[0], W)  # (N, T): node to each path pose
+    ids = [-1]  # the path's poses: the start, then the nodes in path order
     legs = np.zeros(0)  # cost of each leg of the path
-    chosen: list[int] = []  # in path order
+    # each node's cheapest insertion: its price and the path pose it goes after (the first such
+    # pose along the path on a tie; after the last: appended), kept up to date insertion by
+    # insertion instead of over every node and leg each time
+    best_price = cross_cost(nodes.pose, path[0], W)[:, 0]
+    best_after = np.full(nodes.row.size, -1, np.int64)
     picked: list[int] = []  # in the order bought
     stopped = False
     while True:
@@ -134,32 +138,27 @@ def insertion_greedy(
         if stop is not None and stop():
             stopped = True
             break
-        d = to_path[live]
-        between = d[:, :-1] + d[:, 1:] - legs[None, :]  # into leg i (before path[i + 1])
-        at_end = d[:, -1:]
-        price = np.hstack([between, at_end])
-        where = np.argmin(price, axis=1)
-        rate = gain_m2[nodes.row[live]] / np.maximum(
-            price[np.arange(live.size), where], MIN_PRICE_M
-        )
+        rate = gain_m2[nodes.row[live]] / np.maximum(best_price[live], MIN_PRICE_M)
         k = int(np.argmax(rate))
         if rate[k] < min_rate_m2_per_m:
             break
         if reached and rate[k] < areas[covered].sum() / max(legs.sum(), MIN_PRICE_M):
             break
-        node, slot = int(live[k]), int(where[k]) + 1  # the new pose becomes path[slot]
-        chosen.insert(slot - 1, node)
+        node = int(live[k])
+        after = int(best_after[node])
+        slot = ids.index(after) + 1  # the new pose becomes path[slot]
+        ids.insert(slot, node)
         picked.append(node)
         path.insert(slot, nodes.pose[node])
-        column = cross_cost(nodes.pose, nodes.pose[node], W)
-        to_path = np.hstack([to_path[:, :slot], column, to_path[:, slot:]])
         legs = leg_costs(np.asarray(path), W)
+        _reprice(nodes.pose, live, best_price, best_after, path, ids, legs, slot, W)
         row = int(nodes.row[node])
         cols = V.indices[V.indptr[row] : V.indptr[row + 1]]
         new = cols[~covered[cols]]
         covered[new] = True
         gain -= np.asarray(Vc[:, new].sum(axis=1)).ravel().astype(gain.dtype)
         gain_m2 -= Vc[:, new] @ areas[new]
+    chosen = ids[1:]
     chosen_arr = np.asarray(chosen, np.int64)
     rows = nodes.row[chosen_arr]
     # a view bought early may be covered whole by views bought after it: it goes
@@ -171,6 +170,43 @@ def insertion_greedy(
             keep[i] = False
             count[cols] -= 1
     return rows[keep], nodes.pose[chosen_arr[keep], 3], stopped
+
+
+def _reprice(
+    pose: np.ndarray,
+    live: np.ndarray,
+    best_price: np.ndarray,
+    best_after: np.ndarray,
+    path: list[np.ndarray],
+    ids: list[int],
+    legs: np.ndarray,
+    slot: int,
+    W: float,  # noqa: N803
+) -> None:
+    """Update the live nodes' cheapest insertions in place once ``path[slot]`` is in: its two
+    new legs are priced against each node's best, and a node whose best was the leg now split
+    is priced against every leg again. A price is what it is over the whole path (into leg i:
+    c(node, path[i]) + c(node, path[i + 1]) - leg i; after the last pose: c(node, last)), and
+    a tie goes to the slot first along the path, as an argmin over all of them would."""
+    order = np.asarray(ids)
+    position = np.empty(pose.shape[0] + 1, np.int64)  # of each path pose, by id + 1
+    position[order + 1] = np.arange(order.size)
+    split = best_after[live] == ids[slot - 1]
+    keep, redo = live[~split], live[split]
+    d = cross_cost(pose[keep], np.asarray(path[slot - 1 : slot + 2]), W)  # prev, new, next
+    into = d[:, 0] + d[:, 1] - legs[slot - 1]
+    out = d[:, 1] + d[:, 2] - legs[slot] if slot + 1 < len(path) else d[:, 1]
+    price, after = best_price[keep], best_after[keep]
+    at = position[after + 1]
+    for cand, cand_at in ((into, slot - 1), (out, slot)):
+        win = (cand < price) | ((cand == price) & (cand_at < at))
+        price, at = np.where(win, cand, price), np.where(win, cand_at, at)
+    best_price[keep], best_after[keep] = price, order[at]
+    if redo.size:
+        d = cross_cost(pose[redo], np.asarray(path), W)
+        full = np.hstack([d[:, :-1] + d[:, 1:] - legs[None, :], d[:, -1:]])
+        where = np.argmin(full, axis=1)
+        best_price[redo], best_after[redo] = full[np.arange(redo.size), where], order[where]
 
 
 def resample(

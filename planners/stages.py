@@ -143,12 +143,20 @@ class RichCandidates:
     n_free_headings : int
         K: a downward view's heading is one of :func:`replan.geometry.free_headings` (K); its
         faces hold at all K, and the ordering chooses among the same K.
+    max_seeds : int
+        At most this many seed faces: on a site whose uncovered area would give more at
+        ``seed_spacing_m`` the spacing grows (:func:`planners.viewpoints.seed_faces_at_most`;
+        each seed's candidates cost hull and visibility checks). The default binds on field
+        sites of 70 m and more (field50: 8.3 k seeds at 0.25 m; field100: 94 k at 0.25 m,
+        11.9 k at 0.94 m), never on the tank-size terrains (their whole 82 m2 holds about
+        1.3 k squares of 0.25 m).
     """
 
     view_distances_m: tuple[float, ...] = (1.5, 2.0, 2.5)
     heading_offsets_deg: tuple[float, ...] = (-30.0, 0.0, 30.0)
     seed_spacing_m: float = 0.25
     n_free_headings: int = 4
+    max_seeds: int = 12_000
 
     _constraints: ClassVar = {
         # each distance gives a candidate per seed face and offset: a few, not hundreds
@@ -158,6 +166,7 @@ class RichCandidates:
         "seed_spacing_m": Real(0.01, 100.0),
         # the orderings hold K copies of each free view
         "n_free_headings": Integer(1, 16),
+        "max_seeds": Integer(1, 10_000_000),
     }
 
     def __post_init__(self) -> None:
@@ -177,6 +186,7 @@ class RichCandidates:
             self.seed_spacing_m,
             int(self.n_free_headings),
             stop=budget.spent,
+            max_seeds=int(self.max_seeds),
         )
         return _noted_if_stopped(cands, record, "the candidates not yet judged were dropped")
 

@@ -390,6 +390,19 @@ def seed_faces(mesh, faces: np.ndarray, spacing_m: float) -> np.ndarray:
     return np.sort(faces[first])
 
 
+def seed_faces_at_most(
+    mesh, faces: np.ndarray, spacing_m: float, max_seeds: int | None
+) -> tuple[np.ndarray, float]:
+    """:func:`seed_faces` at ``spacing_m``, or at the least spacing found growing it (by the
+    square root of the count's excess, a seed's share of area) that gives at most ``max_seeds``
+    seeds; and that spacing."""
+    seeds = seed_faces(mesh, faces, spacing_m)
+    while max_seeds is not None and seeds.size > max_seeds:
+        spacing_m *= max(np.sqrt(seeds.size / max_seeds), 1.01)
+        seeds = seed_faces(mesh, faces, spacing_m)
+    return seeds, spacing_m
+
+
 def rich_viewpoints(
     problem: PlanningProblem,
     faces: np.ndarray,
@@ -398,6 +411,7 @@ def rich_viewpoints(
     seed_spacing_m: float = 0.25,
     n_free_headings: int = 4,
     stop: Callable[[], bool] | None = None,
+    max_seeds: int | None = None,
 ) -> ViewCandidates:
     """Several view points per seed face, every one flyable, so a selection has real choices.
 
@@ -414,7 +428,9 @@ def rich_viewpoints(
     heading 0) and the faces still hold.
 
     ``stop``: as for :func:`paper_viewpoints`; the candidates not judged when it says so are
-    dropped (``stopped`` says so).
+    dropped (``stopped`` says so). ``max_seeds``: the seed spacing grows until there are at
+    most this many seeds (:func:`seed_faces_at_most`), so the stage's cost follows a bound,
+    not the uncovered area (None: ``seed_spacing_m`` whatever the count).
 
     Returns
     -------
@@ -429,7 +445,7 @@ def rich_viewpoints(
         raise ValueError(f"seed_spacing_m must be positive; got {seed_spacing_m}")
     mesh = problem.mesh
     faces = np.asarray(faces, np.int64)
-    seeds = seed_faces(mesh, faces, seed_spacing_m)
+    seeds, _ = seed_faces_at_most(mesh, faces, seed_spacing_m, max_seeds)
     m, n = mesh.centres[seeds], mesh.normals[seeds]
     poses, names, targets, rows, free = [], [], [], [], []
     stopped = False

@@ -105,7 +105,7 @@ class _MeshIndex:
     def query_mesh(self) -> Mesh:
         """The mesh with long edges split (see :attr:`ClearanceField.QUERY_MAX_EDGE_M`)."""
         limit = ClearanceField.QUERY_MAX_EDGE_M
-        if self.mesh.edge_lengths.max() > 2 * limit:
+        if self.mesh.max_edge_m > 2 * limit:
             return self.mesh.subdivided(limit)
         return self.mesh
 

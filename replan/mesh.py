@@ -152,6 +152,13 @@ class Mesh:
         e = self.edges
         return _readonly(np.linalg.norm(self._vertices[e[:, 0]] - self._vertices[e[:, 1]], axis=1))
 
+    @property
+    def max_edge_m(self) -> float:
+        """Length of the longest edge, m (from the faces' edges: no :attr:`edges` needed, whose
+        de-duplication takes seconds on a field site's mesh)."""
+        t = self.triangles
+        return float(np.linalg.norm(t - np.roll(t, 1, axis=1), axis=2).max())
+
     @cached_property
     def face_adjacency(self) -> np.ndarray:
         """(A, 2) int64: pairs of faces that share an edge."""

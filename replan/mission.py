@@ -33,7 +33,14 @@ from replan.images import Image
 from replan.mesh import Mesh
 from replan.planning import Plan, Planner, PlanningProblem
 from replan.reconstruct import ReconstructParams, reconstruct_mesh
-from replan.survey import SURVEY_PATTERNS, SurveyLog, fly_waypoints, lawnmower, simulate_survey
+from replan.survey import (
+    SURVEY_PATTERNS,
+    RangingParams,
+    SurveyLog,
+    fly_waypoints,
+    lawnmower,
+    simulate_survey,
+)
 from replan.terrain import Terrain
 from replan.validation import Boolean, Instance, Integer, Options, Real, validate
 from replan.vehicle import TRI_TON, Limits, Vehicle
@@ -391,7 +398,9 @@ def observe_initial(
     A site whose area holds more than :data:`replan.reconstruct.MAX_CELLS` cells of the
     triangulation's grid (a field site) is meshed at the coarser grid
     :meth:`~replan.reconstruct.ReconstructParams.for_span` gives for it, and its returns are
-    thinned at that grid's voxel as they are logged (:class:`~replan.reconstruct.OnlineThin`)."""
+    thinned at that grid's voxel as they are logged (:class:`~replan.reconstruct.OnlineThin`),
+    from a laser fan cast as many times more sparsely (:meth:`~replan.survey.RangingParams.
+    coarser`)."""
     stage = on_stage or _no_stage
     stage("survey")
     waypoints = survey_waypoints(terrain, vehicle, config)
@@ -404,6 +413,9 @@ def observe_initial(
         waypoints,
         seed=_seeds(seed, 1)[0],
         profile=config.profile,
+        ranging=RangingParams().coarser(params.thin.voxel_m / config.reconstruct.thin.voxel_m)
+        if online
+        else None,
         thin_voxel_m=params.thin.voxel_m if online else None,
     )
     stage("reconstruct")

@@ -73,6 +73,16 @@ class RangingParams:
     rays_per_laser: int = 800
     max_range_m: float = 10.0
 
+    def coarser(self, k: float) -> RangingParams:
+        """The fan cast with k times fewer rays (at least 2): for a survey thinned k times
+        coarser than the reconstruction's default (a field site's, :class:`~replan.
+        reconstruct.OnlineThin`), whose voxels would otherwise each average k times more
+        returns across the fan and cost k times the ray casting (field100, k = 4: 200 rays,
+        returns 2-4 cm apart in voxels of 8 cm). Same ``max_range_m``."""
+        if not (np.isfinite(k) and k >= 1):
+            raise ValueError(f"RangingParams.coarser: k={k} must be >= 1")
+        return dataclasses.replace(self, rays_per_laser=max(2, int(round(self.rays_per_laser / k))))
+
     def __post_init__(self) -> None:
         if int(self.rays_per_laser) != self.rays_per_laser or self.rays_per_laser < 2:
             raise ValueError(

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from replan.cost import pairwise_cost, plan_cost
+from replan.cost import cross_cost, pairwise_cost, plan_cost
+from replan.geometry import wrap_angle
 from replan.planning import Plan, Waypoint
 from replan.vehicle import TRI_TON
 
@@ -66,3 +67,14 @@ def test_negative_w_unknown_status_and_leg_count_mismatch_raise():
         Plan("t", {}, start=[0, 0, 0, 0], waypoints=_plan().waypoints[:1], legs=(np.zeros((2, 3)),))
     with pytest.raises(ValueError, match="finite"):
         Waypoint(np.nan, 0, 0, 0, "forward")
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e4])
+def test_cross_cost_is_the_norm_formula_bit_for_bit(scale):
+    # the plans' digests rest on these exact numbers: the written-out norm must be numpy's
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=(300, 4)) * scale, rng.normal(size=(40, 4)) * scale
+    want = np.linalg.norm(a[:, None, :3] - b[None, :, :3], axis=2) + 0.7 * np.abs(
+        wrap_angle(b[None, :, 3] - a[:, None, 3])
+    )
+    assert np.array_equal(cross_cost(a, b, 0.7), want)

@@ -173,3 +173,69 @@ def test_heading_copies_list_each_free_node_once_per_heading():
     assert owner.tolist() == [0, 1, 1, 2] and yaw.tolist() == [0.5, 0.0, np.pi, -1.0]
     with pytest.raises(ValueError, match="free headings need a heading set"):
         heading_copies(np.array([np.nan]), None)
+
+
+def _reference_insertion_greedy(cands, faces, areas, start, W, min_cover, target, beyond):  # noqa: N803
+    """The greedy written literally: each insertion prices every live node into every slot
+    (the first cheapest slot along the path on a tie), then the views covered whole by the
+    others kept are dropped, in the order bought."""
+    nodes = Nodes.of(cands)
+    V = cands.visibility[:, faces].toarray().astype(bool)  # noqa: N806
+    covered = np.zeros(faces.size, bool)
+    path, chosen, bought = [np.asarray(start, np.float64)], [], []
+    while True:
+        reached = areas[covered].sum() >= target * (1 - 1e-12)
+        if reached and not beyond:
+            break
+        new_faces = V[nodes.row] & ~covered
+        live = np.flatnonzero(new_faces.sum(axis=1) > min_cover)
+        if live.size == 0:
+            break
+        d = cross_cost(nodes.pose[live], np.asarray(path), W)
+        legs = np.array([cross_cost(path[i], path[i + 1], W)[0, 0] for i in range(len(path) - 1)])
+        price = np.hstack([d[:, :-1] + d[:, 1:] - legs[None, :], d[:, -1:]])
+        where = np.argmin(price, axis=1)
+        r = (new_faces[live] @ areas) / np.maximum(price[np.arange(live.size), where], 1e-3)
+        k = int(np.argmax(r))
+        if reached and r[k] < areas[covered].sum() / max(legs.sum(), 1e-3):
+            break
+        path.insert(int(where[k]) + 1, nodes.pose[live[k]])
+        chosen.insert(int(where[k]), int(live[k]))
+        bought.append(int(live[k]))
+        covered |= V[nodes.row[live[k]]]
+    kept = list(chosen)
+    for node in bought:
+        others = [o for o in kept if o != node]
+        if others and (V[nodes.row[others]].sum(axis=0)[V[nodes.row[node]]] >= 1).all():
+            kept.remove(node)
+    return nodes.row[kept], nodes.pose[kept, 3] if kept else np.zeros(0)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_greedy_equals_the_literal_greedy(seed):
+    # 60 views on a 3 x 3 grid 2 m apart (many at one place: equal prices, so the tie rule
+    # decides), some with free headings
+    rng = np.random.default_rng(seed)
+    n, n_faces = 60, 120
+    cands = _cands(
+        2.0 * rng.integers(0, 3, n),
+        [rng.choice(n_faces, rng.integers(1, 25), replace=False) for _ in range(n)],
+        n_faces,
+        free=rng.random(n) < 0.3,
+        headings=free_headings(4),
+    )
+    cands.poses[:, 1] = 2.0 * rng.integers(0, 3, n)
+    cands.poses[:, 3] = rng.choice([0.0, np.pi / 2, np.pi], n)
+    faces, areas = np.arange(n_faces), rng.choice([0.5, 1.0], n_faces)
+    for W, m, target, beyond in (  # noqa: N806
+        (0.0, 0, np.inf, False),
+        (1.0, 0, np.inf, False),
+        (0.5, 3, 20.0, True),
+        (1.0, 1, 30.0, False),
+    ):
+        want_rows, want_yaw = _reference_insertion_greedy(
+            cands, faces, areas, START, W, m, target, beyond
+        )
+        rows, yaw, _ = insertion_greedy(cands, faces, areas, START, W, m, 0.0, target, beyond)
+        assert rows.tolist() == want_rows.tolist()
+        assert np.array_equal(yaw, want_yaw)

@@ -136,3 +136,11 @@ def test_trimesh_round_trip(square: Mesh) -> None:
     back = Mesh.from_trimesh(square.to_trimesh())
     np.testing.assert_array_equal(back.vertices, square.vertices)
     np.testing.assert_array_equal(back.faces, square.faces)
+
+
+def test_max_edge_is_the_longest_unique_edge():
+    rng = np.random.default_rng(0)
+    v = rng.uniform(0, 3, (40, 3))
+    f = np.array([rng.choice(40, 3, replace=False) for _ in range(60)])
+    mesh = Mesh(v, f)
+    assert mesh.max_edge_m == mesh.edge_lengths.max()

@@ -218,3 +218,17 @@ def test_budget_caps_every_stage_limit():
     assert 0 < budget.cap(None) <= 0.5
     with pytest.raises(ValueError, match="time_limit_s must be positive"):
         Budget(0.0)
+
+
+def test_a_seed_budget_widens_the_spacing_until_it_holds():
+    from planners.viewpoints import seed_faces, seed_faces_at_most
+
+    mesh, faces = _problem().mesh, np.concatenate(_groups())
+    free, spacing = seed_faces_at_most(mesh, faces, 0.1, None)
+    assert spacing == 0.1 and np.array_equal(free, seed_faces(mesh, faces, 0.1))
+    cap = free.size // 5
+    seeds, spacing = seed_faces_at_most(mesh, faces, 0.1, cap)
+    assert 0 < seeds.size <= cap and spacing > 0.1
+    assert np.array_equal(seeds, seed_faces(mesh, faces, spacing))
+    # a budget that holds already changes nothing
+    assert seed_faces_at_most(mesh, faces, 0.1, free.size)[1] == 0.1

@@ -344,3 +344,11 @@ def test_logged_points_are_the_rotation_by_the_heading_error_bit_for_bit():
     rot = yaw_rotation(logged[:, 3] - true[:, 3])
     by_matrices = logged[:, :3] + np.einsum("nij,nj->ni", rot, points - true[:, :3])
     np.testing.assert_array_equal(_log_points(points, true, logged), by_matrices)
+
+
+def test_a_coarser_fan_casts_k_times_fewer_rays():
+    assert RangingParams().coarser(4).rays_per_laser == 200
+    assert RangingParams(rays_per_laser=3).coarser(10).rays_per_laser == 2
+    assert RangingParams().coarser(1) == RangingParams()
+    with pytest.raises(ValueError, match="k=0.5 must be >= 1"):
+        RangingParams().coarser(0.5)
