@@ -124,7 +124,8 @@ def insertion_greedy(
     # each node's cheapest insertion: its price and the path pose it goes after (the first such
     # pose along the path on a tie; after the last: appended), kept up to date insertion by
     # insertion instead of over every node and leg each time
-    best_price = cross_cost(nodes.pose, path[0], W)[:, 0]
+    to_path = _ToPath(nodes.pose, path[0], W)
+    best_price = to_path.of(np.arange(nodes.row.size), [-1])[:, 0].copy()
     best_after = np.full(nodes.row.size, -1, np.int64)
     picked: list[int] = []  # in the order bought
     stopped = False
@@ -138,6 +139,7 @@ def insertion_greedy(
         if stop is not None and stop():
             stopped = True
             break
+        to_path.hold_only(live)
         rate = gain_m2[nodes.row[live]] / np.maximum(best_price[live], MIN_PRICE_M)
         k = int(np.argmax(rate))
         if rate[k] < min_rate_m2_per_m:
@@ -151,7 +153,8 @@ def insertion_greedy(
         picked.append(node)
         path.insert(slot, nodes.pose[node])
         legs = leg_costs(np.asarray(path), W)
-        _reprice(nodes.pose, live, best_price, best_after, path, ids, legs, slot, W)
+        to_path.add(node, nodes.pose[node])
+        _reprice(to_path, live, best_price, best_after, ids, legs, slot)
         row = int(nodes.row[node])
         cols = V.indices[V.indptr[row] : V.indptr[row + 1]]
         new = cols[~covered[cols]]
@@ -172,30 +175,65 @@ def insertion_greedy(
     return rows[keep], nodes.pose[chosen_arr[keep], 3], stopped
 
 
+class _ToPath:
+    """c(node, pose) of the nodes still live and every pose the path has had, a column per
+    pose in the order inserted (column 0: the start): each new pose costs one column, and a
+    node's price along the whole path is read, not computed again. Rows of nodes that died
+    are dropped once they are half the rows held (memory follows the live nodes)."""
+
+    def __init__(self, pose: np.ndarray, start: np.ndarray, W: float):  # noqa: N803
+        self.pose, self.W = pose, W
+        self.nodes = np.arange(pose.shape[0])  # the node of each row
+        self.row = np.arange(pose.shape[0])  # the row of each node held
+        self.cost = np.empty((64, pose.shape[0]))  # transposed: a pose's column is contiguous
+        self.column = np.empty(pose.shape[0] + 1, np.int64)  # of each pose, by id + 1
+        self.n = 0
+        self.add(-1, start)
+
+    def add(self, pose_id: int, pose: np.ndarray) -> None:
+        if self.n == self.cost.shape[0]:
+            grown = np.empty((2 * self.n, self.cost.shape[1]))
+            grown[: self.n] = self.cost[: self.n]
+            self.cost = grown
+        self.cost[self.n] = cross_cost(self.pose[self.nodes], pose, self.W)[:, 0]
+        self.column[pose_id + 1] = self.n
+        self.n += 1
+
+    def hold_only(self, live: np.ndarray) -> None:
+        if 2 * live.size > self.nodes.size:
+            return
+        self.cost = self.cost[: max(2 * self.n, 64)][:, self.row[live]]
+        self.nodes = live.copy()
+        self.row[live] = np.arange(live.size)
+
+    def of(self, nodes: np.ndarray, pose_ids) -> np.ndarray:
+        """(len(nodes), len(pose_ids)): c(node, pose)."""
+        cols = self.column[np.asarray(pose_ids, np.int64) + 1]
+        return self.cost[np.ix_(cols, self.row[nodes])].T
+
+
 def _reprice(
-    pose: np.ndarray,
+    to_path: _ToPath,
     live: np.ndarray,
     best_price: np.ndarray,
     best_after: np.ndarray,
-    path: list[np.ndarray],
     ids: list[int],
     legs: np.ndarray,
     slot: int,
-    W: float,  # noqa: N803
 ) -> None:
-    """Update the live nodes' cheapest insertions in place once ``path[slot]`` is in: its two
-    new legs are priced against each node's best, and a node whose best was the leg now split
-    is priced against every leg again. A price is what it is over the whole path (into leg i:
-    c(node, path[i]) + c(node, path[i + 1]) - leg i; after the last pose: c(node, last)), and
-    a tie goes to the slot first along the path, as an argmin over all of them would."""
+    """Update the live nodes' cheapest insertions in place once pose ``ids[slot]`` is in: its
+    two new legs are priced against each node's best, and a node whose best was the leg now
+    split is priced against every leg again. A price is what it is over the whole path (into
+    leg i: c(node, path[i]) + c(node, path[i + 1]) - leg i; after the last pose: c(node,
+    last)), and a tie goes to the slot first along the path, as an argmin over all would."""
     order = np.asarray(ids)
-    position = np.empty(pose.shape[0] + 1, np.int64)  # of each path pose, by id + 1
+    position = np.empty(to_path.column.size, np.int64)  # of each path pose, by id + 1
     position[order + 1] = np.arange(order.size)
     split = best_after[live] == ids[slot - 1]
     keep, redo = live[~split], live[split]
-    d = cross_cost(pose[keep], np.asarray(path[slot - 1 : slot + 2]), W)  # prev, new, next
+    d = to_path.of(keep, ids[slot - 1 : slot + 2])  # prev, new, next
     into = d[:, 0] + d[:, 1] - legs[slot - 1]
-    out = d[:, 1] + d[:, 2] - legs[slot] if slot + 1 < len(path) else d[:, 1]
+    out = d[:, 1] + d[:, 2] - legs[slot] if slot + 1 < len(ids) else d[:, 1]
     price, after = best_price[keep], best_after[keep]
     at = position[after + 1]
     for cand, cand_at in ((into, slot - 1), (out, slot)):
@@ -203,7 +241,7 @@ def _reprice(
         price, at = np.where(win, cand, price), np.where(win, cand_at, at)
     best_price[keep], best_after[keep] = price, order[at]
     if redo.size:
-        d = cross_cost(pose[redo], np.asarray(path), W)
+        d = to_path.of(redo, order)
         full = np.hstack([d[:, :-1] + d[:, 1:] - legs[None, :], d[:, -1:]])
         where = np.argmin(full, axis=1)
         best_price[redo], best_after[redo] = full[np.arange(redo.size), where], order[where]
