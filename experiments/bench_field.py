@@ -26,14 +26,20 @@ import resource
 import time
 from pathlib import Path
 
+import numpy as np
+
 import planners
+import planners.stages as stages
 import replan.clearance as clearance
 import replan.coverage as coverage
 from experiments import compare
+from experiments.bench_plans import digest
+from planners.costaware import MIN_PRICE_M, Nodes, leg_costs, without_covered
 from replan import terrain as terrains
+from replan.cost import cross_cost
 from replan.mission import MissionConfig, observe_initial, survey_waypoints
 from replan.planning import PlanningProblem
-from replan.survey import simulate_survey
+from replan.survey import RangingParams, simulate_survey
 from replan.vehicle import TRI_TON
 
 
@@ -112,13 +118,19 @@ def _online_thinning(site, vehicle, config) -> None:
     wp = survey_waypoints(site, vehicle, config)
     x0, x1, y0, y1 = site.bounds_xy_m
     params = config.reconstruct.for_span((x1 - x0, y1 - y0))
-    for label, voxel in {
-        "every return logged, thinned on site (before)": None,
-        f"thinned at {params.thin.voxel_m * 100:.1f} cm as logged (now)": params.thin.voxel_m,
+    k = params.thin.voxel_m / config.reconstruct.thin.voxel_m
+    fine, coarse = RangingParams(), RangingParams().coarser(k)
+    for label, (voxel, fan) in {
+        "every return logged, thinned on site (before)": (None, fine),
+        f"thinned at {params.thin.voxel_m * 100:.1f} cm as logged, {fine.rays_per_laser} rays "
+        "(before)": (params.thin.voxel_m, fine),
+        f"... and {coarse.rays_per_laser} rays per laser (now)": (params.thin.voxel_m, coarse),
     }.items():
         reset()
         clock = time.perf_counter()
-        log = simulate_survey(site, vehicle, wp, seed=0, profile=config.profile, thin_voxel_m=voxel)
+        log = simulate_survey(
+            site, vehicle, wp, seed=0, profile=config.profile, ranging=fan, thin_voxel_m=voxel
+        )
         survey_s = time.perf_counter() - clock
         clock = time.perf_counter()
         if voxel is None:
@@ -134,6 +146,91 @@ def _online_thinning(site, vehicle, config) -> None:
             f"{peak():.2f} GB"
         )
         del log, rec
+
+
+def literal_insertion_greedy(
+    cands,
+    faces,
+    areas,
+    start,
+    W,
+    min_cover,
+    min_rate_m2_per_m=0.0,
+    target_m2=np.inf,  # noqa: N803
+    beyond_target=False,
+    stop=None,
+):
+    """:func:`planners.costaware.insertion_greedy` as it was (before): every insertion prices
+    every live node into every leg of the path again, O(nodes x path) each time."""
+    nodes = Nodes.of(cands)
+    V = cands.visibility[:, faces].astype(np.int32).tocsr()  # noqa: N806
+    Vc = V.tocsc()  # noqa: N806
+    gain, gain_m2 = np.asarray(V.sum(axis=1)).ravel(), V @ areas
+    covered = np.zeros(faces.size, bool)
+    path = [np.asarray(start, np.float64)[:4]]
+    to_path, legs = cross_cost(nodes.pose, path[0], W), np.zeros(0)
+    chosen, picked, stopped = [], [], False
+    while True:
+        reached = areas[covered].sum() >= target_m2 * (1 - 1e-12)
+        if reached and not beyond_target:
+            break
+        live = np.flatnonzero(gain[nodes.row] > min_cover)
+        if live.size == 0:
+            break
+        if stop is not None and stop():
+            stopped = True
+            break
+        d = to_path[live]
+        price = np.hstack([d[:, :-1] + d[:, 1:] - legs[None, :], d[:, -1:]])
+        where = np.argmin(price, axis=1)
+        best = price[np.arange(live.size), where]
+        rate = gain_m2[nodes.row[live]] / np.maximum(best, MIN_PRICE_M)
+        k = int(np.argmax(rate))
+        if rate[k] < min_rate_m2_per_m or (
+            reached and rate[k] < areas[covered].sum() / max(legs.sum(), MIN_PRICE_M)
+        ):
+            break
+        node, slot = int(live[k]), int(where[k]) + 1
+        chosen.insert(slot - 1, node)
+        picked.append(node)
+        path.insert(slot, nodes.pose[node])
+        column = cross_cost(nodes.pose, nodes.pose[node], W)
+        to_path = np.hstack([to_path[:, :slot], column, to_path[:, slot:]])
+        legs = leg_costs(np.asarray(path), W)
+        cols = V.indices[V.indptr[nodes.row[node]] : V.indptr[nodes.row[node] + 1]]
+        new = cols[~covered[cols]]
+        covered[new] = True
+        gain -= np.asarray(Vc[:, new].sum(axis=1)).ravel().astype(gain.dtype)
+        gain_m2 -= Vc[:, new] @ areas[new]
+    rows, yaw = without_covered(nodes, V, chosen, picked)
+    return rows, yaw, stopped
+
+
+def _cost_benefit_selection(problem) -> None:
+    """cost-benefit's plan with its greedy as it was (before, :func:`literal_insertion_greedy`)
+    and as it is (now), side by side: selection time and the check that the views are equal."""
+    out = {}
+    for label, greedy in {
+        "literal (before)": literal_insertion_greedy,
+        "now": stages.insertion_greedy,
+    }.items():
+        original, stages.insertion_greedy = stages.insertion_greedy, greedy
+        try:
+            plan = planners.make("cost-benefit").plan(problem)
+        finally:
+            stages.insertion_greedy = original
+        out[label] = plan
+        print(
+            f"  cost-benefit, greedy {label}: selection {plan.stage_times_s['select']:.2f} s, "
+            f"{plan.n_waypoints} way points, {plan.status}"
+        )
+    before, now = out.values()
+    print(
+        f"cost-benefit selection: {before.stage_times_s['select']:.2f} s -> "
+        f"{now.stage_times_s['select']:.2f} s, "
+        f"{before.stage_times_s['select'] / now.stage_times_s['select']:.1f}x; the same plan: "
+        f"{digest(before) == digest(now)}"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -208,6 +305,7 @@ def main(argv: list[str] | None = None) -> int:
             stages = ", ".join(f"{k} {v:.2f}" for k, v in plan.stage_times_s.items())
             print(f"  paper, caches {label}: {times[label][-1]:.2f} s ({stages})")
     clearance._index, coverage._face_grid = shared_index, shared_grid
+    _cost_benefit_selection(problem)
     before, now = min(times["per call (before)"]), min(times["per mesh (now)"])
     print(
         f"paper plan ({plan.n_waypoints} way points): {before:.2f} s -> {now:.2f} s, "

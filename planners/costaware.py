@@ -23,6 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from planners.ordering import heading_copies
 from planners.viewpoints import ViewCandidates
@@ -161,10 +162,18 @@ def insertion_greedy(
         covered[new] = True
         gain -= np.asarray(Vc[:, new].sum(axis=1)).ravel().astype(gain.dtype)
         gain_m2 -= Vc[:, new] @ areas[new]
-    chosen = ids[1:]
+    rows, yaw = without_covered(nodes, V, ids[1:], picked)
+    return rows, yaw, stopped
+
+
+def without_covered(
+    nodes: Nodes, V: sp.csr_matrix, chosen: list[int], picked: list[int]  # noqa: N803
+) -> tuple[np.ndarray, np.ndarray]:
+    """The path's nodes ``chosen`` (in path order; ``picked``: the same, in the order bought)
+    as rows and headings, less each view that the views kept cover whole, judged in the order
+    bought: a view bought early may be covered by those bought after it."""
     chosen_arr = np.asarray(chosen, np.int64)
     rows = nodes.row[chosen_arr]
-    # a view bought early may be covered whole by views bought after it: it goes
     count = np.asarray(V[rows].sum(axis=0)).ravel()
     keep = np.ones(rows.size, bool)
     for i in np.argsort([picked.index(node) for node in chosen]):  # in the order bought
@@ -172,7 +181,7 @@ def insertion_greedy(
         if (count[cols] > 1).all():
             keep[i] = False
             count[cols] -= 1
-    return rows[keep], nodes.pose[chosen_arr[keep], 3], stopped
+    return rows[keep], nodes.pose[chosen_arr[keep], 3]
 
 
 class _ToPath:
