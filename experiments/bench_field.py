@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import dataclasses
 import platform
 import resource
 import time
@@ -208,7 +209,9 @@ def literal_insertion_greedy(
 
 def _cost_benefit_selection(problem) -> None:
     """cost-benefit's plan with its greedy as it was (before, :func:`literal_insertion_greedy`)
-    and as it is (now), side by side: selection time and the check that the views are equal."""
+    and as it is (now), side by side, with no budget to stop either: selection time and the
+    check that the plans are equal."""
+    problem = dataclasses.replace(problem, time_limit_s=3600.0)
     out = {}
     for label, greedy in {
         "literal (before)": literal_insertion_greedy,
