@@ -167,7 +167,10 @@ def insertion_greedy(
 
 
 def without_covered(
-    nodes: Nodes, V: sp.csr_matrix, chosen: list[int], picked: list[int]  # noqa: N803
+    nodes: Nodes,
+    V: sp.csr_matrix,  # noqa: N803
+    chosen: list[int],
+    picked: list[int],
 ) -> tuple[np.ndarray, np.ndarray]:
     """The path's nodes ``chosen`` (in path order; ``picked``: the same, in the order bought)
     as rows and headings, less each view that the views kept cover whole, judged in the order

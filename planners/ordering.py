@@ -10,6 +10,7 @@ that wraps OR-Tools (imported inside :func:`_solve_routing`, the one function th
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -773,17 +774,24 @@ def order_views_with_headings(
     problem = _HeadingProblem(dist, wrap_angle(yaw_in), float(W), float(wrap_angle(pose0[3])), K)
     if budget_s is not None and not (np.isfinite(budget_s) and budget_s > 0):
         raise ValueError(f"budget_s must be positive; got {budget_s}")
+    # the budget is one clock over the 3-opt rounds and the search after them
+    deadline = None if budget_s is None else time.perf_counter() + budget_s
+
+    def left() -> float | None:
+        return None if deadline is None else max(deadline - time.perf_counter(), 1e-3)
+
     order, yaw = problem.nearest_neighbour()
-    three_opt_limit = _capped(time_limit_s, budget_s)
-    order, yaw, status = problem.improve_by_three_opt(order, yaw, return_to_start, three_opt_limit)
+    order, yaw, status = problem.improve_by_three_opt(
+        order, yaw, return_to_start, time_limit_s, left
+    )
     if method == "ortools":
         # from the 3-opt tour, so never worse than it, whatever budget the search gets
         order, yaw, status = problem.solve_ortools(
-            order, yaw, return_to_start, time_limit_s, solution_limit, budget_s
+            order, yaw, return_to_start, time_limit_s, solution_limit, left()
         )
     elif method == "pyvrp" and n > 1:
         order, yaw, status = problem.solve_pyvrp(
-            order, yaw, return_to_start, _capped(time_limit_s, budget_s), seed
+            order, yaw, return_to_start, _capped(time_limit_s, left()), seed
         )
     return HeadingTourResult(order, yaw, problem.cost(order, yaw, return_to_start), status)
 
@@ -869,15 +877,27 @@ class _HeadingProblem:
         return self.dist + self.W * np.abs(wrap_angle(yaws[None, :] - yaws[:, None]))
 
     def improve_by_three_opt(
-        self, order: np.ndarray, yaw: np.ndarray, closed: bool, time_limit_s: float | None
+        self,
+        order: np.ndarray,
+        yaw: np.ndarray,
+        closed: bool,
+        time_limit_s: float | None,
+        budget_left: Callable[[], float | None] = lambda: None,
     ) -> tuple[np.ndarray, np.ndarray, str]:
+        """Up to 20 rounds, each 3-opt run limited to ``time_limit_s`` and to what
+        ``budget_left()`` says is left of the budget (None: no budget); no round starts
+        once the budget is spent."""
         best = self.cost(order, yaw, closed)
         status = "heuristic"
         # each round: the best order for the current headings, then the headings for it
-        for _ in range(20):
+        for i in range(20):
+            left = budget_left()
+            if i and left is not None and left <= 1e-3:
+                return order, yaw, "time_limit"
             c = self.pairwise(yaw)
             np.fill_diagonal(c, 0.0)
-            tour = order_views(c, 0, "3opt", closed, time_limit_s, np.concatenate([[0], order + 1]))
+            limit = _capped(time_limit_s, left)
+            tour = order_views(c, 0, "3opt", closed, limit, np.concatenate([[0], order + 1]))
             new_order = tour.order[1:] - 1
             new_yaw = self.headings_along(new_order)
             new_cost = self.cost(new_order, new_yaw, closed)
