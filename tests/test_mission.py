@@ -180,10 +180,12 @@ def test_a_site_past_max_cells_is_thinned_as_its_survey_logs(monkeypatch):
     assert online.survey.thin_voxel_m == pytest.approx(0.02 * k)
     assert online.survey.n_points < whole.survey.n_points / 5
     # as good a mesh as thinning the whole log on site gives (the grids' anchors differ: the
-    # mean error moves 2.1-3.1 cm with the anchor alone, the 95th percentiles a few mm)
+    # mean error moves 2.1-3.1 cm with the anchor alone, the 95th percentiles a few mm), from
+    # a fan cast k times more sparsely (fewer noisy returns: 9.1 k faces instead of 10.6 k)
+    assert online.survey.n_rays < whole.survey.n_rays / 1.5
     batch = reconstruct.reconstruct_mesh(whole.survey.points)
     err_online = reconstruct.reconstruction_error(online.mesh, site)
     err_batch = reconstruct.reconstruction_error(batch, site)
-    assert online.mesh.n_faces == pytest.approx(batch.n_faces, rel=0.1)
+    assert online.mesh.n_faces == pytest.approx(batch.n_faces, rel=0.2)
     assert err_online.terrain_to_mesh_p95_m < 1.15 * err_batch.terrain_to_mesh_p95_m
     assert err_online.p95_m < 1.25 * err_batch.p95_m
