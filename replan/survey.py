@@ -955,7 +955,7 @@ def simulate_survey(
         points = origins[hit] + rng_m[hit, None] * dirs[hit]
         ray = lo * per_sample + np.flatnonzero(hit)  # each return's ray, in the whole survey
         ray_sample = ray // per_sample
-        points = _log_points(points, poses[ray_sample], logged[ray_sample])
+        points = _log_points(points, ray_sample, poses, logged)
         if thinner is not None:
             thinner.add(points, ray, is_outlier[hit])
         else:
@@ -989,17 +989,21 @@ def simulate_survey(
     )
 
 
-def _log_points(points: np.ndarray, true: np.ndarray, logged: np.ndarray) -> np.ndarray:
-    """Re-express points measured from the true poses in the frame of the logged estimate (a
-    rotation about z by the heading error, written out: no (n, 3, 3) matrices; the same
-    numbers as :func:`~replan.geometry.yaw_rotation`'s, bit for bit)."""
+def _log_points(
+    points: np.ndarray, sample: np.ndarray, true: np.ndarray, logged: np.ndarray
+) -> np.ndarray:
+    """Re-express points measured from the true poses ``true[sample]`` in the frame of the
+    logged estimate ``logged[sample]`` (a rotation about z by the heading error, written out:
+    no (n, 3, 3) matrices, its cosine and sine once per pose, not per point; the same numbers
+    as :func:`~replan.geometry.yaw_rotation`'s, bit for bit)."""
     turn = logged[:, 3] - true[:, 3]
-    c, s = np.cos(turn), np.sin(turn)
-    rel = points - true[:, :3]
+    c, s = np.cos(turn)[sample], np.sin(turn)[sample]
+    rel = points - true[sample, :3]
+    at = logged[sample]
     out = np.empty_like(rel)
-    out[:, 0] = logged[:, 0] + (c * rel[:, 0] - s * rel[:, 1])
-    out[:, 1] = logged[:, 1] + (s * rel[:, 0] + c * rel[:, 1])
-    out[:, 2] = logged[:, 2] + rel[:, 2]
+    out[:, 0] = at[:, 0] + (c * rel[:, 0] - s * rel[:, 1])
+    out[:, 1] = at[:, 1] + (s * rel[:, 0] + c * rel[:, 1])
+    out[:, 2] = at[:, 2] + rel[:, 2]
     return out
 
 

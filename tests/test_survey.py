@@ -339,11 +339,12 @@ def test_logged_points_are_the_rotation_by_the_heading_error_bit_for_bit():
 
     rng = np.random.default_rng(8)
     points = rng.normal(size=(5_000, 3)) * 5
-    true = np.column_stack([rng.normal(size=(5_000, 3)), rng.uniform(-3, 3, 5_000)])
-    logged = true + np.column_stack([rng.normal(size=(5_000, 3)) * 0.1, rng.normal(size=5_000)])
-    rot = yaw_rotation(logged[:, 3] - true[:, 3])
-    by_matrices = logged[:, :3] + np.einsum("nij,nj->ni", rot, points - true[:, :3])
-    np.testing.assert_array_equal(_log_points(points, true, logged), by_matrices)
+    true = np.column_stack([rng.normal(size=(500, 3)), rng.uniform(-3, 3, 500)])
+    logged = true + np.column_stack([rng.normal(size=(500, 3)) * 0.1, rng.normal(size=500)])
+    sample = rng.integers(0, 500, 5_000)  # the pose each point was measured from
+    rot = yaw_rotation(logged[sample, 3] - true[sample, 3])
+    by_matrices = logged[sample, :3] + np.einsum("nij,nj->ni", rot, points - true[sample, :3])
+    np.testing.assert_array_equal(_log_points(points, sample, true, logged), by_matrices)
 
 
 def test_a_coarser_fan_casts_k_times_fewer_rays():
