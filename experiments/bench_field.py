@@ -6,12 +6,14 @@ limits: the site's area with the vehicle's altitude window), by default in the `
 with the comparison's survey. Printed: the survey casting its rays all at once against a few
 samples at a time (time, peak memory, side by side), the reconstruction at the laser's grid
 against the grid ``replan.reconstruct.MAX_CELLS`` allows (time, memory, faces, error), every
-return logged and thinned on site against the returns thinned as they are logged (time,
-memory, faces, error), the survey simulation, the reconstruction and evaluation (per step),
-the `paper` plan (per stage), peak memory, and the `paper` plan with the believed mesh's
-clearance index (fcl hierarchy, centres' tree) and its face grids (for a subset of faces)
-built once per mesh and subset (now) against once per clearance field and per visibility call
-(before), side by side in this process.
+return logged and thinned on site against the returns thinned as they are logged, from the
+full laser fan and from the fan cast as many times more sparsely (time, memory, faces,
+error), the survey simulation, the reconstruction and evaluation (per step), the `paper` plan
+(per stage), peak memory, the `paper` plan with the believed mesh's clearance index (fcl
+hierarchy, centres' tree) and its face grids (for a subset of faces) built once per mesh and
+subset (now) against once per clearance field and per visibility call (before), and
+`cost-benefit`'s selection with its greedy as it was against as it is (the same plan), side
+by side in this process.
 
 Run: ``replan bench field [--terrain field50] [--repeats N] [--profile-out FILE]`` (the last
 writes a cProfile of the survey and calculation phase, for ``python -m pstats``).
