@@ -146,10 +146,9 @@ class RichCandidates:
     max_seeds : int
         At most this many seed faces: on a site whose uncovered area would give more at
         ``seed_spacing_m`` the spacing grows (:func:`planners.viewpoints.seed_faces_at_most`;
-        each seed's candidates cost hull and visibility checks). The default binds on field
-        sites of 70 m and more (field50: 8.3 k seeds at 0.25 m; field100: 94 k at 0.25 m,
-        11.9 k at 0.94 m), never on the tank-size terrains (their whole 82 m2 holds about
-        1.3 k squares of 0.25 m).
+        each seed's candidates cost hull and visibility checks). The default binds on field100
+        (94 k seeds at 0.25 m, 11.9 k at 0.94 m), not on field50 (8.3 k), never on the
+        tank-size terrains (their whole 82 m2 holds about 1.3 k squares of 0.25 m).
     """
 
     view_distances_m: tuple[float, ...] = (1.5, 2.0, 2.5)

@@ -78,7 +78,7 @@ class RangingParams:
         coarser than the reconstruction's default (a field site's, :class:`~replan.
         reconstruct.OnlineThin`), whose voxels would otherwise each average k times more
         returns across the fan and cost k times the ray casting (field100, k = 4: 200 rays,
-        returns 2-4 cm apart in voxels of 8 cm). Same ``max_range_m``."""
+        returns about 1-4 cm apart across the fan, in voxels of 8 cm). Same ``max_range_m``."""
         if not (np.isfinite(k) and k >= 1):
             raise ValueError(f"RangingParams.coarser: k={k} must be >= 1")
         return dataclasses.replace(self, rays_per_laser=max(2, int(round(self.rays_per_laser / k))))
