@@ -99,3 +99,26 @@ def test_bad_start_and_method():
         order_views(np.zeros((3, 3)), 5)
     with pytest.raises(ValueError, match="unknown ordering method 'lk'"):
         order_views(np.zeros((3, 3)), 0, method="lk")
+
+
+def test_three_opt_rounds_stop_once_the_budget_is_spent():
+    # the heading tour's rounds share one budget: none starts after it is spent (each used to
+    # get the whole budget again)
+    from planners.ordering import _HeadingProblem
+
+    rng = np.random.default_rng(4)
+    pos = rng.uniform(0, 20, (41, 3))
+    dist = np.linalg.norm(pos[:, None] - pos[None], axis=2)
+    problem = _HeadingProblem(dist, np.full(40, np.nan), 1.0, 0.0, 4)
+    order, yaw = problem.nearest_neighbour()
+    calls = []
+
+    def spent():
+        calls.append(1)
+        return 1e-3
+
+    _, _, status = problem.improve_by_three_opt(order, yaw, False, None, spent)
+    # the first round runs (with 1 ms: it stops there), and no round after it
+    assert status == "time_limit" and len(calls) <= 2
+    _, _, free = problem.improve_by_three_opt(order, yaw, False, None)
+    assert free == "heuristic"
