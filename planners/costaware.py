@@ -235,23 +235,26 @@ def _reprice(
 ) -> None:
     """Update the live nodes' cheapest insertions in place once pose ``ids[slot]`` is in: its
     two new legs are priced against each node's best, and a node whose best was the leg now
-    split is priced against every leg again. A price is what it is over the whole path (into
+    split (unless a new leg is strictly cheaper than that was) is priced against every leg
+    again. A price is what it is over the whole path (into
     leg i: c(node, path[i]) + c(node, path[i + 1]) - leg i; after the last pose: c(node,
     last)), and a tie goes to the slot first along the path, as an argmin over all would."""
     order = np.asarray(ids)
     position = np.empty(to_path.column.size, np.int64)  # of each path pose, by id + 1
     position[order + 1] = np.arange(order.size)
-    split = best_after[live] == ids[slot - 1]
-    keep, redo = live[~split], live[split]
-    d = to_path.of(keep, ids[slot - 1 : slot + 2])  # prev, new, next
+    d = to_path.of(live, ids[slot - 1 : slot + 2])  # prev, new, next
     into = d[:, 0] + d[:, 1] - legs[slot - 1]
     out = d[:, 1] + d[:, 2] - legs[slot] if slot + 1 < len(ids) else d[:, 1]
-    price, after = best_price[keep], best_after[keep]
-    at = position[after + 1]
+    old, after = best_price[live], best_after[live]
+    split = after == ids[slot - 1]  # its best leg is gone
+    price, at = np.where(split, np.inf, old), position[after + 1]
     for cand, cand_at in ((into, slot - 1), (out, slot)):
         win = (cand < price) | ((cand == price) & (cand_at < at))
         price, at = np.where(win, cand, price), np.where(win, cand_at, at)
-    best_price[keep], best_after[keep] = price, order[at]
+    best_price[live], best_after[live] = price, order[at]
+    # every other leg prices at least a split node's old best: a new leg strictly cheaper is
+    # its best; the others are priced along the whole path
+    redo = live[split & ~(price < old)]
     if redo.size:
         d = to_path.of(redo, order)
         full = np.hstack([d[:, :-1] + d[:, 1:] - legs[None, :], d[:, -1:]])
