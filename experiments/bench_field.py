@@ -40,8 +40,13 @@ from experiments.bench_plans import digest
 from planners.costaware import MIN_PRICE_M, Nodes, leg_costs, without_covered
 from replan import terrain as terrains
 from replan.cost import cross_cost
-from replan.mission import MissionConfig, observe_initial, survey_waypoints
-from replan.planning import PlanningProblem
+from replan.mission import (
+    MissionConfig,
+    field_survey,
+    observe_initial,
+    planning_problem,
+    survey_waypoints,
+)
 from replan.survey import RangingParams, simulate_survey
 from replan.vehicle import TRI_TON
 
@@ -94,19 +99,27 @@ def _reconstruct_grid(site, log) -> None:
     memory, faces and the error against the truth."""
     from experiments.worker import _peak_rss_gb as peak
     from experiments.worker import _reset_peak_rss as reset
-    from replan.reconstruct import MAX_CELLS, reconstruct_mesh_timed, reconstruction_error
+    from replan.reconstruct import MAX_CELLS, reconstruct_mesh_timed
 
     for label, cells in {"no limit (before)": 0, f"max_cells {MAX_CELLS} (now)": None}.items():
         reset()
         clock = time.perf_counter()
         rec = reconstruct_mesh_timed(log.points, max_cells=cells)
         elapsed = time.perf_counter() - clock
-        err = reconstruction_error(rec.mesh, site)
         print(
             f"  reconstruction, {label}: {elapsed:.1f} s, peak memory {peak():.2f} GB, "
-            f"{rec.mesh.n_faces} faces, error mean {err.mean_m * 100:.1f} cm, "
-            f"p95 {err.p95_m * 100:.1f} cm"
+            f"{_mesh_summary(rec.mesh, site)}"
         )
+
+
+def _mesh_summary(mesh, site) -> str:
+    """A reconstruction's faces and its error against the site's truth, as printed."""
+    from replan.reconstruct import reconstruction_error
+
+    err = reconstruction_error(mesh, site)
+    return (
+        f"{mesh.n_faces} faces, error mean {err.mean_m * 100:.1f} cm, p95 {err.p95_m * 100:.1f} cm"
+    )
 
 
 def _online_thinning(site, vehicle, config) -> None:
@@ -116,18 +129,21 @@ def _online_thinning(site, vehicle, config) -> None:
     side: survey and reconstruction time, peak memory of both, points, faces, error."""
     from experiments.worker import _peak_rss_gb as peak
     from experiments.worker import _reset_peak_rss as reset
-    from replan.reconstruct import reconstruct_mesh_timed, reconstruction_error
+    from replan.reconstruct import reconstruct_mesh_timed
 
     wp = survey_waypoints(site, vehicle, config)
-    x0, x1, y0, y1 = site.bounds_xy_m
-    params = config.reconstruct.for_span((x1 - x0, y1 - y0))
-    k = params.thin.voxel_m / config.reconstruct.thin.voxel_m
-    fine, coarse = RangingParams(), RangingParams().coarser(k)
+    params, coarse, thin_m = field_survey(site, config)
+    if thin_m is None:
+        print(f"  {site.name} is within MAX_CELLS: its survey logs every return")
+        return
+    fine = RangingParams()
     for label, (voxel, fan) in {
         "every return logged, thinned on site (before)": (None, fine),
-        f"thinned at {params.thin.voxel_m * 100:.1f} cm as logged, {fine.rays_per_laser} rays "
-        "(before)": (params.thin.voxel_m, fine),
-        f"... and {coarse.rays_per_laser} rays per laser (now)": (params.thin.voxel_m, coarse),
+        f"thinned at {thin_m * 100:.1f} cm as logged, {fine.rays_per_laser} rays (before)": (
+            thin_m,
+            fine,
+        ),
+        f"... and {coarse.rays_per_laser} rays per laser (now)": (thin_m, coarse),
     }.items():
         reset()
         clock = time.perf_counter()
@@ -141,11 +157,9 @@ def _online_thinning(site, vehicle, config) -> None:
         else:
             rec = reconstruct_mesh_timed(log.points, params, thinned=True)
         rec_s = time.perf_counter() - clock
-        err = reconstruction_error(rec.mesh, site)
         print(
             f"  {label}: survey {survey_s:.1f} s ({log.n_points / 1e6:.2f} M points), "
-            f"reconstruction {rec_s:.1f} s ({rec.mesh.n_faces} faces, error mean "
-            f"{err.mean_m * 100:.1f} cm, p95 {err.p95_m * 100:.1f} cm), peak memory "
+            f"reconstruction {rec_s:.1f} s ({_mesh_summary(rec.mesh, site)}), peak memory "
             f"{peak():.2f} GB"
         )
         del log, rec
@@ -238,6 +252,11 @@ def _cost_benefit_selection(problem) -> None:
     )
 
 
+#: The side-by-sides: survey memory and the reconstruction's grid, online thinning and the
+#: fan, the plans (the per-mesh caches and cost-benefit's greedy).
+PARTS = ("survey", "thinning", "plans")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--terrain", default="field50", help="a field site (field50)")
@@ -245,6 +264,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--survey-altitude", type=float, default=2.0, help="m (2)")
     parser.add_argument("--profile-out", type=Path, help="write a cProfile of the survey here")
     parser.add_argument("--repeats", type=int, default=2, help="plans per variant (2)")
+    parser.add_argument(
+        "--parts",
+        nargs="+",
+        choices=PARTS,
+        default=list(PARTS),
+        help="which side-by-sides to run (all; `plans` alone on field100: the survey at once "
+        "would not fit in memory)",
+    )
     args = parser.parse_args(argv)
     if args.terrain not in terrains.available("field") or args.repeats < 1:
         parser.error(
@@ -257,8 +284,12 @@ def main(argv: list[str] | None = None) -> int:
     config = MissionConfig(
         profile=args.profile, survey_altitude_m=args.survey_altitude, **compare.SURVEY
     )
-    _reconstruct_grid(site, _survey_memory(site, vehicle, config))
-    _online_thinning(site, vehicle, config)
+    if "survey" in args.parts:
+        _reconstruct_grid(site, _survey_memory(site, vehicle, config))
+    if "thinning" in args.parts:
+        _online_thinning(site, vehicle, config)
+    if "plans" not in args.parts:
+        return 0
     profiler = cProfile.Profile() if args.profile_out else None
     clock = time.perf_counter()
     if profiler:
@@ -276,14 +307,7 @@ def main(argv: list[str] | None = None) -> int:
         + ", ".join(f"{k} {v:.1f} s" for k, v in steps.items())
         + f"); peak memory {_peak_rss_gb():.2f} GB"
     )
-    problem = PlanningProblem(
-        mesh=onsite.mesh,
-        report=onsite.report,
-        vehicle=vehicle,
-        start=onsite.start,
-        criteria=config.criteria,
-        limits=site.limits(vehicle),
-    )
+    problem = planning_problem(site, vehicle, config, onsite)
     shared_index, shared_grid = clearance._index, coverage._face_grid
 
     def index_per_field(mesh):

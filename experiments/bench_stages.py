@@ -58,7 +58,7 @@ from experiments.bench_plans import digest
 from planners.transit import HULL_PRECISION_M
 from replan import terrain as terrains
 from replan.geometry import as_poses
-from replan.mission import MissionConfig, observe_initial
+from replan.mission import MissionConfig, observe_initial, planning_problem
 from replan.planning import Plan, PlanningProblem
 from replan.vehicle import TRI_TON
 
@@ -377,20 +377,16 @@ def _run_with(before: bool, planner: Any, problem: PlanningProblem) -> Plan:
 def _problem(site_name: str, time_limit_s: float) -> tuple[Any, Any, PlanningProblem, float]:
     """(site, onsite, problem, survey + calculation seconds) of the site, seed 0."""
     site = terrains.load(site_name)
-    config = MissionConfig(profile="sea", survey_pattern="credited", survey_overlap=0.2)
+    config = MissionConfig(
+        profile="sea",
+        survey_pattern="credited",
+        survey_overlap=0.2,
+        planner_time_limit_s=time_limit_s,
+    )
     clock = time.perf_counter()
     onsite = observe_initial(site, TRI_TON, config, seed=0)
     observe_s = time.perf_counter() - clock
-    problem = PlanningProblem(
-        onsite.mesh,
-        onsite.report,
-        TRI_TON,
-        onsite.start,
-        config.judging,
-        limits=site.limits(TRI_TON),
-        clearance_m=config.clearance_m,
-        time_limit_s=time_limit_s,
-    )
+    problem = planning_problem(site, TRI_TON, config, onsite)
     return site, onsite, problem, observe_s
 
 

@@ -39,7 +39,7 @@ from replan.coverage import evaluate
 from replan.errors import PROFILES
 from replan.images import Image
 from replan.mesh import Mesh
-from replan.mission import MissionConfig, observe_initial
+from replan.mission import MissionConfig, observe_initial, planning_problem
 from replan.planning import Plan, PlanningProblem
 from replan.validation import Real, arg_type
 from replan.vehicle import TRI_TON
@@ -53,18 +53,7 @@ def site_problem(terrain: str, profile: str, time_limit_s: float) -> PlanningPro
     :func:`replan.mission.run_mission` builds it."""
     site = terrains.load(terrain, seed=0)
     config = MissionConfig(profile=profile, planner_time_limit_s=time_limit_s)
-    onsite = observe_initial(site, TRI_TON, config, seed=0)
-    return PlanningProblem(
-        mesh=onsite.mesh,
-        report=onsite.report,
-        vehicle=TRI_TON,
-        start=onsite.start,
-        criteria=config.judging,
-        turn_weight_m_per_rad=config.turn_weight_m_per_rad,
-        limits=site.limits(TRI_TON),
-        clearance_m=config.clearance_m,
-        time_limit_s=config.planner_time_limit_s,
-    )
+    return planning_problem(site, TRI_TON, config, observe_initial(site, TRI_TON, config, seed=0))
 
 
 def fresh_copy(problem: PlanningProblem) -> PlanningProblem:

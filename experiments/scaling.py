@@ -359,7 +359,7 @@ def time_site(side_m: float, planner_names: Sequence[str], seed: int = 0) -> lis
     from experiments import compare
     from experiments.worker import _peak_rss_gb, _reset_peak_rss
     from replan.benchmark_terrains import build_field
-    from replan.mission import MissionConfig, observe_initial
+    from replan.mission import MissionConfig, observe_initial, planning_problem
 
     site = build_field(side_m, seed)
     config = MissionConfig(
@@ -390,17 +390,7 @@ def time_site(side_m: float, planner_names: Sequence[str], seed: int = 0) -> lis
     row("survey", "survey", observed_s - sum(steps.values()))
     row("reconstruct", "reconstruct", steps["reconstruct"])
     row("evaluate", "evaluate", steps["evaluate"])
-    problem = PlanningProblem(  # as replan.mission.run_mission builds it
-        mesh=onsite.mesh,
-        report=onsite.report,
-        vehicle=TRI_TON,
-        start=onsite.start,
-        criteria=config.judging,
-        turn_weight_m_per_rad=config.turn_weight_m_per_rad,
-        limits=site.limits(TRI_TON),
-        clearance_m=config.clearance_m,
-        time_limit_s=config.planner_time_limit_s,
-    )
+    problem = planning_problem(site, TRI_TON, config, onsite)
     for name in planner_names:
         plan, plan_s = _best_of(1, lambda n=name: planners.make(n).plan(problem, seed=seed))
         extra = {"waypoints": plan.n_waypoints}
@@ -421,15 +411,21 @@ def run_field(
     seed: int = 0,
     progress: bool = True,
 ) -> pd.DataFrame:
-    """:func:`time_site` at every side, each in a new process: a site's peak memory is its
-    own, not the heap the sites before it left behind (measured in one process, field100's
-    peak read 5.0 GB)."""
+    """:func:`time_site` at every side for each planner, each in a new process, as a mission
+    runs: a planner's time is not shortened by the indexes an earlier planner built on the
+    same mesh (in one process, cost-benefit's start took 0.003 s after paper's 5.7 s), and a
+    peak memory is its own, not the heap earlier sites left (field100's read 5.0 GB). The
+    survey, reconstruction and evaluation rows are the first planner's (the same seed gives
+    every planner the same mesh)."""
     rows: list[dict] = []
     spawn = multiprocessing.get_context("spawn")
     for side in tqdm(sorted(sides), desc="field sites", unit="site", disable=not progress):
         clock = time.perf_counter()
-        with ProcessPoolExecutor(1, mp_context=spawn) as pool:
-            out = pool.submit(time_site, side, tuple(planner_names), seed).result()
+        out = []
+        for i, name in enumerate(planner_names):
+            with ProcessPoolExecutor(1, mp_context=spawn) as pool:
+                mine = pool.submit(time_site, side, (name,), seed).result()
+            out += [r for r in mine if i == 0 or r["component"] == name]
         rows += out
         calc = ", ".join(
             f"{r['component']} {r['time_s']:.1f} s ({r['status']}, {r['peak_rss_gb']:.2f} GB)"
@@ -591,8 +587,9 @@ def field_markdown(table: pd.DataFrame) -> str:
         "## Per site",
         "",
         "Calculation phase = reconstruction + evaluation + plan, each planner with the "
-        "default planning budget. Peak memory: the process's, over the survey simulation and "
-        "the calculation phase.",
+        "default planning budget, in a process of its own (its own survey and mesh; the "
+        "survey, reconstruct and evaluate columns are the first planner's). Peak memory: the "
+        "process's, over the survey simulation and the calculation phase.",
         "",
         "| side (m) | true faces | believed faces | uncovered | survey (s) | reconstruct (s) "
         "| evaluate (s) | planner | plan (s) | calculation (s) | status | way points "

@@ -372,6 +372,45 @@ class Reobservation:
     limit_violations: int = 0
 
 
+def planning_problem(
+    terrain: Terrain,
+    vehicle: Vehicle,
+    config: MissionConfig,
+    onsite: OnSite,
+    report: CoverageReport | None = None,
+    start: np.ndarray | None = None,
+) -> PlanningProblem:
+    """The calculation phase's problem after ``onsite`` (a later round: its ``report`` and
+    ``start``), as :func:`run_mission` plans it: the believed mesh, the judging criteria, the
+    site's limits, the configured clearance, turning weight and planning budget."""
+    return PlanningProblem(
+        mesh=onsite.mesh,
+        report=onsite.report if report is None else report,
+        vehicle=vehicle,
+        start=onsite.start if start is None else start,
+        criteria=config.judging,
+        turn_weight_m_per_rad=config.turn_weight_m_per_rad,
+        limits=terrain.limits(vehicle),
+        clearance_m=config.clearance_m,
+        time_limit_s=config.planner_time_limit_s,
+    )
+
+
+def field_survey(terrain: Terrain, config: MissionConfig):
+    """How a site's survey is logged and meshed: (reconstruction parameters, laser ranging,
+    voxel the returns are thinned at as they are logged). Past
+    :data:`replan.reconstruct.MAX_CELLS` cells (a field site) the grid is k times coarser
+    (:meth:`~replan.reconstruct.ReconstructParams.for_span`), the returns are thinned online
+    at its voxel and the fan is cast k times more sparsely
+    (:meth:`~replan.survey.RangingParams.coarser`); else (config's parameters, None, None)."""
+    x0, x1, y0, y1 = terrain.bounds_xy_m
+    params = config.reconstruct.for_span((x1 - x0, y1 - y0))
+    if params is config.reconstruct or config.plan_on_truth:
+        return config.reconstruct, None, None
+    k = params.thin.voxel_m / config.reconstruct.thin.voxel_m
+    return params, RangingParams().coarser(k), params.thin.voxel_m
+
+
 def survey_waypoints(terrain: Terrain, vehicle: Vehicle, config: MissionConfig) -> np.ndarray:
     """The lawn-mower of the initial survey, spaced as ``config.survey_pattern`` says."""
     criteria = config.judging if config.survey_pattern == "credited" else None
@@ -404,28 +443,22 @@ def observe_initial(
     stage = on_stage or _no_stage
     stage("survey")
     waypoints = survey_waypoints(terrain, vehicle, config)
-    x0, x1, y0, y1 = terrain.bounds_xy_m
-    params = config.reconstruct.for_span((x1 - x0, y1 - y0))
-    online = params is not config.reconstruct and not config.plan_on_truth
+    params, ranging, voxel = field_survey(terrain, config)
     survey = simulate_survey(
         terrain,
         vehicle,
         waypoints,
         seed=_seeds(seed, 1)[0],
         profile=config.profile,
-        ranging=RangingParams().coarser(params.thin.voxel_m / config.reconstruct.thin.voxel_m)
-        if online
-        else None,
-        thin_voxel_m=params.thin.voxel_m if online else None,
+        ranging=ranging,
+        thin_voxel_m=voxel,
     )
     stage("reconstruct")
     clock = time.perf_counter()
     if config.plan_on_truth:
         mesh = terrain.mesh
-    elif online:
-        mesh = reconstruct_mesh(survey.points, params, thinned=True)
     else:
-        mesh = reconstruct_mesh(survey.points, config.reconstruct)
+        mesh = reconstruct_mesh(survey.points, params, thinned=voxel is not None)
     reconstruct_s = time.perf_counter() - clock
     stage("evaluate")
     clock = time.perf_counter()
@@ -584,17 +617,7 @@ def run_mission(
         suffix = f" {k + 1}" if config.rounds > 1 else ""
         stage(f"plan{suffix}")
         clock = time.perf_counter()
-        problem = PlanningProblem(
-            mesh=onsite.mesh,
-            report=report,
-            vehicle=vehicle,
-            start=start,
-            criteria=judging,
-            turn_weight_m_per_rad=config.turn_weight_m_per_rad,
-            limits=terrain.limits(vehicle),
-            clearance_m=config.clearance_m,
-            time_limit_s=config.planner_time_limit_s,
-        )
+        problem = planning_problem(terrain, vehicle, config, onsite, report, start)
         plan = planner.plan(problem, seed=seed + k)
         problem.check_plan(plan)
         stage_times = {"plan": time.perf_counter() - clock}
