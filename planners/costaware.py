@@ -128,6 +128,9 @@ def insertion_greedy(
     to_path = _ToPath(nodes.pose, path[0], W)
     best_price = to_path.of(np.arange(nodes.row.size), [-1])[:, 0].copy()
     best_after = np.full(nodes.row.size, -1, np.int64)
+    # a node whose best leg was split is priced lazily: its old price is a lower bound (every
+    # other leg prices at least as much) until it could be the best buy (see _reprice)
+    exact = np.ones(nodes.row.size, bool)
     picked: list[int] = []  # in the order bought
     stopped = False
     while True:
@@ -142,7 +145,16 @@ def insertion_greedy(
             break
         to_path.hold_only(live)
         rate = gain_m2[nodes.row[live]] / np.maximum(best_price[live], MIN_PRICE_M)
-        k = int(np.argmax(rate))
+        while True:
+            # an upper bound where the price is a lower bound: the first best with its exact
+            # price is the first best of the exact rates (an inexact node first in the order
+            # with the same bound would have been found first, and is priced)
+            k = int(np.argmax(rate))
+            if exact[live[k]]:
+                break
+            _price_along(to_path, live[k : k + 1], best_price, best_after, ids, legs)
+            exact[live[k]] = True
+            rate[k] = gain_m2[nodes.row[live[k]]] / max(best_price[live[k]], MIN_PRICE_M)
         if rate[k] < min_rate_m2_per_m:
             break
         if reached and rate[k] < areas[covered].sum() / max(legs.sum(), MIN_PRICE_M):
@@ -155,7 +167,7 @@ def insertion_greedy(
         path.insert(slot, nodes.pose[node])
         legs = leg_costs(np.asarray(path), W)
         to_path.add(node, nodes.pose[node])
-        _reprice(to_path, live, best_price, best_after, ids, legs, slot)
+        _reprice(to_path, live, best_price, best_after, exact, ids, legs, slot)
         row = int(nodes.row[node])
         cols = V.indices[V.indptr[row] : V.indptr[row + 1]]
         new = cols[~covered[cols]]
@@ -229,16 +241,20 @@ def _reprice(
     live: np.ndarray,
     best_price: np.ndarray,
     best_after: np.ndarray,
+    exact: np.ndarray,
     ids: list[int],
     legs: np.ndarray,
     slot: int,
 ) -> None:
-    """Update the live nodes' cheapest insertions in place once pose ``ids[slot]`` is in: its
-    two new legs are priced against each node's best, and a node whose best was the leg now
-    split (unless a new leg is strictly cheaper than that was) is priced against every leg
-    again. A price is what it is over the whole path (into
-    leg i: c(node, path[i]) + c(node, path[i + 1]) - leg i; after the last pose: c(node,
-    last)), and a tie goes to the slot first along the path, as an argmin over all would."""
+    """Update the live nodes' cheapest insertions in place once pose ``ids[slot]`` is in.
+
+    A price is what it is over the whole path (into leg i: c(node, path[i]) + c(node,
+    path[i + 1]) - leg i; after the last pose: c(node, last)), and a tie goes to the slot
+    first along the path, as an argmin over all would. The two new legs are priced against
+    each node's best. A node whose best was the leg now split keeps its old price as a lower
+    bound (``exact`` False: every other leg prices at least as much) unless a new leg is
+    strictly cheaper, which is then its exact best; so does a node already inexact, whose
+    bound is lowered by no leg since every leg it bounds prices at least it."""
     order = np.asarray(ids)
     position = np.empty(to_path.column.size, np.int64)  # of each path pose, by id + 1
     position[order + 1] = np.arange(order.size)
@@ -246,20 +262,31 @@ def _reprice(
     into = d[:, 0] + d[:, 1] - legs[slot - 1]
     out = d[:, 1] + d[:, 2] - legs[slot] if slot + 1 < len(ids) else d[:, 1]
     old, after = best_price[live], best_after[live]
-    split = after == ids[slot - 1]  # its best leg is gone
+    split = (after == ids[slot - 1]) | ~exact[live]  # its best leg is gone, or not known
     price, at = np.where(split, np.inf, old), position[after + 1]
     for cand, cand_at in ((into, slot - 1), (out, slot)):
         win = (cand < price) | ((cand == price) & (cand_at < at))
         price, at = np.where(win, cand, price), np.where(win, cand_at, at)
-    best_price[live], best_after[live] = price, order[at]
-    # every other leg prices at least a split node's old best: a new leg strictly cheaper is
-    # its best; the others are priced along the whole path
-    redo = live[split & ~(price < old)]
-    if redo.size:
-        d = to_path.of(redo, order)
-        full = np.hstack([d[:, :-1] + d[:, 1:] - legs[None, :], d[:, -1:]])
-        where = np.argmin(full, axis=1)
-        best_price[redo], best_after[redo] = full[np.arange(redo.size), where], order[where]
+    bound = split & ~(price < old)
+    best_price[live] = np.where(bound, old, price)
+    best_after[live] = np.where(bound, -1, order[at])
+    exact[live] = ~bound
+
+
+def _price_along(
+    to_path: _ToPath,
+    nodes: np.ndarray,
+    best_price: np.ndarray,
+    best_after: np.ndarray,
+    ids: list[int],
+    legs: np.ndarray,
+) -> None:
+    """Price ``nodes`` into every slot of the path (the first cheapest on a tie)."""
+    order = np.asarray(ids)
+    d = to_path.of(nodes, order)
+    full = np.hstack([d[:, :-1] + d[:, 1:] - legs[None, :], d[:, -1:]])
+    where = np.argmin(full, axis=1)
+    best_price[nodes], best_after[nodes] = full[np.arange(nodes.size), where], order[where]
 
 
 def resample(

@@ -673,6 +673,7 @@ def order_views_with_headings(
     solution_limit: int | None = None,
     budget_s: float | None = None,
     seed: int = 0,
+    max_3opt_nodes: int | None = None,
 ) -> HeadingTourResult:
     """Order view points whose heading is fixed (forward camera) or free (downward camera).
 
@@ -723,6 +724,10 @@ def order_views_with_headings(
         remaining budget, :class:`planners.pipeline.Budget`).
     seed : int
         ``pyvrp``: its search's seed.
+    max_3opt_nodes : int, optional
+        Above this many nodes the rounds of 3-opt are rounds of 2-opt and Or-opt instead
+        (3-opt's neighbourhood is cubic in the nodes: on 538 view points of field100 it took
+        38 s to come 2 % below 2-opt and Or-opt, which took 1 s). None: always 3-opt.
 
     Returns
     -------
@@ -780,9 +785,12 @@ def order_views_with_headings(
     def left() -> float | None:
         return None if deadline is None else max(deadline - time.perf_counter(), 1e-3)
 
+    if max_3opt_nodes is not None and not (int(max_3opt_nodes) == max_3opt_nodes >= 1):
+        raise ValueError(f"max_3opt_nodes must be an integer >= 1; got {max_3opt_nodes!r}")
+    local = "3opt" if max_3opt_nodes is None or n <= max_3opt_nodes else "2opt"
     order, yaw = problem.nearest_neighbour()
     order, yaw, status = problem.improve_by_three_opt(
-        order, yaw, return_to_start, time_limit_s, left
+        order, yaw, return_to_start, time_limit_s, left, local
     )
     if method == "ortools":
         # from the 3-opt tour, so never worse than it, whatever budget the search gets
@@ -883,10 +891,11 @@ class _HeadingProblem:
         closed: bool,
         time_limit_s: float | None,
         budget_left: Callable[[], float | None] = lambda: None,
+        method: str = "3opt",
     ) -> tuple[np.ndarray, np.ndarray, str]:
-        """Up to 20 rounds, each 3-opt run limited to ``time_limit_s`` and to what
-        ``budget_left()`` says is left of the budget (None: no budget); no round starts
-        once the budget is spent."""
+        """Up to 20 rounds, each 3-opt run (``method`` "2opt": 2-opt and Or-opt) limited to
+        ``time_limit_s`` and to what ``budget_left()`` says is left of the budget (None: no
+        budget); no round starts once the budget is spent."""
         best = self.cost(order, yaw, closed)
         status = "heuristic"
         # each round: the best order for the current headings, then the headings for it
@@ -897,7 +906,7 @@ class _HeadingProblem:
             c = self.pairwise(yaw)
             np.fill_diagonal(c, 0.0)
             limit = _capped(time_limit_s, left)
-            tour = order_views(c, 0, "3opt", closed, limit, np.concatenate([[0], order + 1]))
+            tour = order_views(c, 0, method, closed, limit, np.concatenate([[0], order + 1]))
             new_order = tour.order[1:] - 1
             new_yaw = self.headings_along(new_order)
             new_cost = self.cost(new_order, new_yaw, closed)

@@ -86,6 +86,19 @@ class Budget:
         left = self.remaining_s()
         return left if limit_s is None else min(float(limit_s), left)
 
+    def search_s(self) -> float:
+        """How long an ordering's search (which improves until it is stopped) may run: what
+        is left less :data:`TRANSIT_SHARE` of the budget, kept for the transit after it (at
+        least 1 ms)."""
+        return max(self.remaining_s() - TRANSIT_SHARE * self.time_limit_s, 1e-3)
+
+
+#: The share of the planning budget an ordering's search leaves for the transit: the straight
+#: transit of cost-benefit's 539 way points on field100 measured its legs and lifted those too
+#: close in 6-14 s (of a 50 s budget), and stopped lifting, leaving legs too close, when the
+#: search had taken all that was left.
+TRANSIT_SHARE = 0.2
+
 
 class Recorder:
     """Times each stage and keeps its statistics and notes for the plan."""

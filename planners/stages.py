@@ -476,7 +476,7 @@ class PaperOrder:
                 start=0,
                 method=method,
                 initial=np.arange(len(nodes)),
-                time_limit_s=budget.cap(None),
+                time_limit_s=budget.search_s(),
             )
             status = tour.status
             if status == "time_limit":
@@ -503,17 +503,22 @@ class HeadingTour:
         OR-Tools' guided local search stops after this many solutions: a deterministic budget
         (same seed, same plan on any machine) unless the time limit, a cap, comes first.
         None: search until the time limit (not reproducible).
+    max_3opt_waypoints : int
+        Above this many views the tour's local search is 2-opt and Or-opt, not 3-opt (as
+        :class:`PaperOrder`'s).
     """
 
     method: str = "ortools"
     ordering_time_limit_s: float | None = None
     ordering_solution_limit: int | None = 50
+    max_3opt_waypoints: int = 150
 
     FIXED: ClassVar[tuple[str, ...]] = ("method",)
     _constraints: ClassVar = {
         "method": Options("ortools", "pyvrp", "3opt"),
         "ordering_time_limit_s": OPTIONAL_TIME_LIMIT_S,
         "ordering_solution_limit": SOLUTION_LIMIT,
+        "max_3opt_waypoints": Integer(1, 5_000),
     }
 
     def __post_init__(self) -> None:
@@ -531,7 +536,8 @@ class HeadingTour:
             time_limit_s=self.ordering_time_limit_s,
             distances_m=distances,
             solution_limit=self.ordering_solution_limit,
-            budget_s=budget.remaining_s(),
+            budget_s=budget.search_s(),
+            max_3opt_nodes=int(self.max_3opt_waypoints),
         )
 
     def order(
@@ -544,6 +550,11 @@ class HeadingTour:
         record: Recorder,
     ) -> Tour:
         rows = selection.rows
+        if rows.size > self.max_3opt_waypoints:
+            record.note(
+                f"{rows.size} way points > {self.max_3opt_waypoints}: 2-opt/Or-opt instead of "
+                "3-opt before the search"
+            )
         tour = self.tour(problem, cands, rows, distances, budget)
         record.report(**{"status": tour.status, "cost": float(tour.cost)})
         if tour.status == "time_limit":
@@ -643,8 +654,8 @@ class StraightTransit:
     def __post_init__(self) -> None:
         validate(self)
 
-    def prepare(self, problem: PlanningProblem) -> StraightTransit:
-        return self
+    def prepare(self, problem: PlanningProblem) -> _PreparedStraight:
+        return _PreparedStraight(self, {})
 
     def admissible(self, poses: np.ndarray) -> np.ndarray:
         return np.ones(np.asarray(poses).shape[0], bool)
@@ -652,14 +663,37 @@ class StraightTransit:
     def distances(self, problem, positions, seed, record) -> None:
         return None
 
-    def legs(self, problem, poses, seed, budget, record) -> Legs:
+    def legs(self, problem, poses, seed, budget, record, known: dict | None = None) -> Legs:
+        """The legs; ``known``: placements measured before on ``problem.mesh`` (kept by the
+        prepared transit), added to."""
         legs, clearance, stopped = avoiding_legs(
-            problem, poses, self.leg_check_step_m, stop=budget.spent
+            problem, poses, self.leg_check_step_m, stop=budget.spent, known=known
         )
         if stopped:
             record.report(status="time_limit")
             record.note("transit: the budget ran out; the legs left to lift stay straight")
         return Legs(legs, clearance)
+
+
+@dataclass(frozen=True, eq=False)
+class _PreparedStraight:
+    """:class:`StraightTransit` bound to one problem: the hull's placements measured on its
+    mesh (:meth:`replan.clearance.ClearanceField.hull_clearance`'s ``known``) are kept, so a
+    repair round, which re-runs the legs less a few way points, measures only its new legs."""
+
+    stage: StraightTransit
+    known: dict
+
+    routes_around: ClassVar[bool] = False
+
+    def admissible(self, poses: np.ndarray) -> np.ndarray:
+        return self.stage.admissible(poses)
+
+    def distances(self, problem, positions, seed, record) -> None:
+        return None
+
+    def legs(self, problem, poses, seed, budget, record) -> Legs:
+        return self.stage.legs(problem, poses, seed, budget, record, known=self.known)
 
 
 @dataclass(frozen=True)

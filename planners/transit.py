@@ -167,6 +167,7 @@ def avoiding_legs(
     poses: np.ndarray,
     step_m: float,
     stop: Callable[[], bool] | None = None,
+    known: dict | None = None,
 ) -> tuple[tuple[np.ndarray, ...], np.ndarray, bool]:
     """Straight legs, each lifted over the believed mesh where the hull flying it straight
     would come closer than ``problem.clearance_m``: the vehicle's own obstacle avoidance, which
@@ -187,6 +188,9 @@ def avoiding_legs(
     stop : callable, optional
         Asked before each leg that would need lifting: True (the planning budget is spent)
         leaves that leg and the rest straight, their clearance as measured.
+    known : dict, optional
+        The hull's placements measured before on ``problem.mesh``, and where this call adds
+        its own (:func:`legs_clearance`): the same answer, fewer measurements.
 
     Returns
     -------
@@ -205,7 +209,7 @@ def avoiding_legs(
         "precision_m": HULL_PRECISION_M,
         "cap_m": RECORD_CAP_M,
         "resolve_m": c,
-        "known": {},
+        "known": {} if known is None else known,
     }
     clearance = legs_clearance(
         problem.mesh, tuple(legs), step_m, start=problem.start, yaws=p[:, 3], **measure

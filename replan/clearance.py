@@ -15,6 +15,7 @@ placements of that box.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import threading
 import weakref
@@ -22,7 +23,7 @@ from functools import cached_property
 
 import fcl
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.spatial import ConvexHull, HalfspaceIntersection, cKDTree
 
 from replan.geometry import as_poses, yaw_rotation
 from replan.mesh import Mesh
@@ -37,8 +38,8 @@ _POINTS_PER_CHUNK = 2048
 #: bound (:meth:`_MeshIndex.lower_bound_m`) and of the exact distance, so no candidate that
 #: could hold the minimum is skipped.
 _SLACK_M = 1e-7
-#: :meth:`ClearanceField.hull_clearance` leaves to fcl every hull whose reference point is not
-#: this much beyond the cap and the hull's reach (far above the two distances' rounding).
+#: How far beyond the set within the cap of the hull :func:`_rounded_box`'s planes lie (far
+#: above the rounding of fcl's overlap test).
 _FAR_SLACK_M = 1e-6
 
 
@@ -159,6 +160,33 @@ class _MeshIndex:
         model.addSubModel(np.asarray(self.mesh.vertices, np.float64), faces)
         model.endModel()
         return model
+
+
+@functools.lru_cache(maxsize=16)
+def _rounded_box(half_extents_m: tuple[float, float, float], cap_m: float) -> fcl.Convex:
+    """:func:`rounded_box_polytope` as an fcl shape."""
+    vertices, triangles = rounded_box_polytope(half_extents_m, cap_m)
+    faces = np.column_stack([np.full(len(triangles), 3), triangles]).ravel()
+    return fcl.Convex(vertices, len(triangles), faces)
+
+
+def rounded_box_polytope(
+    half_extents_m: tuple[float, float, float], cap_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices (v, 3), triangles (t, 3)) of a convex polytope holding every point within
+    ``cap_m`` of the box of these half extents (centred at the origin): the box grown by the
+    cap with its edges and corners cut by the planes tangent to that set along the 26
+    directions of the cube's faces, edges and corners. Its vertices lie at most 13 % of the
+    cap beyond the set (0.13 m for Tri-TON's hull and a 1 m cap, against 0.73 m at a grown
+    box's corners). Each plane lies :data:`_FAR_SLACK_M` farther out, so that no point the set
+    holds is left outside by rounding."""
+    e = np.asarray(half_extents_m, np.float64)
+    normal = np.array([d for d in itertools.product((-1, 0, 1), repeat=3) if any(d)], np.float64)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    offset = np.abs(normal) @ e + cap_m + _FAR_SLACK_M  # the set's support along each normal
+    corners = HalfspaceIntersection(np.column_stack([normal, -offset]), np.zeros(3))
+    vertices = corners.intersections
+    return vertices, ConvexHull(vertices).simplices
 
 
 _INDEXES: weakref.WeakKeyDictionary[Mesh, _MeshIndex] = weakref.WeakKeyDictionary()
@@ -356,12 +384,13 @@ class ClearanceField:
         out = np.full(p.shape[0], cap)
         if p.shape[0] == 0:
             return out
-        far = self._beyond(hull, p, cap)
         size = np.array([hull.length_m, hull.width_m, hull.height_m])
         body = fcl.CollisionObject(fcl.Box(*size))
         # the box grown by the cap holds every point within the cap of the hull: if it meets
-        # nothing (a cheap overlap test in the hierarchy), the answer is the cap
+        # nothing (a cheap overlap test in the hierarchy), the answer is the cap; so it is if
+        # the polytope holding those points more tightly (corners cut) meets nothing
         grown = fcl.CollisionObject(fcl.Box(*(size + 2.0 * cap)))
+        near = fcl.CollisionObject(_rounded_box(tuple(hull.half_extents_m), cap))
         mesh = self._fcl_mesh
         request, overlap = fcl.DistanceRequest(), fcl.CollisionRequest()
         rots = yaw_rotation(p[:, 3])
@@ -372,13 +401,12 @@ class ClearanceField:
                 if key in known:
                     out[i] = known[key]
                     continue
-            if far[i]:  # the cap, as fcl would say
-                if known is not None:
-                    known[key] = out[i]
-                continue
             where = fcl.Transform(rots[i], centres[i])
             grown.setTransform(where)
-            if fcl.collide(grown, mesh, overlap, fcl.CollisionResult()):
+            near.setTransform(where)
+            if fcl.collide(grown, mesh, overlap, fcl.CollisionResult()) and fcl.collide(
+                near, mesh, overlap, fcl.CollisionResult()
+            ):
                 body.setTransform(where)
                 # fcl reports -1 for intersecting bodies
                 d = fcl.distance(body, mesh, request, fcl.DistanceResult())
@@ -386,13 +414,6 @@ class ClearanceField:
             if known is not None:
                 known[key] = out[i]
         return out
-
-    def _beyond(self, hull: Hull, p: np.ndarray, cap: float) -> np.ndarray:
-        """(n,) bool: the hull at each pose is surely farther than ``cap`` from the mesh (its
-        reference point is farther than the cap and the hull's reach): one vectorised point
-        distance settles it, no fcl call, the same answer (the cap)."""
-        far_m = cap + hull.reach_m + _FAR_SLACK_M
-        return ClearanceField(self.mesh, cap_m=far_m).distance(p[:, :3]) >= far_m
 
     def hull_clearance_bound(self, hull: Hull, poses: np.ndarray) -> np.ndarray:
         """(n,) float64: an upper bound on the distance from the hull at each pose to the mesh

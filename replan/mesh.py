@@ -99,6 +99,11 @@ class Mesh:
     def n_vertices(self) -> int:
         return int(self._vertices.shape[0])
 
+    def __reduce__(self):
+        """Pickled as its vertices and faces: the caches (an embree scene among them, which
+        does not pickle) are rebuilt where the mesh is used, e.g. in another process."""
+        return (Mesh, (self._vertices, self._faces))
+
     def __repr__(self) -> str:
         return f"Mesh({self.n_vertices} vertices, {self.n_faces} faces, area {self.area:.2f} m^2)"
 

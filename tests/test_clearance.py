@@ -265,3 +265,27 @@ def test_hull_keeps_clearance_agrees_with_the_exact_hull(wall_scene):
     x = WALL_FACE_X_M - 1.03
     turn = np.array([[x, 0.0, 1.0, 0.0], [x, 0.0, 1.0, 0.405]])
     assert hull_keeps_clearance(problem, turn).tolist() == [True, False]
+
+
+@pytest.mark.parametrize("cap", [0.05, 0.9, 1.025])
+def test_the_rounded_box_holds_every_point_within_the_cap_of_the_hull_and_little_more(cap):
+    from scipy.spatial import ConvexHull
+
+    from replan.clearance import rounded_box_polytope
+
+    e = TRI_TON_HULL.half_extents_m
+    vertices, _ = rounded_box_polytope(tuple(e), cap)
+    planes = ConvexHull(vertices).equations  # n . x + b <= 0 inside
+    rng = np.random.default_rng(3)
+    on_box = rng.uniform(-e, e, (4000, 3))
+    axis = rng.integers(0, 3, 4000)
+    on_box[np.arange(4000), axis] = e[axis] * rng.choice([-1.0, 1.0], 4000)
+    direction = rng.normal(size=(4000, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    # points of the box's faces and corners moved by the cap (each within the cap of the box;
+    # from the corners outwards, the set's farthest points)
+    points = np.vstack([on_box + cap * direction, np.sign(direction) * e + cap * direction])
+    assert (points @ planes[:, :3].T + planes[:, 3] <= 1e-9).all()
+    # and no vertex is far beyond the set: distance to the box at most cap + 14 % of it
+    beyond = np.linalg.norm(np.maximum(np.abs(vertices) - e, 0.0), axis=1)
+    assert beyond.max() <= 1.14 * cap + 1e-6

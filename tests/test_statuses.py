@@ -36,8 +36,8 @@ def test_a_start_beneath_the_seabed_is_infeasible_for_every_planner(name):
 class _ThroughTheMesh(StraightTransit):
     """Straight transit that reports its first leg through the mesh (clearance -0.1 m)."""
 
-    def legs(self, problem, poses, seed, budget, record):
-        legs = super().legs(problem, poses, seed, budget, record)
+    def legs(self, problem, poses, seed, budget, record, known=None):
+        legs = super().legs(problem, poses, seed, budget, record, known)
         clearance = legs.clearance.copy()
         clearance[0] = -0.1
         return Legs(legs.legs, clearance)
@@ -60,8 +60,8 @@ class _ThroughToOne(StraightTransit):
 
     _constraints: ClassVar = StraightTransit._constraints | {"bad": RealTuple(Real(), 0, 3)}
 
-    def legs(self, problem, poses, seed, budget, record):
-        legs = super().legs(problem, poses, seed, budget, record)
+    def legs(self, problem, poses, seed, budget, record, known=None):
+        legs = super().legs(problem, poses, seed, budget, record, known)
         hit = np.all(np.isclose(poses[:, :3], self.bad), axis=1)
         return Legs(legs.legs, np.where(hit, -0.1, legs.clearance))
 
