@@ -296,7 +296,8 @@ def _paper_viewpoints_before(problem, faces, distance_m, enforce_limits=True, st
 
 
 def _hull_keeps_clearance_before(problem, poses):
-    """``planners.viewpoints.hull_keeps_clearance`` before: every pose of the band measured."""
+    """``planners.viewpoints.hull_keeps_clearance`` before: poses settled by the reference
+    point's distance, every pose of the band between measured."""
     p = np.asarray(poses, np.float64).reshape(-1, 4)
     hull = problem.vehicle.hull
     c = float(problem.clearance_m)
@@ -307,7 +308,8 @@ def _hull_keeps_clearance_before(problem, poses):
     field = clearance.ClearanceField(problem.mesh, cap_m=cap + hull.reach_m)
     d = field.distance(p[:, :3])
     ok[d >= c + hull.reach_m] = True
-    inner = viewpoints._inner_radius_m(hull)
+    margin = hull.half_extents_m - np.abs(np.asarray(hull.centre_offset_m))
+    inner = float(max(margin.min(), 0.0))  # the largest ball about the point inside the hull
     band = np.flatnonzero((d < c + hull.reach_m) & (d >= c + inner))
     if band.size:
         measured = field.hull_clearance(hull, p[band], cap_m=cap)

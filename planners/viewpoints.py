@@ -20,7 +20,7 @@ from replan.clearance import ClearanceField
 from replan.coverage import VisibilityJudge
 from replan.geometry import free_headings
 from replan.planning import PlanningProblem
-from replan.vehicle import Camera, Hull
+from replan.vehicle import Camera
 
 __all__ = [
     "ViewCandidates",
@@ -189,11 +189,12 @@ def hull_keeps_clearance(problem: PlanningProblem, poses: np.ndarray) -> np.ndar
     """(n,) bool: the vehicle's hull at each pose is at least ``problem.clearance_m`` from the
     believed mesh and does not touch it (with a zero clearance, it still may not touch).
 
-    The reference point's distance d decides most poses at the cost of one point query: the hull
-    lies within ``hull.reach_m`` of the point, so d >= clearance + reach proves the pose clear;
-    it holds the ball of radius ``_inner_radius_m(hull)`` about the point, so d below clearance +
-    that radius proves it too close. The others are asked of the hull itself, capped just above
-    the clearance (an answer capped at exactly the clearance may fall a precision below it).
+    A point of the hull's bottom nearer the mesh than the clearance (by far more than the
+    hull's measure may err) proves a pose too close without measuring the hull (most views at
+    D in front of rock walls and under overhangs); the others are asked of the hull itself,
+    capped just above the clearance (an answer capped at exactly the clearance may fall a
+    precision below it), which settles most of them by an overlap test
+    (:meth:`replan.clearance.ClearanceField.hull_clearance`).
     """
     p = np.asarray(poses, np.float64).reshape(-1, 4)
     hull = problem.vehicle.hull
@@ -202,30 +203,17 @@ def hull_keeps_clearance(problem: PlanningProblem, poses: np.ndarray) -> np.ndar
     if p.shape[0] == 0:
         return ok
     cap = c + HULL_PRECISION_M
-    field = ClearanceField(problem.mesh, cap_m=cap + hull.reach_m)
-    d = field.distance(p[:, :3])
-    ok[d >= c + hull.reach_m] = True
-    band = np.flatnonzero((d < c + hull.reach_m) & (d >= c + _inner_radius_m(hull)))
-    # a point of the hull's bottom nearer the mesh than the clearance (by far more than the
-    # hull's measure may err) proves the pose too close without measuring the hull (most of
-    # the band: views at D in front of rock walls and under overhangs)
-    band = band[field.hull_clearance_bound(hull, p[band]) >= c - _SURELY_TOO_CLOSE_M]
-    if band.size:
-        clearance = field.hull_clearance(hull, p[band], cap_m=cap)
-        ok[band] = (clearance >= c) & (clearance > 0)
+    field = ClearanceField(problem.mesh, cap_m=cap)
+    maybe = np.flatnonzero(field.hull_clearance_bound(hull, p) >= c - _SURELY_TOO_CLOSE_M)
+    if maybe.size:
+        clearance = field.hull_clearance(hull, p[maybe], cap_m=cap)
+        ok[maybe] = (clearance >= c) & (clearance > 0)
     return ok
 
 
 #: How far under the clearance :meth:`replan.clearance.ClearanceField.hull_clearance_bound`
 #: must be to call a pose too close unmeasured, metres: far above the rounding of either.
 _SURELY_TOO_CLOSE_M = 1e-4
-
-
-def _inner_radius_m(hull: Hull) -> float:
-    """Radius of the largest ball about the reference point inside the hull (0 if the point is
-    outside it)."""
-    margin = hull.half_extents_m - np.abs(np.asarray(hull.centre_offset_m))
-    return float(max(margin.min(), 0.0))
 
 
 #: Candidates judged per visibility call when there is a ``stop`` (asked between calls).

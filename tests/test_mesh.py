@@ -144,3 +144,17 @@ def test_max_edge_is_the_longest_unique_edge():
     f = np.array([rng.choice(40, 3, replace=False) for _ in range(60)])
     mesh = Mesh(v, f)
     assert mesh.max_edge_m == mesh.edge_lengths.max()
+
+
+def test_a_mesh_that_cast_rays_pickles_and_casts_the_same_after(square: Mesh) -> None:
+    import pickle
+
+    origins = np.array([[0.25, 0.25, 1.0], [0.75, 0.5, 2.0], [5.0, 5.0, 1.0]])
+    down = np.tile([0.0, 0.0, -1.0], (3, 1))
+    before = square.first_hit(origins, down)  # builds the embree scene, which cannot pickle
+    again = pickle.loads(pickle.dumps(square))
+    assert np.array_equal(again.vertices, square.vertices)
+    assert np.array_equal(again.faces, square.faces)
+    after = again.first_hit(origins, down)
+    for a, b in zip(before, after, strict=True):
+        assert np.array_equal(a, b)
