@@ -187,33 +187,12 @@ def feasible_poses(problem: PlanningProblem, poses: np.ndarray) -> np.ndarray:
 
 def hull_keeps_clearance(problem: PlanningProblem, poses: np.ndarray) -> np.ndarray:
     """(n,) bool: the vehicle's hull at each pose is at least ``problem.clearance_m`` from the
-    believed mesh and does not touch it (with a zero clearance, it still may not touch).
-
-    A point of the hull's bottom nearer the mesh than the clearance (by far more than the
-    hull's measure may err) proves a pose too close without measuring the hull (most views at
-    D in front of rock walls and under overhangs); the others are asked of the hull itself,
-    capped just above the clearance (an answer capped at exactly the clearance may fall a
-    precision below it), which settles most of them by an overlap test
-    (:meth:`replan.clearance.ClearanceField.hull_clearance`).
-    """
+    believed mesh and does not touch it (with a zero clearance, it still may not touch):
+    :meth:`replan.clearance.ClearanceField.hull_keeps`, which measures the hull only where
+    two overlap tests leave it open."""
     p = np.asarray(poses, np.float64).reshape(-1, 4)
-    hull = problem.vehicle.hull
-    c = float(problem.clearance_m)
-    ok = np.zeros(p.shape[0], bool)
-    if p.shape[0] == 0:
-        return ok
-    cap = c + HULL_PRECISION_M
-    field = ClearanceField(problem.mesh, cap_m=cap)
-    maybe = np.flatnonzero(field.hull_clearance_bound(hull, p) >= c - _SURELY_TOO_CLOSE_M)
-    if maybe.size:
-        clearance = field.hull_clearance(hull, p[maybe], cap_m=cap)
-        ok[maybe] = (clearance >= c) & (clearance > 0)
-    return ok
-
-
-#: How far under the clearance :meth:`replan.clearance.ClearanceField.hull_clearance_bound`
-#: must be to call a pose too close unmeasured, metres: far above the rounding of either.
-_SURELY_TOO_CLOSE_M = 1e-4
+    field = ClearanceField(problem.mesh, cap_m=float(problem.clearance_m) + HULL_PRECISION_M)
+    return field.hull_keeps(problem.vehicle.hull, p, problem.clearance_m)
 
 
 #: Candidates judged per visibility call when there is a ``stop`` (asked between calls).

@@ -38,6 +38,9 @@ _POINTS_PER_CHUNK = 2048
 #: bound (:meth:`_MeshIndex.lower_bound_m`) and of the exact distance, so no candidate that
 #: could hold the minimum is skipped.
 _SLACK_M = 1e-7
+#: :meth:`ClearanceField.hull_keeps` calls a pose too close unmeasured where the hull comes
+#: this much nearer than the clearance (far above fcl's rounding).
+_SURELY_NEARER_M = 1e-4
 #: How far beyond the set within the cap of the hull :func:`_rounded_box`'s planes lie (far
 #: above the rounding of fcl's overlap test).
 _FAR_SLACK_M = 1e-6
@@ -162,30 +165,48 @@ class _MeshIndex:
         return model
 
 
-@functools.lru_cache(maxsize=16)
-def _rounded_box(half_extents_m: tuple[float, float, float], cap_m: float) -> fcl.Convex:
+@functools.lru_cache(maxsize=32)
+def _rounded_box(
+    half_extents_m: tuple[float, float, float], cap_m: float, inner: bool = False
+) -> fcl.Convex:
     """:func:`rounded_box_polytope` as an fcl shape."""
-    vertices, triangles = rounded_box_polytope(half_extents_m, cap_m)
+    vertices, triangles = rounded_box_polytope(half_extents_m, cap_m, inner)
     faces = np.column_stack([np.full(len(triangles), 3), triangles]).ravel()
     return fcl.Convex(vertices, len(triangles), faces)
 
 
+#: The 26 unit directions of a cube's faces, edges and corners.
+_DIRECTIONS = np.array([d for d in itertools.product((-1, 0, 1), repeat=3) if any(d)], float)
+_DIRECTIONS /= np.linalg.norm(_DIRECTIONS, axis=1, keepdims=True)
+
+
 def rounded_box_polytope(
-    half_extents_m: tuple[float, float, float], cap_m: float
+    half_extents_m: tuple[float, float, float], cap_m: float, inner: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(vertices (v, 3), triangles (t, 3)) of a convex polytope holding every point within
-    ``cap_m`` of the box of these half extents (centred at the origin): the box grown by the
-    cap with its edges and corners cut by the planes tangent to that set along the 26
-    directions of the cube's faces, edges and corners. Its vertices lie at most 13 % of the
-    cap beyond the set (0.13 m for Tri-TON's hull and a 1 m cap, against 0.73 m at a grown
-    box's corners). Each plane lies :data:`_FAR_SLACK_M` farther out, so that no point the set
-    holds is left outside by rounding."""
+    """(vertices (v, 3), triangles (t, 3)) of a convex polytope around the set of points
+    within ``cap_m`` of the box of these half extents (centred at the origin), along the 26
+    directions of the cube's faces, edges and corners.
+
+    Outer (``inner`` False): the box grown by the cap with its edges and corners cut by the
+    planes tangent to the set along those directions; it holds the set, and its vertices lie
+    at most 13 % of the cap beyond it (0.13 m for Tri-TON's hull and a 1 m cap, against
+    0.73 m at a grown box's corners). Each plane lies :data:`_FAR_SLACK_M` farther out, so
+    that no point of the set is left outside by rounding.
+
+    Inner: the hull of each corner moved by the cap along the directions pointing away from
+    the box there, every one a point of the set; the set is convex, so it holds the polytope.
+    """
     e = np.asarray(half_extents_m, np.float64)
-    normal = np.array([d for d in itertools.product((-1, 0, 1), repeat=3) if any(d)], np.float64)
-    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    offset = np.abs(normal) @ e + cap_m + _FAR_SLACK_M  # the set's support along each normal
-    corners = HalfspaceIntersection(np.column_stack([normal, -offset]), np.zeros(3))
-    vertices = corners.intersections
+    if inner:
+        corners = np.array(list(itertools.product((-1.0, 1.0), repeat=3)))
+        away = (_DIRECTIONS[None, :, :] * corners[:, None, :] >= 0).all(axis=2)
+        c, n = np.nonzero(away)
+        vertices = corners[c] * e + cap_m * _DIRECTIONS[n]
+        vertices = np.unique(np.round(vertices, 12), axis=0)
+    else:
+        offset = np.abs(_DIRECTIONS) @ e + cap_m + _FAR_SLACK_M  # the set's support
+        halfspaces = np.column_stack([_DIRECTIONS, -offset])
+        vertices = HalfspaceIntersection(halfspaces, np.zeros(3)).intersections
     return vertices, ConvexHull(vertices).simplices
 
 
@@ -414,6 +435,56 @@ class ClearanceField:
             if known is not None:
                 known[key] = out[i]
         return out
+
+    def hull_keeps(self, hull: Hull, poses: np.ndarray, clearance_m: float) -> np.ndarray:
+        """(n,) bool: the hull at each pose is at least ``clearance_m`` from the mesh and does
+        not touch it: :meth:`hull_clearance` >= ``clearance_m`` and > 0, the same answer, from
+        overlap tests where they settle it. If the box grown by the clearance, or the polytope
+        holding what lies within it of the hull, meets nothing, the pose is clear; if the
+        polytope that set holds (:func:`rounded_box_polytope`, ``inner``) meets the mesh, it is
+        too close; the hull's distance is measured only between the two (a thin shell)."""
+        p = as_poses(poses, name="hull poses")
+        c = float(clearance_m)
+        if not (np.isfinite(c) and c >= 0):
+            raise ValueError(f"clearance_m={clearance_m} must be finite and >= 0")
+        ok = np.zeros(p.shape[0], bool)
+        size = np.array([hull.length_m, hull.width_m, hull.height_m])
+        half = tuple(hull.half_extents_m)
+        body = fcl.CollisionObject(fcl.Box(*size))
+        grown = fcl.CollisionObject(fcl.Box(*(size + 2.0 * c)))
+        outer = fcl.CollisionObject(_rounded_box(half, c))
+        # within the clearance by far more than fcl's rounding (none for a zero clearance):
+        # the box grown along one axis (cheap boxes: below, ahead, aside), then the polytope
+        inner_m = c - _SURELY_NEARER_M
+        nearer = []
+        if inner_m > 0:
+            nearer = [
+                fcl.CollisionObject(fcl.Box(*(size + 2.0 * inner_m * np.eye(3)[a])))
+                for a in (2, 0, 1)
+            ]
+            nearer.append(fcl.CollisionObject(_rounded_box(half, inner_m, True)))
+        mesh = self._fcl_mesh
+        request, overlap = fcl.DistanceRequest(), fcl.CollisionRequest()
+        rots = yaw_rotation(p[:, 3])
+        centres = p[:, :3] + rots @ np.asarray(hull.centre_offset_m)
+
+        def meets(shape: fcl.CollisionObject, where: fcl.Transform) -> bool:
+            shape.setTransform(where)
+            return fcl.collide(shape, mesh, overlap, fcl.CollisionResult()) > 0
+
+        for i in range(p.shape[0]):
+            where = fcl.Transform(rots[i], centres[i])
+            if not meets(grown, where):
+                ok[i] = True
+            elif any(meets(shape, where) for shape in nearer[:3]):
+                continue
+            elif not meets(outer, where):
+                ok[i] = True
+            elif not nearer or not meets(nearer[3], where):
+                body.setTransform(where)
+                d = fcl.distance(body, mesh, request, fcl.DistanceResult())
+                ok[i] = d >= c and d > 0
+        return ok
 
     def hull_clearance_bound(self, hull: Hull, poses: np.ndarray) -> np.ndarray:
         """(n,) float64: an upper bound on the distance from the hull at each pose to the mesh

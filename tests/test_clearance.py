@@ -267,6 +267,34 @@ def test_hull_keeps_clearance_agrees_with_the_exact_hull(wall_scene):
     assert hull_keeps_clearance(problem, turn).tolist() == [True, False]
 
 
+@pytest.mark.parametrize("c", [0.0, 0.3, 0.9])
+def test_hull_keeps_gives_the_measured_hull_s_answer_on_rough_terrain(load_terrain, c):
+    t = load_terrain("rough")
+    rng = np.random.default_rng(5)
+    n = 300
+    xy = rng.uniform([1.5, -2.0], [10.5, 2.0], (n, 2))
+    z = t.surface_z(xy) + rng.uniform(0.2, 2.2, n)
+    poses = np.column_stack([xy, z, rng.uniform(-np.pi, np.pi, n)])
+    field = ClearanceField(t.mesh, cap_m=2.0)
+    measured = field.hull_clearance(TRI_TON_HULL, poses, cap_m=c + 0.02)
+    want = (measured >= c) & (measured > 0)
+    assert 30 < want.sum() < n - 30  # both answers are common
+    np.testing.assert_array_equal(field.hull_keeps(TRI_TON_HULL, poses, c), want)
+
+
+@pytest.mark.parametrize("cap", [0.05, 0.9, 1.025])
+def test_the_inner_rounded_box_lies_within_the_cap_of_the_hull(cap):
+    from replan.clearance import rounded_box_polytope
+
+    e = TRI_TON_HULL.half_extents_m
+    vertices, _ = rounded_box_polytope(tuple(e), cap, inner=True)
+    # its vertices (so, the set being convex, all of it) within the cap of the box, and
+    # reaching it: the farthest of them at the cap
+    beyond = np.linalg.norm(np.maximum(np.abs(vertices) - e, 0.0), axis=1)
+    assert beyond.max() <= cap + 1e-12
+    assert beyond.max() >= cap - 1e-12
+
+
 @pytest.mark.parametrize("cap", [0.05, 0.9, 1.025])
 def test_the_rounded_box_holds_every_point_within_the_cap_of_the_hull_and_little_more(cap):
     from scipy.spatial import ConvexHull
