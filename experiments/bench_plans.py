@@ -2,7 +2,9 @@
 which claims "behaviour unchanged" (a redesign, a speed-up) plans exactly what it did.
 
 Each registered planner plans on `tank` (reconstructed) and `vents` (the ground truth), with
-the invariant suite's cheap parameters (tests/test_planner_invariants.py) and a 10 s budget;
+the invariant suite's cheap parameters (tests/test_planner_invariants.py) and a budget of
+:data:`BUDGET_S` (no plan reaches it, so no digest depends on the machine's speed; at the
+suite's 10 s, ``ilp+ortools+ompl+refine`` on ``vents`` did: its OMPL legs got what was left);
 a plan's digest is the SHA-256 of its way points (pose, camera, claimed faces) and legs. The
 committed digests are ``results/plans/digests.json``; the default run compares against them
 and exits 1 on any difference, ``--write`` records the current ones.
@@ -27,6 +29,8 @@ from replan.terrain import load
 from replan.vehicle import TRI_TON
 
 DIGESTS = Path("results") / "plans" / "digests.json"
+#: The planning budget of the digests' plans, seconds: far above what any takes (12 s at most).
+BUDGET_S = 120.0
 #: Scenes: name -> (terrain, plan on the ground truth), as the invariant suite's.
 SCENES = {"tank": ("tank", False), "vents-truth": ("vents", True)}
 _FAST = {"ordering_solution_limit": 20, "selection_time_limit_s": 5.0}
@@ -79,7 +83,7 @@ def digests(names: list[str]) -> dict[str, dict[str, str]]:
     """scene -> planner -> digest, printing each plan's summary as it goes."""
     out: dict[str, dict[str, str]] = {}
     for scene in SCENES:
-        p = problem(scene)
+        p = problem(scene, BUDGET_S)
         out[scene] = {}
         for name in names:
             clock = time.perf_counter()
