@@ -253,8 +253,10 @@ def _reprice(
     first along the path, as an argmin over all would. The two new legs are priced against
     each node's best. A node whose best was the leg now split keeps its old price as a lower
     bound (``exact`` False: every other leg prices at least as much) unless a new leg is
-    strictly cheaper, which is then its exact best; so does a node already inexact, whose
-    bound is lowered by no leg since every leg it bounds prices at least it."""
+    strictly cheaper, which is then its exact best. A node already inexact is updated the
+    same way: its bound is at most every leg's price (the legs it was priced against, and each
+    new leg since, none of them cheaper), so a new leg strictly cheaper is its exact best and
+    otherwise the bound stands."""
     order = np.asarray(ids)
     position = np.empty(to_path.column.size, np.int64)  # of each path pose, by id + 1
     position[order + 1] = np.arange(order.size)

@@ -498,7 +498,8 @@ class HeadingTour:
     method : {"ortools", "pyvrp", "3opt"}
         Fixed by the planner's definition.
     ordering_time_limit_s : float or None
-        The search's limit; None: OR-Tools' default for the instance (capped by the budget).
+        The search's limit; None: OR-Tools' default for the instance (capped by the budget
+        less the transit's share, :meth:`planners.pipeline.Budget.search_s`).
     ordering_solution_limit : int or None
         OR-Tools' guided local search stops after this many solutions: a deterministic budget
         (same seed, same plan on any machine) unless the time limit, a cap, comes first.
