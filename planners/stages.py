@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
+import scipy.sparse as sp
 
 from planners.costaware import insertion_greedy, path_cost, resample
 from planners.ordering import (
@@ -239,11 +240,7 @@ class Screening:
         record: Recorder,
     ) -> Selection:
         chosen, claims, face_groups = [], [], []
-        for g in groups:
-            rows = np.flatnonzero(np.isin(cands.target_face, g))
-            if rows.size == 0:
-                continue
-            S = cands.visibility[rows][:, g]
+        for g, rows, S in _per_group(cands, groups, problem.mesh.n_faces):
             picked = screen_views(S, self.min_cover)
             if picked.size == 0:
                 continue
@@ -260,6 +257,35 @@ class Screening:
             record.note("no view point covers more than M faces")
         record.report(**{"status": "heuristic", "groups": len(chosen)})
         return Selection(chosen, claims, face_groups)
+
+
+def _per_group(cands: ViewCandidates, groups: list[np.ndarray], n_faces: int):
+    """For each face group with candidates: (its faces, the candidates whose target face is in
+    it, ascending, their visibility of its faces in its order as CSR). One pass over the
+    candidates' rows for all groups (a scan of every candidate, and a column selection over
+    every face, per group grew as the square of the site: 0.7 s of field100's screening)."""
+    group = np.full(n_faces, -1, np.int64)
+    place = np.zeros(n_faces, np.int64)
+    for k, g in enumerate(groups):
+        group[g], place[g] = k, np.arange(g.size)
+    if int((group >= 0).sum()) != sum(g.size for g in groups):
+        raise ValueError("face groups must not share faces")
+    of_row = group[cands.target_face]
+    order = np.argsort(of_row, kind="stable")
+    bounds = np.searchsorted(of_row[order], np.arange(len(groups) + 1))
+    for k, g in enumerate(groups):
+        rows = order[bounds[k] : bounds[k + 1]]
+        if rows.size == 0:
+            continue
+        sub = cands.visibility[rows].tocsr()
+        keep = group[sub.indices] == k
+        owner = np.repeat(np.arange(rows.size), np.diff(sub.indptr))[keep]
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=rows.size))])
+        S = sp.csr_matrix(
+            (sub.data[keep], place[sub.indices[keep]], indptr), shape=(rows.size, g.size)
+        )
+        S.sort_indices()
+        yield g, rows, S
 
 
 @dataclass(frozen=True)

@@ -232,3 +232,30 @@ def test_a_seed_budget_widens_the_spacing_until_it_holds():
     assert np.array_equal(seeds, seed_faces(mesh, faces, spacing))
     # a budget that holds already changes nothing
     assert seed_faces_at_most(mesh, faces, 0.1, free.size)[1] == 0.1
+
+
+def test_screening_s_groups_equal_selecting_each_group_s_rows_and_columns():
+    from types import SimpleNamespace
+
+    import scipy.sparse as sp
+
+    from planners.stages import _per_group
+
+    rng = np.random.default_rng(2)
+    n_faces, n_cands = 600, 400
+    faces = rng.permutation(n_faces)[:500]  # 100 faces in no group
+    groups = [np.sort(g) if i % 2 else g for i, g in enumerate(np.array_split(faces, 30))]
+    vis = sp.random(n_cands, n_faces, density=0.03, random_state=3, format="csr").astype(bool)
+    cands = SimpleNamespace(target_face=rng.integers(0, n_faces, n_cands), visibility=vis)
+    got = list(_per_group(cands, groups, n_faces))
+    want = []
+    for g in groups:
+        rows = np.flatnonzero(np.isin(cands.target_face, g))
+        if rows.size:
+            want.append((g, rows, vis[rows][:, g]))
+    assert len(got) == len(want) > 20
+    for (g0, r0, s0), (g1, r1, s1) in zip(want, got, strict=True):
+        assert g0 is g1 and np.array_equal(r0, r1)
+        assert s0.shape == s1.shape and (s0 != s1).nnz == 0
+    with pytest.raises(ValueError, match="must not share faces"):
+        list(_per_group(cands, [groups[0], groups[0][:3]], n_faces))
