@@ -30,7 +30,6 @@ from planners.pipeline import MAX_REPAIRS, Budget, Pipeline, Recorder, _start_tr
 from planners.transit import HULL_PRECISION_M, RECORD_CAP_M, legs_clearance
 from replan.clearance import ClearanceField
 from replan.coverage import CoverageReport
-from replan.mesh import Mesh
 from replan.planning import Plan, PlanningProblem
 from replan.validation import Integer, Real, check
 
@@ -45,6 +44,7 @@ __all__ = [
     "tile_cells",
     "spans_tiles",
     "make_tiles",
+    "tile_margin_m",
     "tile_problem",
     "worst_status",
     "tile_time_limits",
@@ -71,6 +71,9 @@ ENTRY_LIFT_STEP_M = 0.25
 #: The first spacing of the hull's placements when the tiles' legs are measured (the
 #: transits' default ``leg_check_step_m``).
 CLEARANCE_STEP_M = 0.05
+#: Added to a tile's margin (:func:`tile_margin_m`): more than a face's radius on any mesh
+#: here (edges are split to at most 1 m).
+CROP_SLACK_M = 1.0
 #: The least time a tile is given, even when it starts after the deadline (it then returns its
 #: first answer and says it stopped at the time limit).
 MIN_TILE_S = 1e-3
@@ -335,16 +338,58 @@ def _entry_heights(problem: PlanningProblem, entries: list[np.ndarray]) -> list[
     return [entries[0], *rest]
 
 
-def tile_problem(problem: PlanningProblem, tile: Tile, time_limit_s: float) -> PlanningProblem:
-    """The tile's planning problem: ``problem`` (its mesh, vehicle, limits, criteria and
-    clearance) with the tile's faces as the uncovered ones (:func:`restricted_report`), its
-    entry as the start and its own time limit."""
-    return dataclasses.replace(
+def tile_margin_m(problem: PlanningProblem) -> float:
+    """How far beyond its square a tile's plan can meet the mesh, metres: its views lie within
+    the criteria's ``d_max_m`` of its faces (so do the rays to them, their occluders, and the
+    legs between them), the hull reaches ``reach_m`` beyond its reference point and its
+    clearance is measured up to :data:`RECORD_CAP_M` (or the problem's clearance) beyond that;
+    :data:`CROP_SLACK_M` more for a face whose centre lies outside while a part lies within."""
+    cap = max(RECORD_CAP_M, float(problem.clearance_m))
+    return float(problem.criteria.d_max_m) + problem.vehicle.hull.reach_m + cap + CROP_SLACK_M
+
+
+def tile_problem(
+    problem: PlanningProblem, tile: Tile, time_limit_s: float
+) -> tuple[PlanningProblem, np.ndarray]:
+    """The tile's planning problem and, for each face of its mesh, the site's index of it.
+
+    Its mesh is the part of ``problem.mesh`` the tile's plan can meet: the faces whose centres
+    lie within :func:`tile_margin_m` of its square, and its own; its report is the site's on
+    those faces with the tile's as the uncovered ones (:func:`restricted_report`); its start is
+    the tile's entry and its time limit its own. The vehicle, limits, criteria and clearance
+    are the site's. On the part, a tile builds its ray-casting scene and clearance indexes in
+    a fraction of the time the site's take (on field100, 8 s in each worker's first tile).
+    """
+    x0, x1, y0, y1 = tile.bounds
+    margin = tile_margin_m(problem)
+    centres = problem.mesh.centres
+    near = (
+        (centres[:, 0] >= x0 - margin)
+        & (centres[:, 0] <= x1 + margin)
+        & (centres[:, 1] >= y0 - margin)
+        & (centres[:, 1] <= y1 + margin)
+    )
+    near[tile.faces] = True
+    keep = np.flatnonzero(near)
+    part = problem.mesh.without_faces(~near)  # the faces kept, in order
+    site = problem.report
+    report = dataclasses.replace(
+        site,
+        mesh=part,
+        covered=site.covered[keep],
+        first_image=site.first_image[keep],
+        camera=site.camera[keep],
+        uncovered=np.flatnonzero(~site.covered[keep]),
+        visibility=site.visibility[:, keep].tocsr(),
+    )
+    sub = dataclasses.replace(
         problem,
-        report=restricted_report(problem.report, tile.faces),
+        mesh=part,
+        report=restricted_report(report, np.searchsorted(keep, tile.faces)),
         start=tile.entry,
         time_limit_s=float(time_limit_s),
     )
+    return sub, keep
 
 
 def tile_time_limits(tiles: Sequence[Tile], phase_s: float, at_once: int) -> np.ndarray:
@@ -392,7 +437,7 @@ def _plan_tile(pipeline: Pipeline, problem: PlanningProblem, task: _TileTask) ->
     """Plan one tile with ``pipeline`` (whose ``tile_m`` is None) and measure its legs (the
     measure's time is the plan's stage ``tile_legs``)."""
     limit = min(task.time_limit_s, max(task.deadline_s - time.time(), MIN_TILE_S))
-    sub = tile_problem(problem, task.tile, limit)
+    sub, keep = tile_problem(problem, task.tile, limit)
     plan = pipeline.plan(sub, seed=task.tile.seed)
     clock = time.perf_counter()
     clearance = np.zeros(0)
@@ -409,7 +454,10 @@ def _plan_tile(pipeline: Pipeline, problem: PlanningProblem, task: _TileTask) ->
             resolve_m=sub.clearance_m,
         )
     measured = {"tile_legs": {"time_s": time.perf_counter() - clock, "legs": len(plan.legs)}}
-    return TileOutcome(dataclasses.replace(plan, stats=plan.stats | measured), clearance)
+    # the way points' faces, as the site numbers them
+    site_faces = tuple(dataclasses.replace(w, faces=keep[w.faces]) for w in plan.waypoints)
+    plan = dataclasses.replace(plan, waypoints=site_faces, stats=plan.stats | measured)
+    return TileOutcome(plan, clearance)
 
 
 #: The problem of this worker process (set once by :func:`_init_tile_worker`).
@@ -427,14 +475,6 @@ def _plan_tile_in_worker(pipeline: Pipeline, task: _TileTask) -> TileOutcome:
     if _WORKER_PROBLEM is None:
         raise RuntimeError("a tile worker was started without its problem (_init_tile_worker)")
     return _plan_tile(pipeline, _WORKER_PROBLEM, task)
-
-
-def _portable(problem: PlanningProblem) -> PlanningProblem:
-    """The problem with a fresh mesh (its vertices and faces only): a mesh that has been used
-    carries caches (an embree scene) that do not pickle, and a worker builds its own."""
-    mesh = Mesh(problem.mesh.vertices, problem.mesh.faces)
-    report = dataclasses.replace(problem.report, mesh=mesh)
-    return dataclasses.replace(problem, mesh=mesh, report=report)
 
 
 def _is_dask(executor: Any) -> bool:
@@ -461,7 +501,7 @@ def _run_tiles(
 ) -> list[TileOutcome]:
     """Every task's outcome, in the tasks' order, wherever they run."""
     if executor is not None:
-        shared = executor.scatter(_portable(problem), broadcast=True)
+        shared = executor.scatter(problem, broadcast=True)
         futures = [executor.submit(_plan_tile, pipeline, shared, t, pure=False) for t in tasks]
         try:
             return list(executor.gather(futures))
@@ -476,7 +516,7 @@ def _run_tiles(
         min(workers, len(tasks)),
         mp_context=multiprocessing.get_context("spawn"),
         initializer=_init_tile_worker,
-        initargs=(_portable(problem),),
+        initargs=(problem,),  # a mesh pickles without its caches
     )
     futures = [pool.submit(_plan_tile_in_worker, pipeline, t) for t in tasks]
     try:

@@ -242,3 +242,30 @@ def test_tiles_on_a_dask_cluster_plan_as_in_this_process():
     ) as client:
         on_dask = plan_tiles(_paper(), _problem(), 0, TILE_M, executor=client)
     assert bench_plans.digest(on_dask.plan) == bench_plans.digest(_tiled().plan)
+
+
+def test_a_tile_plans_on_the_part_of_the_mesh_within_its_margin_numbered_as_the_site():
+    from planners.tiling import tile_margin_m, tile_problem
+
+    problem = _problem()
+    tiles = make_tiles(problem, problem.uncovered, TILE_M, 0)
+    tile = tiles[0]
+    sub, keep = tile_problem(problem, tile, 5.0)
+    site = problem.mesh
+    np.testing.assert_array_equal(sub.mesh.triangles, site.triangles[keep])
+    margin = tile_margin_m(problem)
+    x0, x1, y0, y1 = tile.bounds
+    c = site.centres
+    inside = (c[:, 0] >= x0 - margin) & (c[:, 0] <= x1 + margin)
+    inside &= (c[:, 1] >= y0 - margin) & (c[:, 1] <= y1 + margin)
+    inside[tile.faces] = True
+    assert np.array_equal(np.flatnonzero(inside), keep) and keep.size < site.n_faces
+    assert np.array_equal(keep[sub.report.uncovered], tile.faces)
+    assert np.array_equal(sub.report.covered, problem.report.covered[keep])
+    assert (sub.report.visibility != problem.report.visibility[:, keep]).nnz == 0
+    assert sub.time_limit_s == 5.0 and np.array_equal(sub.start, tile.entry)
+    # the tiles' way points name the site's faces, each tile's own (paper claims its groups')
+    tiled = _tiled()
+    for t, plan in zip(tiled.tiles, tiled.plans, strict=True):
+        for w in plan.waypoints:
+            assert np.isin(w.faces, t.faces).all()
