@@ -532,13 +532,16 @@ class HeadingTour:
         None: search until the time limit (not reproducible).
     max_3opt_waypoints : int
         Above this many views the tour's local search is 2-opt and Or-opt, not 3-opt (as
-        :class:`PaperOrder`'s).
+        :class:`PaperOrder`'s above its own threshold). 300: above every committed comparison's
+        tours (at most 210 views), where 3-opt is worth its time (on vents, 2-opt and Or-opt
+        made `ilp+3opt`'s 181-view tour 12 % longer); below field70's and field100's (369 and
+        539 views), where 3-opt took 38 s and more of the 50 s budget.
     """
 
     method: str = "ortools"
     ordering_time_limit_s: float | None = None
     ordering_solution_limit: int | None = 50
-    max_3opt_waypoints: int = 150
+    max_3opt_waypoints: int = 300
 
     FIXED: ClassVar[tuple[str, ...]] = ("method",)
     _constraints: ClassVar = {

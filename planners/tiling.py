@@ -354,22 +354,28 @@ def tile_problem(
     """The tile's planning problem and, for each face of its mesh, the site's index of it.
 
     Its mesh is the part of ``problem.mesh`` the tile's plan can meet: the faces whose centres
-    lie within :func:`tile_margin_m` of its square, and its own; its report is the site's on
+    lie within :func:`tile_margin_m` of its square (grown to hold its own faces, which at the
+    area's edge may lie beyond it); its report is the site's on
     those faces with the tile's as the uncovered ones (:func:`restricted_report`); its start is
     the tile's entry and its time limit its own. The vehicle, limits, criteria and clearance
     are the site's. On the part, a tile builds its ray-casting scene and clearance indexes in
     a fraction of the time the site's take (on field100, 8 s in each worker's first tile).
     """
-    x0, x1, y0, y1 = tile.bounds
-    margin = tile_margin_m(problem)
     centres = problem.mesh.centres
+    own = centres[tile.faces, :2]
+    x0, x1, y0, y1 = tile.bounds
+    if own.size:  # at the area's edge a tile's faces may lie beyond its square
+        (x0, y0), (x1, y1) = (
+            np.minimum([x0, y0], own.min(axis=0)),
+            np.maximum([x1, y1], own.max(axis=0)),
+        )
+    margin = tile_margin_m(problem)
     near = (
         (centres[:, 0] >= x0 - margin)
         & (centres[:, 0] <= x1 + margin)
         & (centres[:, 1] >= y0 - margin)
         & (centres[:, 1] <= y1 + margin)
     )
-    near[tile.faces] = True
     keep = np.flatnonzero(near)
     part = problem.mesh.without_faces(~near)  # the faces kept, in order
     site = problem.report

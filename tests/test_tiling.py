@@ -254,11 +254,12 @@ def test_a_tile_plans_on_the_part_of_the_mesh_within_its_margin_numbered_as_the_
     site = problem.mesh
     np.testing.assert_array_equal(sub.mesh.triangles, site.triangles[keep])
     margin = tile_margin_m(problem)
-    x0, x1, y0, y1 = tile.bounds
     c = site.centres
+    own = c[tile.faces]
+    x0, x1 = min(tile.bounds[0], own[:, 0].min()), max(tile.bounds[1], own[:, 0].max())
+    y0, y1 = min(tile.bounds[2], own[:, 1].min()), max(tile.bounds[3], own[:, 1].max())
     inside = (c[:, 0] >= x0 - margin) & (c[:, 0] <= x1 + margin)
     inside &= (c[:, 1] >= y0 - margin) & (c[:, 1] <= y1 + margin)
-    inside[tile.faces] = True
     assert np.array_equal(np.flatnonzero(inside), keep) and keep.size < site.n_faces
     assert np.array_equal(keep[sub.report.uncovered], tile.faces)
     assert np.array_equal(sub.report.covered, problem.report.covered[keep])
