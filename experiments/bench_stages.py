@@ -16,12 +16,11 @@ each. The "before" code paths are kept here (:data:`BEFORE`) and swapped in for 
   only the pairs it keeps tested exactly);
 - point-to-mesh distances for every point at once, every face near a point measured (now in
   chunks, and only the faces whose lower bound can beat the best found);
-- the hull of every candidate in the clearance band measured (now not those whose bottom is
-  nearer the mesh than the clearance, :meth:`replan.clearance.ClearanceField.
-  hull_clearance_bound`);
-- the transit's hull placements measured by fcl, each as often as met (now once per plan:
-  ``known``, and not those whose reference point is farther from the mesh than the cap and
-  the hull's reach: one vectorised distance);
+- the hull of every candidate in the clearance band measured (now by overlap tests where they
+  settle it, :meth:`replan.clearance.ClearanceField.hull_keeps`);
+- the transit's hull placements measured by fcl wherever the box grown by the cap meets the
+  mesh, each as often as met (now once per plan: ``known``, and only where the tighter
+  polytope around what lies within the cap of the hull meets it too);
 - the grouping's links between cubes of faces tested pair by pair in Python (now all pairs of
   small cubes at once).
 

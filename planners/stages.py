@@ -720,7 +720,7 @@ class _PreparedStraight:
         return self.stage.admissible(poses)
 
     def distances(self, problem, positions, seed, record) -> None:
-        return None
+        return self.stage.distances(problem, positions, seed, record)
 
     def legs(self, problem, poses, seed, budget, record) -> Legs:
         return self.stage.legs(problem, poses, seed, budget, record, known=self.known)

@@ -15,7 +15,6 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from planners.transit import HULL_PRECISION_M
 from replan.clearance import ClearanceField
 from replan.coverage import VisibilityJudge
 from replan.geometry import free_headings
@@ -191,8 +190,7 @@ def hull_keeps_clearance(problem: PlanningProblem, poses: np.ndarray) -> np.ndar
     :meth:`replan.clearance.ClearanceField.hull_keeps`, which measures the hull only where
     two overlap tests leave it open."""
     p = np.asarray(poses, np.float64).reshape(-1, 4)
-    field = ClearanceField(problem.mesh, cap_m=float(problem.clearance_m) + HULL_PRECISION_M)
-    return field.hull_keeps(problem.vehicle.hull, p, problem.clearance_m)
+    return ClearanceField(problem.mesh).hull_keeps(problem.vehicle.hull, p, problem.clearance_m)
 
 
 #: Candidates judged per visibility call when there is a ``stop`` (asked between calls).

@@ -202,7 +202,6 @@ def rounded_box_polytope(
         away = (_DIRECTIONS[None, :, :] * corners[:, None, :] >= 0).all(axis=2)
         c, n = np.nonzero(away)
         vertices = corners[c] * e + cap_m * _DIRECTIONS[n]
-        vertices = np.unique(np.round(vertices, 12), axis=0)
     else:
         offset = np.abs(_DIRECTIONS) @ e + cap_m + _FAR_SLACK_M  # the set's support
         halfspaces = np.column_stack([_DIRECTIONS, -offset])
@@ -485,26 +484,6 @@ class ClearanceField:
                 d = fcl.distance(body, mesh, request, fcl.DistanceResult())
                 ok[i] = d >= c and d > 0
         return ok
-
-    def hull_clearance_bound(self, hull: Hull, poses: np.ndarray) -> np.ndarray:
-        """(n,) float64: an upper bound on the distance from the hull at each pose to the mesh
-        (:meth:`hull_clearance` uncapped, within its rounding): the least distance from the
-        corners and the centre of the hull's bottom to the face whose centre is nearest each.
-        Cheap (one nearest-neighbour query per point), so a caller can tell a hull surely too
-        close without asking :meth:`hull_clearance`."""
-        p = as_poses(poses, name="hull poses")
-        if p.shape[0] == 0:
-            return np.zeros(0)
-        hx, hy, hz = hull.half_extents_m
-        bottom = np.array(
-            [[0.0, 0.0, -hz], *[[sx * hx, sy * hy, -hz] for sx in (-1, 1) for sy in (-1, 1)]]
-        )
-        rots = yaw_rotation(p[:, 3])
-        centres = p[:, :3] + rots @ np.asarray(hull.centre_offset_m)
-        points = (centres[:, None, :] + np.einsum("nij,kj->nki", rots, bottom)).reshape(-1, 3)
-        _, nearest = self._tree.query(points)
-        d = point_triangle_distance(points, self._query_mesh.triangles[nearest])
-        return d.reshape(p.shape[0], -1).min(axis=1)
 
     def sweep_clearance(
         self,

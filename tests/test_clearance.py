@@ -92,13 +92,19 @@ def test_hull_over_a_flat_floor_is_its_height_less_half_the_hull(flat):
     assert high[0] == pytest.approx(1.0)
 
 
+def _poses_over(terrain, seed: int, n: int, heights_m: tuple[float, float]) -> np.ndarray:
+    """(n, 4) random poses over the middle of the rough terrain, each at a random height of
+    ``heights_m`` above its surface and a random yaw."""
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform([1.5, -2.0], [10.5, 2.0], (n, 2))
+    z = terrain.surface_z(xy) + rng.uniform(*heights_m, n)
+    return np.column_stack([xy, z, rng.uniform(-np.pi, np.pi, n)])
+
+
 def test_hull_clearance_is_a_tight_lower_bound_of_brute_force_on_rough_terrain(load_terrain):
     t = load_terrain("rough")
-    rng = np.random.default_rng(11)
     n = 12
-    xy = rng.uniform([1.5, -2.0], [10.5, 2.0], (n, 2))
-    z = t.surface_z(xy) + rng.uniform(0.45, 1.0, n)
-    poses = np.column_stack([xy, z, rng.uniform(-np.pi, np.pi, n)])
+    poses = _poses_over(t, 11, n, (0.45, 1.0))
     cap = 1.0
     field = ClearanceField(t.mesh, cap_m=2.0)
     got = field.hull_clearance(TRI_TON_HULL, poses, cap_m=cap)
@@ -270,11 +276,8 @@ def test_hull_keeps_clearance_agrees_with_the_exact_hull(wall_scene):
 @pytest.mark.parametrize("c", [0.0, 0.3, 0.9])
 def test_hull_keeps_gives_the_measured_hull_s_answer_on_rough_terrain(load_terrain, c):
     t = load_terrain("rough")
-    rng = np.random.default_rng(5)
     n = 300
-    xy = rng.uniform([1.5, -2.0], [10.5, 2.0], (n, 2))
-    z = t.surface_z(xy) + rng.uniform(0.2, 2.2, n)
-    poses = np.column_stack([xy, z, rng.uniform(-np.pi, np.pi, n)])
+    poses = _poses_over(t, 5, n, (0.2, 2.2))
     field = ClearanceField(t.mesh, cap_m=2.0)
     measured = field.hull_clearance(TRI_TON_HULL, poses, cap_m=c + 0.02)
     want = (measured >= c) & (measured > 0)

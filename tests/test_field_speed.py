@@ -139,26 +139,6 @@ def test_point_distances_equal_the_distances_before(scene, cap_m):
     assert (before < min(cap_m, 1e9)).any() and (before[:500] < 1e-9).all()
 
 
-def test_the_hull_bound_is_never_below_the_hull_clearance():
-    mesh = _tank().mesh
-    rng = np.random.default_rng(4)
-    lo, hi = mesh.bounds
-    n = 600
-    poses = np.column_stack(
-        [
-            rng.uniform(lo[0], hi[0], n),
-            rng.uniform(lo[1], hi[1], n),
-            rng.uniform(lo[2], hi[2] + 1.5, n),
-            rng.uniform(-np.pi, np.pi, n),
-        ]
-    )
-    field = ClearanceField(mesh, cap_m=5.0)
-    exact = field.hull_clearance(TRI_TON_HULL, poses, cap_m=5.0)
-    bound = field.hull_clearance_bound(TRI_TON_HULL, poses)
-    assert (bound >= exact - 1e-9).all()
-    assert ((bound < 0.3) & (exact < 0.3)).sum() > 50  # it proves poses too close
-
-
 def test_hull_clearances_remembered_are_the_ones_measured():
     mesh = _tank().mesh
     rng = np.random.default_rng(5)
