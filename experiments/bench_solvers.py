@@ -1,8 +1,9 @@
 """Benchmark the selection and ordering solvers on public instances against known optima.
 
 (a) set cover on OR-Library scp41-scp45 (real and unit costs): HiGHS ILP vs greedy;
-(b) TSP on TSPLIB EUC_2D instances: nearest neighbour, 2-opt/Or-opt, 3-opt, OR-Tools (guided
-    local search, 5 s), PyVRP (seeds 0-4; its iteration budget, deterministic); then per method
+(b) TSP on TSPLIB EUC_2D instances: nearest neighbour, 2-opt/Or-opt, 2-opt/Or-opt then 3-opt
+    with candidate lists, 3-opt, OR-Tools (guided local search, 5 s), PyVRP (seeds 0-4; its
+    iteration budget, deterministic); then per method
     the mean and worst gap and the longest time over the instances of 76-299 nodes (the
     target: mean <= 1 %, worst <= 2 % in 5 s).
 
@@ -37,7 +38,7 @@ TSP_OPTIMA = {
     "ch150": 6528,
     "a280": 2579,
 }
-TSP_METHODS = ("nn", "2opt", "3opt", "ortools", "pyvrp")
+TSP_METHODS = ("nn", "2opt", "near3opt", "3opt", "ortools", "pyvrp")
 #: Seeds of the seeded method (the others are deterministic, or time-limited).
 TSP_SEEDS = (0, 1, 2, 3, 4)
 #: The instance sizes the summary covers, and OR-Tools' limit there.

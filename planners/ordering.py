@@ -1,5 +1,6 @@
-"""Ordering view points: nearest neighbour, 3-opt, 2-opt/Or-opt and OR-Tools routing on any
-square cost matrix, and tours with free-heading nodes (turning cost with heading copies).
+"""Ordering view points: nearest neighbour, 3-opt (whole, or with candidate lists), 2-opt/Or-opt
+and OR-Tools routing on any square cost matrix, and tours with free-heading nodes (turning
+cost with heading copies).
 
 Open paths (the default: start at ``start``, end anywhere) are solved as closed tours with a
 dummy node that every node reaches for free and that leads only to ``start``; costs may be
@@ -33,7 +34,7 @@ __all__ = [
     "default_ortools_time_limit_s",
 ]
 
-TOUR_METHODS = ("nn", "3opt", "2opt", "ortools", "pyvrp", "lkh")
+TOUR_METHODS = ("nn", "3opt", "near3opt", "2opt", "ortools", "pyvrp", "lkh")
 HEADING_METHODS = ("ortools", "pyvrp", "3opt")
 
 #: Tour statuses: ``heuristic`` (a construction, no local optimality claimed),
@@ -115,11 +116,13 @@ def order_views(
         ignored.
     start : int
         The first node.
-    method : {"nn", "3opt", "2opt", "ortools", "pyvrp", "lkh"}
+    method : {"nn", "3opt", "near3opt", "2opt", "ortools", "pyvrp", "lkh"}
         ``nn``: nearest neighbour from ``start`` (lowest index on ties). ``3opt``: 3-opt local
         search (all seven reconnections of three removed edges) from ``initial`` or the nearest
-        neighbour tour. ``2opt``: the cheaper 2-opt plus Or-opt (moving segments of up to three
-        nodes) for large instances. ``ortools``: OR-Tools routing with guided local search from
+        neighbour tour. ``near3opt``: for large instances, ``2opt`` and then 3-opt with
+        candidate lists (a move gives the first removed edge's tail a successor among its
+        :data:`NEAR_3OPT_NEIGHBOURS` cheapest). ``2opt``: 2-opt plus Or-opt (moving segments
+        of up to three nodes). ``ortools``: OR-Tools routing with guided local search from
         ``initial`` or the nearest neighbour tour (so never worse than either), on costs
         scaled to int64 (the largest to :data:`ORTOOLS_COST_SCALE`; each arc's rounding error
         is below 1e-9 of the largest cost); the open path ends at a dummy node that every node
@@ -188,8 +191,12 @@ def order_views(
 
     deadline = None if time_limit_s is None else time.perf_counter() + time_limit_s
     closed, tour = _as_closed(c, order, return_to_start)
-    search = _three_opt if method == "3opt" else _two_opt_or_opt
-    tour, finished = search(closed, tour, deadline)
+    if method == "3opt":
+        tour, finished = _three_opt(closed, tour, deadline)
+    else:
+        tour, finished = _two_opt_or_opt(closed, tour, deadline)
+        if finished and method == "near3opt":
+            tour, finished = _three_opt(closed, tour, deadline, NEAR_3OPT_NEIGHBOURS)
     order = _from_closed(tour, start, n, return_to_start)
     status = "local_optimum" if finished else "time_limit"
     return TourResult(order, tour_cost(c, order, return_to_start), status)
@@ -251,19 +258,55 @@ def _tolerance(c: np.ndarray) -> float:
     return 1e-10 * max(1.0, float(np.abs(c).max()))
 
 
-def _three_opt(c: np.ndarray, tour: np.ndarray, deadline: float | None):
-    """3-opt over all (j, k) for each i, vectorised; first improving i, best (j, k, case)."""
+#: ``near3opt``'s candidate list: a move must give the first removed edge's tail a new
+#: successor among its this many cheapest. With 16, on cost-benefit's heading tours of field100
+#: (539 views, and random subsets of 200 to 400), 2-opt/Or-opt then this came from 0.3 % above
+#: full 3-opt (200 views) to 2.1 % below it (539), in 11-40 % of its time (26 s at 539 views);
+#: ``replan bench solvers`` prints it on TSPLIB.
+NEAR_3OPT_NEIGHBOURS = 16
+
+
+def _near_pairs(where: np.ndarray, nearest: np.ndarray, i: int, n: int):
+    """The (j, k) of 3-opt moves at ``i`` that join t[i] to one of ``nearest`` (positions of its
+    candidates, ``where`` the tour position of each node): t[j] or t[j+1] with any k > j, or
+    t[k] with any i < j < k."""
+    p = where[nearest]
+    js = np.unique(np.concatenate([p, p - 1]))
+    js = js[(js > i) & (js < n - 1)]
+    count = n - 1 - js
+    j1 = np.repeat(js, count)
+    k1 = j1 + 1 + np.arange(j1.size) - np.repeat(np.cumsum(count) - count, count)
+    ks = p[(p > i + 1) & (p <= n - 1)]
+    count = ks - i - 1
+    k2 = np.repeat(ks, count)
+    j2 = i + 1 + np.arange(k2.size) - np.repeat(np.cumsum(count) - count, count)
+    return np.concatenate([j1, j2]), np.concatenate([k1, k2])
+
+
+def _three_opt(c: np.ndarray, tour: np.ndarray, deadline: float | None, near: int | None = None):
+    """3-opt, vectorised over (j, k) for each i; first improving i, best (j, k, case). Over all
+    (j, k), or (``near``) over the moves that give t[i] a new successor among its ``near``
+    cheapest (candidate lists: the cubic neighbourhood becomes about 3 near n per i)."""
     n = tour.size
     eps = _tolerance(c)
-    all_j, all_k = np.triu_indices(n, k=1)
+    if near is None:
+        all_j, all_k = np.triu_indices(n, k=1)
+    else:
+        off = c + np.diag(np.full(n, np.inf))
+        nearest = np.argsort(off, axis=1, kind="stable")[:, : min(near, n - 1)]
     improved = True
     while improved:
         improved = False
         for i in range(n - 2):
             if deadline is not None and time.perf_counter() > deadline:
                 return tour, False
-            keep = (all_j > i) & (all_j < n - 1)
-            j, k = all_j[keep], all_k[keep]
+            if near is None:
+                keep = (all_j > i) & (all_j < n - 1)
+                j, k = all_j[keep], all_k[keep]
+            else:
+                where = np.empty(n, np.int64)
+                where[tour] = np.arange(n)
+                j, k = _near_pairs(where, nearest[tour[i]], i, n)
             if j.size == 0:
                 continue
             fw, rv = _prefix(c, tour)
@@ -725,9 +768,12 @@ def order_views_with_headings(
     seed : int
         ``pyvrp``: its search's seed.
     max_3opt_nodes : int, optional
-        Above this many nodes the rounds of 3-opt are rounds of 2-opt and Or-opt instead
-        (3-opt's neighbourhood is cubic in the nodes: on 538 view points of field100 it took
-        38 s to come 2 % below 2-opt and Or-opt, which took 1 s). None: always 3-opt.
+        Above this many nodes the rounds of 3-opt use candidate lists (``near3opt`` of
+        :func:`order_views`) and no search follows them; status ``heuristic``. 3-opt's
+        neighbourhood is cubic in the nodes: on cost-benefit's 539 views of field100 full
+        3-opt took 26 s to reach 1016.9, candidate lists 2.8 s to reach 995.6; 2-opt/Or-opt
+        and then OR-Tools' search to the budget (16 s) reached 1010.9. None: always 3-opt,
+        then the search.
 
     Returns
     -------
@@ -787,12 +833,14 @@ def order_views_with_headings(
 
     if max_3opt_nodes is not None and not (int(max_3opt_nodes) == max_3opt_nodes >= 1):
         raise ValueError(f"max_3opt_nodes must be an integer >= 1; got {max_3opt_nodes!r}")
-    local = "3opt" if max_3opt_nodes is None or n <= max_3opt_nodes else "2opt"
+    large = max_3opt_nodes is not None and n > max_3opt_nodes
     order, yaw = problem.nearest_neighbour()
     order, yaw, status = problem.improve_by_three_opt(
-        order, yaw, return_to_start, time_limit_s, left, local
+        order, yaw, return_to_start, time_limit_s, left, "near3opt" if large else "3opt"
     )
-    if method == "ortools":
+    if large:
+        pass
+    elif method == "ortools":
         # from the 3-opt tour, so never worse than it, whatever budget the search gets
         order, yaw, status = problem.solve_ortools(
             order, yaw, return_to_start, time_limit_s, solution_limit, left()
@@ -893,7 +941,7 @@ class _HeadingProblem:
         budget_left: Callable[[], float | None] = lambda: None,
         method: str = "3opt",
     ) -> tuple[np.ndarray, np.ndarray, str]:
-        """Up to 20 rounds, each 3-opt run (``method`` "2opt": 2-opt and Or-opt) limited to
+        """Up to 20 rounds, each 3-opt run (``method`` "near3opt": with candidate lists) limited to
         ``time_limit_s`` and to what ``budget_left()`` says is left of the budget (None: no
         budget); no round starts once the budget is spent."""
         best = self.cost(order, yaw, closed)

@@ -440,8 +440,9 @@ class CostBenefit:
 class PaperOrder:
     """The paper's ordering (section IV-D to F): in each group, nearest neighbour on a_ij +
     W b_ij from the view farthest from the group's centre; groups by nearest neighbour on their
-    start points from the vehicle's position; then the whole path by 3-opt (2-opt/Or-opt above
-    ``max_3opt_waypoints``). Headings are the candidates' own.
+    start points from the vehicle's position; then the whole path by 3-opt (with candidate lists
+    above ``max_3opt_waypoints``, :func:`planners.ordering.order_views`' ``near3opt``).
+    Headings are the candidates' own.
 
     Attributes
     ----------
@@ -491,11 +492,11 @@ class PaperOrder:
         status = "heuristic"
         if self.improve == "3opt" and len(ordered) > 1:
             nodes = np.vstack([problem.start, cands.poses[[r for r, _ in ordered]]])
-            method = "3opt" if len(ordered) <= self.max_3opt_waypoints else "2opt"
-            if method == "2opt":
+            method = "3opt" if len(ordered) <= self.max_3opt_waypoints else "near3opt"
+            if method == "near3opt":
                 record.note(
-                    f"{len(ordered)} way points > {self.max_3opt_waypoints}: 2-opt/Or-opt "
-                    "instead of 3-opt"
+                    f"{len(ordered)} way points > {self.max_3opt_waypoints}: 3-opt with "
+                    "candidate lists"
                 )
             tour = order_views(
                 pairwise_cost(nodes, W),
@@ -531,11 +532,11 @@ class HeadingTour:
         (same seed, same plan on any machine) unless the time limit, a cap, comes first.
         None: search until the time limit (not reproducible).
     max_3opt_waypoints : int
-        Above this many views the tour's local search is 2-opt and Or-opt, not 3-opt (as
-        :class:`PaperOrder`'s above its own threshold). 300: above every committed comparison's
-        tours (at most 210 views), where 3-opt is worth its time (on vents, 2-opt and Or-opt
-        made `ilp+3opt`'s 181-view tour 12 % longer); below field70's and field100's (369 and
-        539 views), where 3-opt took 38 s and more of the 50 s budget.
+        Above this many views the tour is 3-opt with candidate lists and no search follows
+        (``max_3opt_nodes`` of :func:`planners.ordering.order_views_with_headings`, which gives
+        the measurements). 300: above every committed comparison's tours (at most 210 views);
+        below field70's and field100's (369 and 539 views), where full 3-opt took 38 s and more
+        of the 50 s budget and the search after it saved less path than it cost in waiting.
     """
 
     method: str = "ortools"
@@ -582,8 +583,8 @@ class HeadingTour:
         rows = selection.rows
         if rows.size > self.max_3opt_waypoints:
             record.note(
-                f"{rows.size} way points > {self.max_3opt_waypoints}: 2-opt/Or-opt instead of "
-                "3-opt before the search"
+                f"{rows.size} way points > {self.max_3opt_waypoints}: 3-opt with candidate "
+                "lists, no search after it"
             )
         tour = self.tour(problem, cands, rows, distances, budget)
         record.report(**{"status": tour.status, "cost": float(tour.cost)})

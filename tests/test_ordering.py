@@ -18,7 +18,7 @@ def brute_force(cost, start, closed):
 
 
 @pytest.mark.parametrize("closed", [False, True])
-@pytest.mark.parametrize("method", ["3opt", "2opt"])
+@pytest.mark.parametrize("method", ["3opt", "near3opt", "2opt"])
 def test_local_search_never_worse_than_nearest_neighbour(method, closed):
     rng = np.random.default_rng(0)
     for _ in range(20):
@@ -31,6 +31,35 @@ def test_local_search_never_worse_than_nearest_neighbour(method, closed):
         assert r.cost <= nn.cost + 1e-9
         assert r.cost == pytest.approx(tour_cost(c, r.order, closed))
         assert r.status == "local_optimum"
+
+
+@pytest.mark.parametrize("closed", [False, True])
+def test_near3opt_is_never_worse_than_2opt_it_starts_from(closed):
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        xy = rng.random((60, 2)) * 10
+        c = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+        two = order_views(c, 0, "2opt", closed)
+        near = order_views(c, 0, "near3opt", closed)
+        assert near.cost <= two.cost + 1e-9
+        assert near.status == "local_optimum"
+
+
+def test_three_opt_with_every_node_a_candidate_is_full_three_opt():
+    """Candidate lists as long as the tour leave 3-opt's neighbourhood whole: the same moves
+    (distinct random costs, so no ties), the same local optimum."""
+    from planners.ordering import _three_opt
+
+    rng = np.random.default_rng(3)
+    for n in (5, 12, 40):
+        c = rng.random((n, n)) * 10
+        tour = rng.permutation(n)
+        full, _ = _three_opt(c, tour, None)
+        listed, _ = _three_opt(c, tour, None, near=n - 1)
+        np.testing.assert_array_equal(listed, full)
+        short, _ = _three_opt(c, tour, None, near=3)
+        assert tour_cost(c, full, True) <= tour_cost(c, tour, True)
+        assert tour_cost(c, short, True) <= tour_cost(c, tour, True)
 
 
 @pytest.mark.parametrize("closed", [False, True])

@@ -185,6 +185,27 @@ def test_heading_copies_equal_brute_force(closed, method):
         assert h.cost == pytest.approx(heading_cost(pos, h.yaw, h.order, start, W, closed))
 
 
+@pytest.mark.parametrize("method", ["ortools", "pyvrp"])
+def test_large_heading_tour_is_candidate_list_three_opt_with_no_search(method):
+    """Above max_3opt_nodes every method gives the 3-opt rounds' tour (candidate lists), as
+    a heuristic; below it the search follows and is never worse."""
+    rng = np.random.default_rng(8)
+    pos = rng.random((40, 3)) * 20
+    fixed = rng.uniform(-np.pi, np.pi, 40)
+    fixed[rng.choice(40, 15, replace=False)] = np.nan
+    start = np.array([0.0, 0.0, 0.0, 0.3])
+    kw = dict(K=4, solution_limit=5, max_3opt_nodes=39)
+    large = order_views_with_headings(pos, fixed, 1.1, start, method=method, **kw)
+    plain = order_views_with_headings(pos, fixed, 1.1, start, method="3opt", **kw)
+    assert large.status == plain.status == "heuristic"
+    np.testing.assert_array_equal(large.order, plain.order)
+    assert large.cost == pytest.approx(heading_cost(pos, large.yaw, large.order, start, 1.1, False))
+    kw["max_3opt_nodes"] = 40
+    searched = order_views_with_headings(pos, fixed, 1.1, start, method=method, **kw)
+    full = order_views_with_headings(pos, fixed, 1.1, start, method="3opt", **kw)
+    assert searched.cost <= full.cost + 1e-9
+
+
 def test_heading_tour_uses_given_distances():
     # straight lines say 0 -> 1 -> 2, the given transit lengths make 0 -> 2 -> 1 cheaper
     pos = np.array([[1.0, 0, 0], [2.0, 0, 0]])
