@@ -22,7 +22,6 @@ from replan.coverage import (
     _candidate_cells,
     _face_grid,
     _pairs_passing_angles,
-    _segments_blocked,
     evaluate,
     visibility,
 )
@@ -164,13 +163,12 @@ def profile_at_scale(n_faces: int, n_poses: int) -> tuple[list[dict], Terrain, n
         r, f = _pairs_passing_angles(mesh, poses, axes, criteria)
         cull_s = time.perf_counter() - t0
         t0 = time.perf_counter()
-        blocked = _segments_blocked(mesh, poses[r, :3], mesh.centres[f], 1e-3)
+        blocked = mesh.segments_blocked(poses[r, :3], mesh.centres[f], 1e-3)
         cast_s = time.perf_counter() - t0
         t0 = time.perf_counter()
         vis = visibility(mesh, poses, camera, criteria)
         total_s = time.perf_counter() - t0
         assert vis.nnz == int((~blocked).sum())
-        assert np.array_equal(blocked, mesh.segments_blocked(poses[r, :3], mesh.centres[f]))
         rows.append(
             dict(
                 stage="visibility",

@@ -14,11 +14,9 @@ motion blur), applied in the same exact stage as [b]-[d].
 from __future__ import annotations
 
 import hashlib
-import os
 import threading
 import weakref
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import TYPE_CHECKING
@@ -54,8 +52,6 @@ _PAIRS_PER_CHUNK = 2_000_000
 _ANGLE_SLACK_RAD = 1e-6
 #: Bound, in float32 ulps of the scene's size, on embree's error off a face's plane.
 _FLOAT32_ERROR_ULPS = 16.0
-#: Segments per thread below which a second thread costs more than it saves.
-_SEGMENTS_PER_THREAD = 200_000
 
 
 @dataclass(frozen=True)
@@ -409,7 +405,7 @@ class VisibilityJudge:
         starts = p[rows, :3]
         tolerance_m = criteria.occlusion_tolerance_m
         ends = _pull_in_grazing_ends(self.mesh, starts, f[rows], tolerance_m)
-        out[rows[~_segments_blocked(self.mesh, starts, ends, tolerance_m)]] = True
+        out[rows[~self.mesh.segments_blocked(starts, ends, tolerance_m)]] = True
         return out
 
 
@@ -452,7 +448,7 @@ def _visible_pairs(
     )
     starts = poses[rows, :3]
     ends = _pull_in_grazing_ends(mesh, starts, faces, criteria.occlusion_tolerance_m)
-    blocked = _segments_blocked(mesh, starts, ends, criteria.occlusion_tolerance_m)
+    blocked = mesh.segments_blocked(starts, ends, criteria.occlusion_tolerance_m)
     return rows[~blocked], faces[~blocked]
 
 
@@ -852,27 +848,6 @@ def _expand_cells_at(
     first = np.cumsum(counts) - counts
     offset = np.arange(total) - np.repeat(first - grid.starts[cell], counts)
     return np.repeat(pose, counts), offset
-
-
-def _segments_blocked(
-    mesh: Mesh, starts: np.ndarray, ends: np.ndarray, tolerance_m: float
-) -> np.ndarray:
-    """Mesh.segments_blocked, split over the machine's cores (embree releases the GIL)."""
-    n = starts.shape[0]
-    workers = int(min(os.cpu_count() or 1, max(1, n // _SEGMENTS_PER_THREAD)))
-    if workers == 1:
-        return mesh.segments_blocked(starts, ends, tolerance_m)
-    # build the embree scene once, before the threads share it
-    mesh.segments_blocked(starts[:1], ends[:1], tolerance_m)
-    edges = np.linspace(0, n, workers + 1).astype(np.int64)
-    with ThreadPoolExecutor(workers) as pool:
-        parts = pool.map(
-            lambda lo_hi: mesh.segments_blocked(
-                starts[lo_hi[0] : lo_hi[1]], ends[lo_hi[0] : lo_hi[1]], tolerance_m
-            ),
-            zip(edges[:-1], edges[1:], strict=True),
-        )
-        return np.concatenate(list(parts))
 
 
 def _csr_from_pairs(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> sp.csr_matrix:

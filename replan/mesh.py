@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from functools import cached_property
 
 import numpy as np
@@ -239,8 +241,7 @@ class Mesh:
         face : (n,) int64, -1 where the ray hits nothing.
         dist_m : (n,) float64, inf where the ray hits nothing.
 
-        Rays are cast :data:`RAY_CHUNK` at a time (each ray's answer is its own), so the
-        working memory stays bounded however many there are.
+        Rays are cast in parts (:meth:`_in_parts`; each ray's answer is its own).
         """
         origins = np.asarray(origins, np.float64).reshape(-1, 3)
         directions = np.asarray(directions, np.float64).reshape(-1, 3)
@@ -252,16 +253,36 @@ class Mesh:
         limit = np.broadcast_to(np.asarray(max_dist_m, np.float64), (n,))
         face = np.empty(n, np.int64)
         dist = np.empty(n)
-        for lo in range(0, n, RAY_CHUNK):
-            part = slice(lo, min(lo + RAY_CHUNK, n))
-            face[part], dist[part] = self._first_hit(origins[part], directions[part], limit[part])
+
+        def cast(part: slice) -> None:
+            face[part], dist[part] = self._first_hit(
+                origins[part], directions[part], limit[part], part.start
+            )
+
+        self._in_parts(n, cast)
         return face, dist
 
+    def _in_parts(self, n: int, cast) -> None:
+        """Call ``cast(part)`` for slices ``part`` covering rays 0..n-1: parts of at most
+        :data:`RAY_CHUNK` rays, so the working memory stays bounded however many there are,
+        and as many as :data:`RAY_THREADS` at once when there are at least
+        :data:`RAYS_PER_THREAD` per thread (embree and numpy's array work release the GIL: 4 M
+        rays on field20 took 1.71 s on one thread, 1.04 s on two). A part's error is raised."""
+        size = min(RAY_CHUNK, max(RAYS_PER_THREAD, -(-n // RAY_THREADS)))
+        parts = [slice(lo, min(lo + size, n)) for lo in range(0, n, size)]
+        if len(parts) > 1 and RAY_THREADS > 1:
+            _ = self._scene, self._cross, self.triangles  # built before the threads share them
+            with ThreadPoolExecutor(min(RAY_THREADS, len(parts))) as pool:
+                list(pool.map(cast, parts))
+        else:
+            for part in parts:
+                cast(part)
+
     def _first_hit(
-        self, origins: np.ndarray, directions: np.ndarray, max_dist_m: np.ndarray
+        self, origins: np.ndarray, directions: np.ndarray, max_dist_m: np.ndarray, first: int
     ) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`first_hit` on one chunk of rays."""
-        o, d = self._rays(origins, directions)
+        """:meth:`first_hit` on one part of the rays, the first being ray ``first``."""
+        o, d = self._rays(origins, directions, first)
         if o.shape[0] == 0:
             return np.zeros(0, np.int64), np.zeros(0)
         dists = np.minimum(max_dist_m, 1e30).astype(np.float32)
@@ -270,11 +291,12 @@ class Mesh:
         dist = np.full(face.shape, np.inf)
         hit = face >= 0
         # embree's float32 distance is refined in float64 on the plane of the face it hit
-        n = self._cross[face[hit]]
+        struck = face[hit]
+        n = self._cross[struck]
         o64 = origins[hit]
         d64 = d[hit].astype(np.float64)
         d64 /= np.linalg.norm(d64, axis=1, keepdims=True)
-        num = np.einsum("ij,ij->i", n, self.triangles[face[hit], 0] - o64)
+        num = np.einsum("ij,ij->i", n, self.triangles[struck, 0] - o64)
         den = np.einsum("ij,ij->i", n, d64)
         with np.errstate(divide="ignore", invalid="ignore"):
             exact = num / den
@@ -294,33 +316,53 @@ class Mesh:
         -------
         (n,) bool
         """
-        starts = np.asarray(starts, np.float64)
-        ends = np.asarray(ends, np.float64)
-        vec = ends - starts
-        length = np.linalg.norm(vec, axis=1)
-        o, d = self._rays(starts, vec)
-        if o.shape[0] == 0:
-            return np.zeros(0, bool)
-        tfar = np.maximum(length - tolerance_m, 0.0).astype(np.float32)
-        hit = self._scene.run(o, d, dists=tfar, query="OCCLUDED")
-        return (np.asarray(hit) != -1) & (length > tolerance_m)
+        starts = np.asarray(starts, np.float64).reshape(-1, 3)
+        ends = np.asarray(ends, np.float64).reshape(-1, 3)
+        if starts.shape != ends.shape:
+            raise ValueError(f"starts {starts.shape} and ends {ends.shape} differ in shape")
+        out = np.zeros(starts.shape[0], bool)
 
-    def _rays(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        def cast(part: slice) -> None:
+            vec = ends[part] - starts[part]
+            length = np.linalg.norm(vec, axis=1)
+            o, d = self._rays(starts[part], vec, part.start)
+            tfar = np.maximum(length - tolerance_m, 0.0).astype(np.float32)
+            hit = self._scene.run(o, d, dists=tfar, query="OCCLUDED")
+            out[part] = (np.asarray(hit) != -1) & (length > tolerance_m)
+
+        self._in_parts(starts.shape[0], cast)
+        return out
+
+    def _rays(
+        self, origins: np.ndarray, directions: np.ndarray, first: int = 0
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """float32 rays relative to the scene's origin, unit directions; ``first``: the index of
+        the first ray among all, for the errors."""
         o = np.asarray(origins, np.float64).reshape(-1, 3)
         d = np.asarray(directions, np.float64).reshape(-1, 3)
         if o.shape != d.shape:
             raise ValueError(f"origins {o.shape} and directions {d.shape} differ in shape")
         if not (np.isfinite(o).all() and np.isfinite(d).all()):
-            raise ValueError("ray origins and directions must be finite")
+            bad = ~(np.isfinite(o).all(axis=1) & np.isfinite(d).all(axis=1))
+            raise ValueError(
+                f"ray origins and directions must be finite; ray {first + int(np.argmax(bad))} "
+                "is not"
+            )
         norm = np.linalg.norm(d, axis=1, keepdims=True)
         if (norm == 0).any():
-            raise ValueError(f"ray {int(np.flatnonzero(norm[:, 0] == 0)[0])} has a zero direction")
+            raise ValueError(f"ray {first + int(np.argmax(norm[:, 0] == 0))} has a zero direction")
         return (o - self._origin).astype(np.float32), (d / norm).astype(np.float32)
 
 
 #: Rays cast per call of the ray caster by :meth:`Mesh.first_hit` (2^20: about 60 MB of
 #: working arrays).
 RAY_CHUNK = 1 << 20
+#: Threads rays are cast on at once (:meth:`Mesh._in_parts`): the cores this process may use.
+RAY_THREADS = (
+    len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+)
+#: Rays per thread below which a second thread costs more than it saves.
+RAYS_PER_THREAD = 200_000
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

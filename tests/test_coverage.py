@@ -205,17 +205,30 @@ def test_visibility_equals_the_paper_brute_force_test(seed, camera):
 
 
 def test_ray_casting_split_over_threads_equals_one_call(monkeypatch):
-    from replan import coverage
+    from replan import mesh as mesh_module
 
     mesh, poses, criteria = random_scene(7)
     rng = np.random.default_rng(0)
     starts = np.repeat(poses[:, :3], 200, axis=0)
     ends = mesh.centres[rng.integers(0, mesh.n_faces, starts.shape[0])]
+    directions = ends - starts
     one_call = mesh.segments_blocked(starts, ends, 1e-3)
-    monkeypatch.setattr(coverage, "_SEGMENTS_PER_THREAD", 100)
-    monkeypatch.setattr(coverage.os, "cpu_count", lambda: 4)
-    assert np.array_equal(coverage._segments_blocked(mesh, starts, ends, 1e-3), one_call)
-    assert one_call.any() and not one_call.all()
+    face, dist = mesh.first_hit(starts, directions, 5.0)
+    assert one_call.any() and not one_call.all() and (face >= 0).any() and (face < 0).any()
+    monkeypatch.setattr(mesh_module, "RAYS_PER_THREAD", 100)
+    monkeypatch.setattr(mesh_module, "RAY_CHUNK", 150)
+    monkeypatch.setattr(mesh_module, "RAY_THREADS", 4)
+    assert np.array_equal(mesh.segments_blocked(starts, ends, 1e-3), one_call)
+    split_face, split_dist = mesh.first_hit(starts, directions, 5.0)
+    np.testing.assert_array_equal(split_face, face)
+    np.testing.assert_array_equal(split_dist, dist)
+    bad = directions.copy()
+    bad[333] = 0.0
+    with pytest.raises(ValueError, match="ray 333 has a zero direction"):
+        mesh.first_hit(starts, bad)
+    bad[333] = np.nan
+    with pytest.raises(ValueError, match="ray 333 is not"):
+        mesh.first_hit(starts, bad)
 
 
 def test_random_scenes_exercise_occlusion():
