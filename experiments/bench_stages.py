@@ -37,6 +37,7 @@ Run: ``replan bench stages [--terrain field20] [--planner paper] [--repeats N]
 from __future__ import annotations
 
 import argparse
+import functools
 import itertools
 import platform
 import time
@@ -316,6 +317,12 @@ def _hull_keeps_clearance_before(problem, poses):
     return ok
 
 
+@functools.lru_cache(maxsize=2)
+def _whole_fcl_mesh(mesh):
+    """One fcl hierarchy over the whole mesh, as before its squares had one each."""
+    return clearance.fcl_mesh(mesh.vertices, mesh.faces)
+
+
 def _hull_clearance_before(self, hull, poses, cap_m=None, *, known=None):
     """``ClearanceField.hull_clearance`` before: every placement measured by fcl (none settled
     by the reference point's distance), none remembered."""
@@ -326,6 +333,7 @@ def _hull_clearance_before(self, hull, poses, cap_m=None, *, known=None):
     p = as_poses(poses, name="hull poses")
     cap = self.cap_m if cap_m is None else float(cap_m)
     out = np.full(p.shape[0], cap)
+    mesh = _whole_fcl_mesh(self.mesh)
     size = np.array([hull.length_m, hull.width_m, hull.height_m])
     body = fcl.CollisionObject(fcl.Box(*size))
     grown = fcl.CollisionObject(fcl.Box(*(size + 2.0 * cap)))
@@ -335,9 +343,9 @@ def _hull_clearance_before(self, hull, poses, cap_m=None, *, known=None):
     for i in range(p.shape[0]):
         where = fcl.Transform(rots[i], centres[i])
         grown.setTransform(where)
-        if fcl.collide(grown, self._fcl_mesh, overlap, fcl.CollisionResult()):
+        if fcl.collide(grown, mesh, overlap, fcl.CollisionResult()):
             body.setTransform(where)
-            d = fcl.distance(body, self._fcl_mesh, request, fcl.DistanceResult())
+            d = fcl.distance(body, mesh, request, fcl.DistanceResult())
             out[i] = min(max(d, 0.0), cap)
     return out
 

@@ -28,6 +28,8 @@ __all__ = [
     "HULL_PRECISION_M",
     "RECORD_CAP_M",
     "LIFTS_M",
+    "FOLLOW_STEP_M",
+    "following_leg",
     "straight_legs",
     "legs_clearance",
     "avoiding_legs",
@@ -40,6 +42,64 @@ LIFTS_M = (0.5, 1.0, 1.5, 2.0, 3.0)
 #: Clearances are recorded up to this distance: a leg whose swept hull never comes within it
 #: reports it.
 RECORD_CAP_M = 1.0
+#: A leg that no lift clears follows the believed surface instead, with a vertex this often
+#: along it (:func:`following_leg`), metres.
+FOLLOW_STEP_M = 1.0
+#: How much higher than the clearance a following leg's vertices keep the hull's underside
+#: over the highest surface sampled near them (the samples miss what lies between them).
+FOLLOW_MARGIN_M = 0.25
+
+
+def following_leg(problem: PlanningProblem, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    """The leg a -> b over the believed surface: a vertex every :data:`FOLLOW_STEP_M` along it
+    in x and y, at the straight leg's height there, lowered to the altitude window's ceiling
+    over the surface beneath it where it is above that, and raised where the hull's underside
+    would keep less than the clearance plus :data:`FOLLOW_MARGIN_M` over the highest surface
+    within the hull's horizontal reach plus the clearance (sampled at the vertex and 8 points
+    around it; the clearance wins over the ceiling). Vertices on the line between their
+    neighbours are dropped. What a leg between two way points at very different depths over a
+    ridge needs, where a lift (held level above the higher end) runs out of the window over
+    the lower end. None for a leg too short to hold a vertex.
+
+    Parameters
+    ----------
+    problem : PlanningProblem
+    a, b : (3,) float64
+
+    Returns
+    -------
+    (k, 3) float64 from a to b, or None.
+    """
+    hull, c = problem.vehicle.hull, float(problem.clearance_m)
+    a, b = np.asarray(a, np.float64)[:3], np.asarray(b, np.float64)[:3]
+    n = max(2, int(np.ceil(np.linalg.norm(b[:2] - a[:2]) / FOLLOW_STEP_M)) + 1)
+    t = np.linspace(0.0, 1.0, n)[1:-1]
+    if t.size == 0:
+        return None
+    line = a + (b - a) * t[:, None]
+    half = np.asarray(hull.half_extents_m, np.float64)
+    offset = np.asarray(hull.centre_offset_m, np.float64)
+    radius = float(np.hypot(*(half[:2] + np.abs(offset[:2])))) + c
+    ring = np.r_[
+        [[0.0, 0.0]],
+        radius * np.c_[np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4)],
+    ]
+    xy = (line[:, None, :2] + ring[None]).reshape(-1, 2)
+    top = float(problem.mesh.bounds[1, 2]) + 1.0
+    _, depth = problem.mesh.below(np.column_stack([xy, np.full(len(xy), top)]))
+    surface = (top - depth).reshape(len(t), len(ring))  # -inf where nothing lies beneath
+    below_m = half[2] - offset[2]  # the reference point's height over the hull's underside
+    need = np.max(surface, axis=1) + below_m + c + FOLLOW_MARGIN_M
+    under = surface[:, 0]
+    ceiling = np.where(np.isfinite(under), under + problem.limits.altitude_max_m, np.inf)
+    z = np.maximum(np.minimum(line[:, 2], ceiling), need)
+    pts = np.vstack([a, np.column_stack([line[:, :2], z]), b])
+    # drop the vertices on the line between their neighbours (the straight stretches)
+    keep = np.ones(len(pts), bool)
+    mid = pts[1:-1]
+    along = pts[:-2] + (pts[2:] - pts[:-2]) * 0.5
+    keep[1:-1] = np.abs(mid[:, 2] - along[:, 2]) > 1e-6
+    return pts[keep]
 
 
 def straight_legs(start: np.ndarray, positions: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -176,7 +236,8 @@ def avoiding_legs(
     A leg a -> b that is too close becomes a -> a' -> b' -> b, with a' and b' straight above a
     and b at max(z_a, z_b) + lift for the first lift of :data:`LIFTS_M` whose swept hull keeps
     the clearance and whose top stays within the altitude window's ceiling over the believed
-    mesh; a leg no lift clears stays straight (the caller notes it).
+    mesh; a leg no lift clears follows the surface (:func:`following_leg`) if that keeps more
+    clearance, and else stays straight (the caller notes a leg left too close).
 
     Parameters
     ----------
@@ -222,6 +283,7 @@ def avoiding_legs(
             stopped = True
             break
         a, b = legs[i][0], legs[i][-1]
+        start = np.r_[a, yaws_before[i]]
         for lift in LIFTS_M:
             z = max(a[2], b[2]) + lift
             top = np.array([[a[0], a[1], z], [b[0], b[1], z]])
@@ -229,11 +291,19 @@ def avoiding_legs(
             if not np.all(altitude <= ceiling):
                 break
             leg = np.vstack([a, top, b])
-            start = np.r_[a, yaws_before[i]]
             d = legs_clearance(
                 problem.mesh, (leg,), step_m, start=start, yaws=p[i : i + 1, 3], **measure
             )[0]
             if d >= c:
                 legs[i], clearance[i] = leg, d
                 break
+        if clearance[i] >= c:
+            continue
+        leg = following_leg(problem, a, b)
+        if leg is not None:
+            d = legs_clearance(
+                problem.mesh, (leg,), step_m, start=start, yaws=p[i : i + 1, 3], **measure
+            )[0]
+            if d > clearance[i]:
+                legs[i], clearance[i] = leg, d
     return tuple(legs), clearance, stopped

@@ -156,13 +156,79 @@ class _MeshIndex:
         return np.sqrt(across * across + along * along)
 
     @cached_property
-    def bvh(self) -> fcl.BVHModel:
-        model = fcl.BVHModel()
-        faces = np.asarray(self.mesh.faces, np.int32)
-        model.beginModel(len(self.mesh.vertices), len(faces))
-        model.addSubModel(np.asarray(self.mesh.vertices, np.float64), faces)
-        model.endModel()
-        return model
+    def blocks(self) -> _FclBlocks:
+        return _FclBlocks(self.mesh)
+
+
+def fcl_mesh(vertices: np.ndarray, faces: np.ndarray) -> fcl.CollisionObject:
+    """An fcl collision object of the triangles ``faces`` (indices into ``vertices``)."""
+    model = fcl.BVHModel()
+    faces = np.asarray(faces, np.int32)
+    model.beginModel(len(vertices), len(faces))
+    model.addSubModel(np.asarray(vertices, np.float64), faces)
+    model.endModel()
+    return fcl.CollisionObject(model, fcl.Transform())
+
+
+#: Side of the squares (in x and y) whose faces get an fcl hierarchy of their own, metres.
+#: fcl's build grows faster than the faces (3.1 M faces of field200: 27 s for one hierarchy),
+#: and a query near one place (the start, a tile's entry, a leg between tiles) then builds
+#: only the squares it comes near.
+FCL_BLOCK_M = 25.0
+
+
+class _FclBlocks:
+    """The mesh's faces in squares of :data:`FCL_BLOCK_M` by their centres, each square's
+    fcl hierarchy built when a query first comes near it. A face lies within ``reach_m`` (x
+    and y) of its centre, so a square's faces lie within its side grown by ``reach_m``."""
+
+    def __init__(self, mesh: Mesh):
+        self.mesh = mesh
+        self.side_m = float(FCL_BLOCK_M)
+        xy = mesh.centres[:, :2]
+        self.origin = xy.min(axis=0) if len(xy) else np.zeros(2)
+        cell = np.floor((xy - self.origin) / self.side_m).astype(np.int64)
+        self.shape = cell.max(axis=0) + 1 if len(xy) else np.ones(2, np.int64)
+        key = cell[:, 0] * self.shape[1] + cell[:, 1]
+        self.order = np.argsort(key, kind="stable")
+        self.bounds = np.searchsorted(key[self.order], np.arange(int(self.shape.prod()) + 1))
+        spread = np.abs(mesh.triangles[:, :, :2] - mesh.centres[:, None, :2]).max(initial=0.0)
+        self.reach_m = float(spread)
+        self._objects: dict[int, fcl.CollisionObject] = {}
+        self._near: dict[tuple[int, int, int, int], list[fcl.CollisionObject]] = {}
+
+    def ranges(self, xy: np.ndarray, radius_m: float) -> np.ndarray:
+        """(n, 4) int64: for each point the squares (i0, i1, j0, j1, inclusive) whose faces
+        may come within ``radius_m`` of it in x and y."""
+        r = float(radius_m) + self.reach_m
+        lo = np.floor((xy - r - self.origin) / self.side_m).astype(np.int64)
+        hi = np.floor((xy + r - self.origin) / self.side_m).astype(np.int64)
+        beside = (hi < 0) | (lo > self.shape - 1)  # per axis: wholly beside the mesh
+        lo = np.clip(lo, 0, self.shape - 1)
+        hi = np.where(beside, lo - 1, np.clip(hi, 0, self.shape - 1))
+        return np.column_stack([lo[:, 0], hi[:, 0], lo[:, 1], hi[:, 1]])
+
+    def near(self, i0: int, i1: int, j0: int, j1: int) -> list[fcl.CollisionObject]:
+        """The hierarchies of the non-empty squares i0..i1 x j0..j1."""
+        span = (i0, i1, j0, j1)
+        found = self._near.get(span)
+        if found is None:
+            found = []
+            for i in range(i0, i1 + 1):
+                for j in range(j0, j1 + 1):
+                    k = i * int(self.shape[1]) + j
+                    if self.bounds[k + 1] > self.bounds[k]:
+                        found.append(self._object(k))
+            self._near[span] = found
+        return found
+
+    def _object(self, k: int) -> fcl.CollisionObject:
+        obj = self._objects.get(k)
+        if obj is None:
+            faces = self.mesh.faces[self.order[self.bounds[k] : self.bounds[k + 1]]]
+            used, local = np.unique(faces, return_inverse=True)
+            obj = self._objects[k] = fcl_mesh(self.mesh.vertices[used], local.reshape(-1, 3))
+        return obj
 
 
 @functools.lru_cache(maxsize=32)
@@ -364,9 +430,13 @@ class ClearanceField:
             return float(self.distance(pl).min()) if pl.shape[0] else float("inf")
         return float(self.segment_clearance(pl[:-1], pl[1:], step_m).min())
 
-    @cached_property
-    def _fcl_mesh(self) -> fcl.CollisionObject:
-        return fcl.CollisionObject(self._mesh_index.bvh, fcl.Transform())
+    def _near_blocks(self, hull: Hull, centres: np.ndarray, grown_m: float):
+        """For each hull centre, the fcl hierarchies of the squares of the mesh that the hull's
+        box grown by ``grown_m`` may meet (a function of the pose's index)."""
+        blocks = self._mesh_index.blocks
+        half = np.asarray(hull.half_extents_m, np.float64)
+        spans = blocks.ranges(centres[:, :2], float(np.hypot(*(half[:2] + grown_m))))
+        return lambda i: blocks.near(*spans[i])
 
     def hull_clearance(
         self,
@@ -411,10 +481,10 @@ class ClearanceField:
         # the polytope holding those points more tightly (corners cut) meets nothing
         grown = fcl.CollisionObject(fcl.Box(*(size + 2.0 * cap)))
         near = fcl.CollisionObject(_rounded_box(tuple(hull.half_extents_m), cap))
-        mesh = self._fcl_mesh
-        request, overlap = fcl.DistanceRequest(), fcl.CollisionRequest()
+        request = fcl.DistanceRequest()
         rots = yaw_rotation(p[:, 3])
         centres = p[:, :3] + rots @ np.asarray(hull.centre_offset_m)
+        meshes = self._near_blocks(hull, centres, cap)
         for i in range(p.shape[0]):
             if known is not None:
                 key = (hull, cap, p[i].tobytes())
@@ -422,14 +492,12 @@ class ClearanceField:
                     out[i] = known[key]
                     continue
             where = fcl.Transform(rots[i], centres[i])
-            grown.setTransform(where)
-            near.setTransform(where)
-            if fcl.collide(grown, mesh, overlap, fcl.CollisionResult()) and fcl.collide(
-                near, mesh, overlap, fcl.CollisionResult()
-            ):
+            around = meshes(i)
+            if _meets(grown, where, around) and _meets(near, where, around):
                 body.setTransform(where)
-                # fcl reports -1 for intersecting bodies
-                d = fcl.distance(body, mesh, request, fcl.DistanceResult())
+                # fcl reports -1 for intersecting bodies; a square beyond the grown box
+                # answers more than the cap
+                d = min(fcl.distance(body, m, request, fcl.DistanceResult()) for m in around)
                 out[i] = min(max(d, 0.0), cap)
             if known is not None:
                 known[key] = out[i]
@@ -462,26 +530,22 @@ class ClearanceField:
                 for a in (2, 0, 1)
             ]
             nearer.append(fcl.CollisionObject(_rounded_box(half, inner_m, True)))
-        mesh = self._fcl_mesh
-        request, overlap = fcl.DistanceRequest(), fcl.CollisionRequest()
+        request = fcl.DistanceRequest()
         rots = yaw_rotation(p[:, 3])
         centres = p[:, :3] + rots @ np.asarray(hull.centre_offset_m)
-
-        def meets(shape: fcl.CollisionObject, where: fcl.Transform) -> bool:
-            shape.setTransform(where)
-            return fcl.collide(shape, mesh, overlap, fcl.CollisionResult()) > 0
-
+        meshes = self._near_blocks(hull, centres, c)
         for i in range(p.shape[0]):
             where = fcl.Transform(rots[i], centres[i])
-            if not meets(grown, where):
+            around = meshes(i)
+            if not _meets(grown, where, around):
                 ok[i] = True
-            elif any(meets(shape, where) for shape in nearer[:3]):
+            elif any(_meets(shape, where, around) for shape in nearer[:3]):
                 continue
-            elif not meets(outer, where):
+            elif not _meets(outer, where, around):
                 ok[i] = True
-            elif not nearer or not meets(nearer[3], where):
+            elif not nearer or not _meets(nearer[3], where, around):
                 body.setTransform(where)
-                d = fcl.distance(body, mesh, request, fcl.DistanceResult())
+                d = min(fcl.distance(body, m, request, fcl.DistanceResult()) for m in around)
                 ok[i] = d >= c and d > 0
         return ok
 
@@ -569,6 +633,15 @@ class ClearanceField:
             )
             t0, t1, move = np.r_[t0, mid], np.r_[mid, t1], np.r_[move, move]
         return np.minimum(out, cap)
+
+
+_OVERLAP = fcl.CollisionRequest()
+
+
+def _meets(shape: fcl.CollisionObject, where: fcl.Transform, meshes: list) -> bool:
+    """Whether ``shape`` placed at ``where`` overlaps one of ``meshes``."""
+    shape.setTransform(where)
+    return any(fcl.collide(shape, m, _OVERLAP, fcl.CollisionResult()) > 0 for m in meshes)
 
 
 def leg_sequence(

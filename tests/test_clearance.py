@@ -285,6 +285,30 @@ def test_hull_keeps_gives_the_measured_hull_s_answer_on_rough_terrain(load_terra
     np.testing.assert_array_equal(field.hull_keeps(TRI_TON_HULL, poses, c), want)
 
 
+def test_the_hull_s_answers_are_the_same_with_the_mesh_in_small_squares(load_terrain, monkeypatch):
+    """Each square of the mesh has its own fcl hierarchy; with squares of 0.7 m most poses
+    meet several (and some lie beside the mesh): the same clearances and the same answers of
+    hull_keeps as with one hierarchy (the rough terrain is smaller than a default square)."""
+    from replan import clearance
+
+    t = load_terrain("rough")
+    poses = _poses_over(t, 9, 200, (0.2, 2.2))
+    poses[:10, 0] = np.linspace(-6.0, 18.0, 10)  # beside the mesh and across its edges
+    whole = ClearanceField(t.mesh, cap_m=2.0)
+    assert whole._mesh_index.blocks.shape.tolist() == [1, 1]
+    monkeypatch.setattr(clearance, "FCL_BLOCK_M", 0.7)
+    split = ClearanceField(Mesh(t.mesh.vertices, t.mesh.faces), cap_m=2.0)
+    assert split._mesh_index.blocks.shape.prod() > 100
+    for cap in (0.3, 1.0):
+        want = whole.hull_clearance(TRI_TON_HULL, poses, cap_m=cap)
+        assert (want < cap).sum() > 50 and (want == cap).sum() > 20
+        np.testing.assert_array_equal(split.hull_clearance(TRI_TON_HULL, poses, cap_m=cap), want)
+    for c in (0.0, 0.5):
+        np.testing.assert_array_equal(
+            split.hull_keeps(TRI_TON_HULL, poses, c), whole.hull_keeps(TRI_TON_HULL, poses, c)
+        )
+
+
 @pytest.mark.parametrize("cap", [0.05, 0.9, 1.025])
 def test_the_inner_rounded_box_lies_within_the_cap_of_the_hull(cap):
     from replan.clearance import rounded_box_polytope

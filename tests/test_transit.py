@@ -1,0 +1,78 @@
+"""Straight transit over a ridge between way points at different depths: no lift stays within
+the altitude window over the deeper end, the leg that follows the surface does."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from planners.transit import (
+    HULL_PRECISION_M,
+    LIFTS_M,
+    RECORD_CAP_M,
+    avoiding_legs,
+    following_leg,
+    legs_clearance,
+)
+from replan.terrain import from_heightmap
+from replan.vehicle import TRI_TON, Limits
+
+#: The floor at -2 m, a ridge at x 12-14 m up to -1.2 m, its flank down to -6 m at x 18.8 m
+#: (steep, though not so steep that no hull pose within the window clears it), then the floor.
+_SPACING_M = 0.25
+
+
+def _ridge():
+    x = np.arange(0.0, 30.0 + 1e-9, _SPACING_M)
+    y = np.arange(0.0, 8.0 + 1e-9, _SPACING_M)
+    z = np.where(x < 12.0, -2.0, np.clip(-1.2 - (x - 14.0), -6.0, -1.2))
+    return from_heightmap(np.tile(z[None, :], (y.size, 1)), _SPACING_M)
+
+
+@pytest.fixture(scope="module")
+def ridge_problem():
+    terrain = _ridge()
+    limits = Limits.of(terrain.bounds_xy_m, TRI_TON)
+    start = np.array([2.0, 4.0, 0.0, 0.0])  # 2 m over the near floor
+    problem = SimpleNamespace(
+        mesh=terrain.mesh, vehicle=TRI_TON, clearance_m=0.9, start=start, limits=limits
+    )
+    return problem, np.array([[28.0, 4.0, -4.0, 0.0]])  # 2 m over the far floor
+
+
+def _clearance(problem, leg, target):
+    return legs_clearance(
+        problem.mesh,
+        (leg,),
+        0.05,
+        start=problem.start,
+        yaws=target[:, 3],
+        hull=TRI_TON.hull,
+        precision_m=HULL_PRECISION_M,
+        cap_m=RECORD_CAP_M,
+    )[0]
+
+
+def test_a_leg_no_lift_clears_follows_the_surface_within_the_window(ridge_problem):
+    problem, target = ridge_problem
+    a, b = problem.start[:3], target[0, :3]
+    assert problem.limits.altitude_max_m < -2.0 + max(LIFTS_M) + 2.0 + 2.0  # lifts run out
+    straight = _clearance(problem, np.stack([a, b]), target)
+    assert straight <= 0.0  # through the ridge
+    leg = following_leg(problem, a, b)
+    assert leg.shape[0] > 4 and np.array_equal(leg[0], a) and np.array_equal(leg[-1], b)
+    _, altitude = problem.mesh.below(leg)
+    assert np.all(altitude <= problem.limits.altitude_max_m + 1e-9)
+    assert _clearance(problem, leg, target) >= problem.clearance_m
+    legs, clearance, stopped = avoiding_legs(problem, target, 0.05)
+    assert not stopped
+    np.testing.assert_array_equal(legs[0], leg)
+    assert clearance[0] == pytest.approx(_clearance(problem, leg, target))
+
+
+def test_a_leg_too_short_for_a_vertex_has_no_following_leg(ridge_problem):
+    problem, _ = ridge_problem
+    a = problem.start[:3]
+    assert following_leg(problem, a, a + [0.5, 0.0, -0.2]) is None
