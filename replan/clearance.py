@@ -8,7 +8,8 @@ gives the exact distance (as the reconstruction's accuracy needs).
 
 The hull's clearance (:meth:`ClearanceField.hull_clearance`) is the exact distance between
 its box and the mesh, from the Flexible Collision Library (python-fcl: a bounding-volume
-hierarchy over the mesh's triangles and GJK between the box and each candidate), and the swept
+hierarchy over the triangles of each square of the mesh, :data:`FCL_BLOCK_M`, and GJK between
+the box and each candidate), and the swept
 hull's clearance along a path (:meth:`ClearanceField.sweep_clearance`) a branch and bound over
 placements of that box.
 """
@@ -493,11 +494,12 @@ class ClearanceField:
                     continue
             where = fcl.Transform(rots[i], centres[i])
             around = meshes(i)
-            if _meets(grown, where, around) and _meets(near, where, around):
+            met = _meeting(near, where, around) if _meets(grown, where, around) else []
+            if met:
                 body.setTransform(where)
-                # fcl reports -1 for intersecting bodies; a square beyond the grown box
-                # answers more than the cap
-                d = min(fcl.distance(body, m, request, fcl.DistanceResult()) for m in around)
+                # fcl reports -1 for intersecting bodies; the squares the polytope does not
+                # meet lie farther than the cap
+                d = min(fcl.distance(body, m, request, fcl.DistanceResult()) for m in met)
                 out[i] = min(max(d, 0.0), cap)
             if known is not None:
                 known[key] = out[i]
@@ -541,11 +543,11 @@ class ClearanceField:
                 ok[i] = True
             elif any(_meets(shape, where, around) for shape in nearer[:3]):
                 continue
-            elif not _meets(outer, where, around):
+            elif not (met := _meeting(outer, where, around)):
                 ok[i] = True
-            elif not nearer or not _meets(nearer[3], where, around):
+            elif not nearer or not _meets(nearer[3], where, met):
                 body.setTransform(where)
-                d = min(fcl.distance(body, m, request, fcl.DistanceResult()) for m in around)
+                d = min(fcl.distance(body, m, request, fcl.DistanceResult()) for m in met)
                 ok[i] = d >= c and d > 0
         return ok
 
@@ -642,6 +644,12 @@ def _meets(shape: fcl.CollisionObject, where: fcl.Transform, meshes: list) -> bo
     """Whether ``shape`` placed at ``where`` overlaps one of ``meshes``."""
     shape.setTransform(where)
     return any(fcl.collide(shape, m, _OVERLAP, fcl.CollisionResult()) > 0 for m in meshes)
+
+
+def _meeting(shape: fcl.CollisionObject, where: fcl.Transform, meshes: list) -> list:
+    """The ``meshes`` that ``shape`` placed at ``where`` overlaps."""
+    shape.setTransform(where)
+    return [m for m in meshes if fcl.collide(shape, m, _OVERLAP, fcl.CollisionResult()) > 0]
 
 
 def leg_sequence(
