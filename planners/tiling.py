@@ -27,7 +27,7 @@ import numpy as np
 
 from planners.ordering import order_views
 from planners.pipeline import MAX_REPAIRS, Budget, Pipeline, Recorder, _start_trouble
-from planners.transit import HULL_PRECISION_M, RECORD_CAP_M, legs_clearance
+from planners.transit import HULL_PRECISION_M, RECORD_CAP_M, following_leg, legs_clearance
 from replan.clearance import ClearanceField
 from replan.coverage import CoverageReport
 from replan.planning import Plan, PlanningProblem
@@ -604,31 +604,44 @@ def _connection(
     The transit's leg straight to the way point, unless it comes closer than the clearance and
     the way point is the tile's first: then also the transit's leg to the tile's entry (holding
     the heading of ``end``) followed by the tile's own first leg (the one its transit made from
-    the entry), measured as flown; the one that keeps more clearance.
+    the entry), measured as flown; the one that keeps more clearance. If that one passes
+    through the believed mesh, the leg over the surface (:func:`planners.transit.
+    following_leg`) where it keeps more: on field200 in 50 m tiles the legs between tiles at
+    very different depths otherwise passed through ridges that no lift within the altitude
+    window clears, and the join dropped 148 way points looking for one that did not.
     """
     connect = dataclasses.replace(problem, start=end)
     target = plan.waypoints[first]
+
+    def measured(leg: np.ndarray) -> float:
+        return float(
+            legs_clearance(
+                problem.mesh,
+                (leg,),
+                CLEARANCE_STEP_M,
+                start=end,
+                yaws=np.array([target.yaw]),
+                hull=problem.vehicle.hull,
+                precision_m=HULL_PRECISION_M,
+                cap_m=RECORD_CAP_M,
+                resolve_m=problem.clearance_m,
+            )[0]
+        )
+
     direct = transit.legs(connect, target.pose[None], tile.seed, budget, record)
-    leg, clearance = direct.legs[0], float(direct.clearance[0])
-    if clearance >= problem.clearance_m or first > 0:
-        return leg, clearance, False
-    entry = np.r_[tile.entry[:3], end[3]]
-    to_entry = transit.legs(connect, entry[None], tile.seed, budget, record)
-    via = np.vstack([to_entry.legs[0], plan.legs[0][1:]])
-    via_clearance = legs_clearance(
-        problem.mesh,
-        (via,),
-        CLEARANCE_STEP_M,
-        start=end,
-        yaws=np.array([target.yaw]),
-        hull=problem.vehicle.hull,
-        precision_m=HULL_PRECISION_M,
-        cap_m=RECORD_CAP_M,
-        resolve_m=problem.clearance_m,
-    )[0]
-    if via_clearance > clearance:
-        return via, float(via_clearance), True
-    return leg, clearance, False
+    leg, clearance, via = direct.legs[0], float(direct.clearance[0]), False
+    if clearance < problem.clearance_m and first == 0:
+        entry = np.r_[tile.entry[:3], end[3]]
+        to_entry = transit.legs(connect, entry[None], tile.seed, budget, record)
+        through = np.vstack([to_entry.legs[0], plan.legs[0][1:]])
+        through_clearance = measured(through)
+        if through_clearance > clearance:
+            leg, clearance, via = through, through_clearance, True
+    if clearance <= 0.0:  # through the believed mesh: over the surface instead, if it clears
+        over = following_leg(problem, end[:3], target.position)
+        if over is not None and (over_clearance := measured(over)) > clearance:
+            leg, clearance, via = over, over_clearance, False
+    return leg, clearance, via
 
 
 def _join(

@@ -56,10 +56,18 @@ def following_leg(problem: PlanningProblem, a: np.ndarray, b: np.ndarray) -> np.
     over the surface beneath it where it is above that, and raised where the hull's underside
     would keep less than the clearance plus :data:`FOLLOW_MARGIN_M` over the highest surface
     within the hull's horizontal reach plus the clearance (sampled at the vertex and 8 points
-    around it; the clearance wins over the ceiling). Vertices on the line between their
-    neighbours are dropped. What a leg between two way points at very different depths over a
+    around it; the clearance wins over the ceiling), reached straight above (or below) a and
+    left straight above b, as a lift is. Vertices on the line between their neighbours are
+    dropped. What a leg between two way points at very different depths over a
     ridge needs, where a lift (held level above the higher end) runs out of the window over
     the lower end. None for a leg too short to hold a vertex.
+
+    The join of a tiled plan takes it for a leg between tiles that would otherwise pass through
+    the believed mesh (:func:`planners.tiling._connection`). :func:`avoiding_legs` does not:
+    taken there for the legs no lift clears, on `vents` it changed the plans of seed 3, and
+    four of them (`paper`, `greedy+ortools`, `ilp+3opt`, `ilp+ortools`) then collided with the
+    true seabed where none had (``replan experiment compare``, sea profile): the vertices'
+    samples of the surface miss a chimney between them.
 
     Parameters
     ----------
@@ -93,12 +101,15 @@ def following_leg(problem: PlanningProblem, a: np.ndarray, b: np.ndarray) -> np.
     under = surface[:, 0]
     ceiling = np.where(np.isfinite(under), under + problem.limits.altitude_max_m, np.inf)
     z = np.maximum(np.minimum(line[:, 2], ceiling), need)
-    pts = np.vstack([a, np.column_stack([line[:, :2], z]), b])
+    # straight up (or down) over each end first, as a lift does: the hull rises over the way
+    # point it keeps the clearance at, not diagonally past what lies beside it
+    pts = np.vstack(
+        [a, [a[0], a[1], z[0]], np.column_stack([line[:, :2], z]), [b[0], b[1], z[-1]], b]
+    )
     # drop the vertices on the line between their neighbours (the straight stretches)
     keep = np.ones(len(pts), bool)
-    mid = pts[1:-1]
-    along = pts[:-2] + (pts[2:] - pts[:-2]) * 0.5
-    keep[1:-1] = np.abs(mid[:, 2] - along[:, 2]) > 1e-6
+    keep[2:-2] = np.abs(pts[2:-2, 2] - 0.5 * (pts[1:-3, 2] + pts[3:-1, 2])) > 1e-6
+    keep[[1, -2]] = np.abs(pts[[1, -2], 2] - pts[[0, -1], 2]) > 1e-9  # no climb at an end
     return pts[keep]
 
 
@@ -236,8 +247,7 @@ def avoiding_legs(
     A leg a -> b that is too close becomes a -> a' -> b' -> b, with a' and b' straight above a
     and b at max(z_a, z_b) + lift for the first lift of :data:`LIFTS_M` whose swept hull keeps
     the clearance and whose top stays within the altitude window's ceiling over the believed
-    mesh; a leg no lift clears follows the surface (:func:`following_leg`) if that keeps more
-    clearance, and else stays straight (the caller notes a leg left too close).
+    mesh; a leg no lift clears stays straight (the caller notes it).
 
     Parameters
     ----------
@@ -297,13 +307,4 @@ def avoiding_legs(
             if d >= c:
                 legs[i], clearance[i] = leg, d
                 break
-        if clearance[i] >= c:
-            continue
-        leg = following_leg(problem, a, b)
-        if leg is not None:
-            d = legs_clearance(
-                problem.mesh, (leg,), step_m, start=start, yaws=p[i : i + 1, 3], **measure
-            )[0]
-            if d > clearance[i]:
-                legs[i], clearance[i] = leg, d
     return tuple(legs), clearance, stopped

@@ -1,5 +1,6 @@
 """Straight transit over a ridge between way points at different depths: no lift stays within
-the altitude window over the deeper end, the leg that follows the surface does."""
+the altitude window over the deeper end, the leg that follows the surface does (the join of a
+tiled plan takes it for a leg between tiles; the planners' own transit leaves the leg)."""
 
 from __future__ import annotations
 
@@ -66,10 +67,11 @@ def test_a_leg_no_lift_clears_follows_the_surface_within_the_window(ridge_proble
     _, altitude = problem.mesh.below(leg)
     assert np.all(altitude <= problem.limits.altitude_max_m + 1e-9)
     assert _clearance(problem, leg, target) >= problem.clearance_m
+    np.testing.assert_array_equal(leg[1, :2], a[:2])  # climbs straight over a first
+    np.testing.assert_array_equal(leg[-2, :2], b[:2])
     legs, clearance, stopped = avoiding_legs(problem, target, 0.05)
-    assert not stopped
-    np.testing.assert_array_equal(legs[0], leg)
-    assert clearance[0] == pytest.approx(_clearance(problem, leg, target))
+    assert not stopped and legs[0].shape == (2, 3)  # no lift: left straight, through
+    assert clearance[0] == pytest.approx(straight)
 
 
 def test_a_leg_too_short_for_a_vertex_has_no_following_leg(ridge_problem):
