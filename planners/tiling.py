@@ -633,11 +633,11 @@ def _connection(
     if clearance < problem.clearance_m and first == 0:
         entry = np.r_[tile.entry[:3], end[3]]
         to_entry = transit.legs(connect, entry[None], tile.seed, budget, record)
-        through = np.vstack([to_entry.legs[0], plan.legs[0][1:]])
-        through_clearance = measured(through)
-        if through_clearance > clearance:
-            leg, clearance, via = through, through_clearance, True
-    if clearance <= 0.0:  # through the believed mesh: over the surface instead, if it clears
+        entering = np.vstack([to_entry.legs[0], plan.legs[0][1:]])
+        entering_clearance = measured(entering)
+        if entering_clearance > clearance:
+            leg, clearance, via = entering, entering_clearance, True
+    if clearance <= 0.0:  # through the believed mesh: over the surface, if that keeps more
         over = following_leg(problem, end[:3], target.position)
         if over is not None and (over_clearance := measured(over)) > clearance:
             leg, clearance, via = over, over_clearance, False

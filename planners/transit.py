@@ -42,8 +42,8 @@ LIFTS_M = (0.5, 1.0, 1.5, 2.0, 3.0)
 #: Clearances are recorded up to this distance: a leg whose swept hull never comes within it
 #: reports it.
 RECORD_CAP_M = 1.0
-#: A leg that no lift clears follows the believed surface instead, with a vertex this often
-#: along it (:func:`following_leg`), metres.
+#: A leg over the believed surface (:func:`following_leg`) has a vertex this often along it,
+#: metres.
 FOLLOW_STEP_M = 1.0
 #: How much higher than the clearance a following leg's vertices keep the hull's underside
 #: over the highest surface sampled near them (the samples miss what lies between them).

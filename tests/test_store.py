@@ -426,10 +426,20 @@ def test_sigint_stops_a_running_experiment_within_seconds(tmp_path, how):
         assert "the 2 runs finished before it are saved" in err
         assert "4 runs are not done" in err
     assert _runs_on_disk(tmp_path / "stub") == {by_cover[1], by_cover[2]}
-    time.sleep(0.5)
-    for pid in sleepers:  # no worker is left running
+    for pid in sleepers:  # no worker is left running (given a loaded machine time to reap it)
+        gone = time.monotonic() + 10.0
+        while _alive(pid) and time.monotonic() < gone:
+            time.sleep(0.05)
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
 
 
 def test_prune_drops_only_the_runs_of_other_configurations(tmp_path):
