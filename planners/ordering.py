@@ -838,14 +838,13 @@ def order_views_with_headings(
     order, yaw, status = problem.improve_by_three_opt(
         order, yaw, return_to_start, time_limit_s, left, "near3opt" if large else "3opt"
     )
-    if large:
-        pass
-    elif method == "ortools":
+    search = None if large else method
+    if search == "ortools":
         # from the 3-opt tour, so never worse than it, whatever budget the search gets
         order, yaw, status = problem.solve_ortools(
             order, yaw, return_to_start, time_limit_s, solution_limit, left()
         )
-    elif method == "pyvrp" and n > 1:
+    elif search == "pyvrp" and n > 1:
         order, yaw, status = problem.solve_pyvrp(
             order, yaw, return_to_start, _capped(time_limit_s, left()), seed
         )

@@ -448,17 +448,7 @@ def _plan_tile(pipeline: Pipeline, problem: PlanningProblem, task: _TileTask) ->
     clock = time.perf_counter()
     clearance = np.zeros(0)
     if plan.legs:
-        clearance = legs_clearance(
-            sub.mesh,
-            plan.legs,
-            CLEARANCE_STEP_M,
-            start=plan.start,
-            yaws=plan.poses[:, 3],
-            hull=sub.vehicle.hull,
-            precision_m=HULL_PRECISION_M,
-            cap_m=RECORD_CAP_M,
-            resolve_m=sub.clearance_m,
-        )
+        clearance = _recorded_clearance(sub, plan.legs, plan.start, plan.poses[:, 3])
     measured = {"tile_legs": {"time_s": time.perf_counter() - clock, "legs": len(plan.legs)}}
     # the way points' faces, as the site numbers them
     site_faces = tuple(dataclasses.replace(w, faces=keep[w.faces]) for w in plan.waypoints)
@@ -588,6 +578,24 @@ def _merged_stats(
     return out
 
 
+def _recorded_clearance(
+    problem: PlanningProblem, legs: tuple, start: np.ndarray, yaws: np.ndarray
+) -> np.ndarray:
+    """Each leg's hull clearance to ``problem.mesh`` as the plans record it (flown from
+    ``start``, turning to ``yaws``; :func:`planners.transit.legs_clearance`)."""
+    return legs_clearance(
+        problem.mesh,
+        legs,
+        CLEARANCE_STEP_M,
+        start=start,
+        yaws=yaws,
+        hull=problem.vehicle.hull,
+        precision_m=HULL_PRECISION_M,
+        cap_m=RECORD_CAP_M,
+        resolve_m=problem.clearance_m,
+    )
+
+
 def _connection(
     transit: Any,
     problem: PlanningProblem,
@@ -614,19 +622,7 @@ def _connection(
     target = plan.waypoints[first]
 
     def measured(leg: np.ndarray) -> float:
-        return float(
-            legs_clearance(
-                problem.mesh,
-                (leg,),
-                CLEARANCE_STEP_M,
-                start=end,
-                yaws=np.array([target.yaw]),
-                hull=problem.vehicle.hull,
-                precision_m=HULL_PRECISION_M,
-                cap_m=RECORD_CAP_M,
-                resolve_m=problem.clearance_m,
-            )[0]
-        )
+        return float(_recorded_clearance(problem, (leg,), end, np.array([target.yaw]))[0])
 
     direct = transit.legs(connect, target.pose[None], tile.seed, budget, record)
     leg, clearance, via = direct.legs[0], float(direct.clearance[0]), False

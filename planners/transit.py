@@ -88,10 +88,8 @@ def following_leg(problem: PlanningProblem, a: np.ndarray, b: np.ndarray) -> np.
     half = np.asarray(hull.half_extents_m, np.float64)
     offset = np.asarray(hull.centre_offset_m, np.float64)
     radius = float(np.hypot(*(half[:2] + np.abs(offset[:2])))) + c
-    ring = np.r_[
-        [[0.0, 0.0]],
-        radius * np.c_[np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4)],
-    ]
+    angle = np.arange(8) * np.pi / 4
+    ring = np.r_[[[0.0, 0.0]], radius * np.c_[np.cos(angle), np.sin(angle)]]
     xy = (line[:, None, :2] + ring[None]).reshape(-1, 2)
     top = float(problem.mesh.bounds[1, 2]) + 1.0
     _, depth = problem.mesh.below(np.column_stack([xy, np.full(len(xy), top)]))

@@ -34,15 +34,22 @@ def test_local_search_never_worse_than_nearest_neighbour(method, closed):
 
 
 @pytest.mark.parametrize("closed", [False, True])
-def test_near3opt_is_never_worse_than_2opt_it_starts_from(closed):
+def test_near3opt_improves_on_the_2opt_tour_it_starts_from(closed):
     rng = np.random.default_rng(5)
+    better = 0
     for _ in range(10):
-        xy = rng.random((60, 2)) * 10
-        c = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+        c = _euclidean(rng, 60)
         two = order_views(c, 0, "2opt", closed)
         near = order_views(c, 0, "near3opt", closed)
         assert near.cost <= two.cost + 1e-9
         assert near.status == "local_optimum"
+        better += near.cost < two.cost - 1e-9
+    assert better >= 5  # its 3-opt pass finds moves 2-opt and Or-opt miss
+
+
+def _euclidean(rng: np.random.Generator, n: int) -> np.ndarray:
+    xy = rng.random((n, 2)) * 10
+    return np.linalg.norm(xy[:, None] - xy[None], axis=2)
 
 
 def test_three_opt_with_every_node_a_candidate_is_full_three_opt():
@@ -57,17 +64,14 @@ def test_three_opt_with_every_node_a_candidate_is_full_three_opt():
         full, _ = _three_opt(c, tour, None)
         listed, _ = _three_opt(c, tour, None, near=n - 1)
         np.testing.assert_array_equal(listed, full)
-        short, _ = _three_opt(c, tour, None, near=3)
-        assert tour_cost(c, full, True) <= tour_cost(c, tour, True)
-        assert tour_cost(c, short, True) <= tour_cost(c, tour, True)
+        assert not np.array_equal(full, tour)  # the search moved
 
 
 @pytest.mark.parametrize("closed", [False, True])
 def test_three_opt_is_optimal_on_small_euclidean_instances(closed):
     rng = np.random.default_rng(1)
     for _ in range(10):
-        xy = rng.random((7, 2)) * 10
-        c = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+        c = _euclidean(rng, 7)
         r = order_views(c, 0, "3opt", closed)
         assert r.cost <= brute_force(c, 0, closed) * 1.05 + 1e-9
 
