@@ -34,6 +34,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from planners.grouping import group_faces
+from planners.transit import surely_too_close
 from planners.viewpoints import ViewCandidates
 from replan.clearance import ClearanceField
 from replan.planning import Plan, PlanningProblem, Waypoint
@@ -157,8 +158,9 @@ class Recorder:
 CANDIDATE_STAGES: dict[str, Any] = {}
 
 #: Rounds of repair the transit gets whatever the budget: after each, the way points it reached
-#: only through the mesh are dropped and the transit re-run (the legs to their successors are
-#: new); more rounds while the budget lasts (on vents at sea, seed 3, three left a leg through).
+#: only closer than the clearance are dropped and the transit re-run (the legs to their
+#: successors are new); more rounds while the budget lasts (on vents at sea, seed 3, three left
+#: a leg through the mesh).
 MAX_REPAIRS = 3
 
 
@@ -543,26 +545,26 @@ class Pipeline:
             legs = transit.legs(problem, plan.poses, seed, budget, record)
             dropped = 0
             for repair in itertools.count():
-                # a way point the transit reaches only through the mesh is dropped, its faces
-                # with it, while others remain: a flyable plan that images less (each round
-                # drops at least one, and the legs to their successors are new); past
-                # MAX_REPAIRS rounds, only while the budget lasts
-                through = legs.clearance <= 0
-                if not through.any() or through.all():
+                # a way point the transit reaches only closer than the clearance is dropped,
+                # its faces with it, while others remain: a plan that keeps its clearance and
+                # images less (each round drops at least one, and the legs to their
+                # successors are new); past MAX_REPAIRS rounds, only while the budget lasts
+                short = surely_too_close(legs.clearance, problem.clearance_m)
+                if not short.any() or short.all():
                     break
                 if repair >= MAX_REPAIRS and budget.spent():
                     break
-                kept = tuple(w for w, t in zip(plan.waypoints, through, strict=True) if not t)
+                kept = tuple(w for w, t in zip(plan.waypoints, short, strict=True) if not t)
                 plan = dataclasses.replace(plan, waypoints=kept, legs=())
-                dropped += int(through.sum())
+                dropped += int(short.sum())
                 legs = transit.legs(problem, plan.poses, seed, budget, record)
             if dropped:
                 entry["dropped"] = dropped
                 record.note(
-                    f"{dropped} way points dropped: the transit reached them only through the "
-                    "believed mesh"
+                    f"{dropped} way points dropped: the transit reached them only closer than "
+                    f"{problem.clearance_m} m to the believed mesh"
                 )
-            close = int((legs.clearance < problem.clearance_m - 1e-9).sum())
+            close = int(surely_too_close(legs.clearance, problem.clearance_m).sum())
             entry["legs_too_close"] = close
             through = np.flatnonzero(legs.clearance <= 0)
             if through.size:

@@ -27,7 +27,13 @@ import numpy as np
 
 from planners.ordering import order_views
 from planners.pipeline import MAX_REPAIRS, Budget, Pipeline, Recorder, _start_trouble
-from planners.transit import HULL_PRECISION_M, RECORD_CAP_M, following_leg, legs_clearance
+from planners.transit import (
+    HULL_PRECISION_M,
+    RECORD_CAP_M,
+    following_leg,
+    legs_clearance,
+    surely_too_close,
+)
 from replan.clearance import ClearanceField
 from replan.coverage import CoverageReport
 from replan.planning import Plan, PlanningProblem
@@ -612,11 +618,12 @@ def _connection(
     The transit's leg straight to the way point, unless it comes closer than the clearance and
     the way point is the tile's first: then also the transit's leg to the tile's entry (holding
     the heading of ``end``) followed by the tile's own first leg (the one its transit made from
-    the entry), measured as flown; the one that keeps more clearance. If that one passes
-    through the believed mesh, the leg over the surface (:func:`planners.transit.
-    following_leg`) where it keeps more: on field200 in 50 m tiles the legs between tiles at
-    very different depths otherwise passed through ridges that no lift within the altitude
-    window clears, and the join dropped 148 way points looking for one that did not.
+    the entry), measured as flown; the one that keeps more clearance. If that one still comes
+    closer than the clearance (:func:`planners.transit.surely_too_close`), the leg over the
+    surface (:func:`planners.transit.following_leg`) where it keeps more: on field200 in 50 m
+    tiles the legs between tiles at very different depths otherwise passed through ridges that
+    no lift within the altitude window clears, and the join dropped 148 way points looking for
+    one that did not.
     """
     connect = dataclasses.replace(problem, start=end)
     target = plan.waypoints[first]
@@ -633,7 +640,7 @@ def _connection(
         entering_clearance = measured(entering)
         if entering_clearance > clearance:
             leg, clearance, via = entering, entering_clearance, True
-    if clearance <= 0.0:  # through the believed mesh: over the surface, if that keeps more
+    if surely_too_close(clearance, problem.clearance_m):  # over the surface, if that keeps more
         over = following_leg(problem, end[:3], target.position)
         if over is not None and (over_clearance := measured(over)) > clearance:
             leg, clearance, via = over, over_clearance, False
@@ -651,7 +658,7 @@ def _join(
     """Way points, legs and each leg's clearance of the joined plan: the tiles' in order, the
     first leg of each tile (from its entry) replaced by a leg of the pipeline's transit from the
     last way point before it (the start for the first; :func:`_connection`), its first way
-    points dropped while that leg reaches them only through the believed mesh (as the pipeline
+    points dropped while that leg reaches them only closer than the clearance (as the pipeline
     repairs its own legs: :data:`planners.pipeline.MAX_REPAIRS` of them, more while the budget
     lasts)."""
     transit = pipeline.transit.prepare(problem)
@@ -678,7 +685,7 @@ def _join(
                     last = first + 1 >= plan.n_waypoints or (
                         first >= MAX_REPAIRS and budget.spent()
                     )
-                    if leg_clearance > 0 or last:
+                    if not surely_too_close(leg_clearance, problem.clearance_m) or last:
                         break
                     first += 1
                 dropped += first
@@ -688,7 +695,7 @@ def _join(
                 clearance += [leg_clearance, *outcome.leg_clearance[first + 1 :]]
             end = waypoints[-1].pose
         clearance_m = np.asarray(clearance, np.float64)
-        too_close = int((clearance_m < problem.clearance_m - 1e-9).sum())
+        too_close = int(surely_too_close(clearance_m, problem.clearance_m).sum())
         through = np.flatnonzero(clearance_m <= 0)
         stats |= {"legs": len(legs), "via_entry": via_entry, "dropped": dropped}
         stats["legs_too_close"] = too_close
@@ -697,7 +704,7 @@ def _join(
     if dropped:
         record.note(
             f"join: {dropped} way points dropped: the leg from the tile before reached them only "
-            "through the believed mesh"
+            f"closer than {problem.clearance_m} m to the believed mesh"
         )
     if through.size:
         record.note(f"legs {through.tolist()} pass through the believed mesh")

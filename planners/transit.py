@@ -33,6 +33,7 @@ __all__ = [
     "straight_legs",
     "legs_clearance",
     "avoiding_legs",
+    "surely_too_close",
 ]
 
 #: How far below the truth a recorded hull clearance may be (the sweep's precision), metres.
@@ -109,6 +110,13 @@ def following_leg(problem: PlanningProblem, a: np.ndarray, b: np.ndarray) -> np.
     keep[2:-2] = np.abs(pts[2:-2, 2] - 0.5 * (pts[1:-3, 2] + pts[3:-1, 2])) > 1e-6
     keep[[1, -2]] = np.abs(pts[[1, -2], 2] - pts[[0, -1], 2]) > 1e-9  # no climb at an end
     return pts[keep]
+
+
+def surely_too_close(clearance: np.ndarray, clearance_m: float) -> np.ndarray:
+    """(n,) bool: the legs whose recorded hull clearance (:func:`legs_clearance`, at most
+    :data:`HULL_PRECISION_M` below the truth) is below ``clearance_m`` by more than that
+    precision: the hull flying them surely comes closer than ``clearance_m`` to the mesh."""
+    return np.asarray(clearance, np.float64) < float(clearance_m) - HULL_PRECISION_M
 
 
 def straight_legs(start: np.ndarray, positions: np.ndarray) -> tuple[np.ndarray, ...]:

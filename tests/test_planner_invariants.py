@@ -26,18 +26,8 @@ from replan.vehicle import TRI_TON
 #: shared with ``replan bench plans``, which records these plans' digests.
 PLANNER_TEST_PARAMS: dict[str, dict] = bench_plans.PARAMS
 
-#: Known failures: (planner, scene, check) -> the reason. Empty is the goal. Straight transit
-#: lifts the legs that would bring the hull too close (planners.transit.avoiding_legs); on the
-#: true vents, one leg of each of these plans finds no lift that clears the chimneys below the
-#: altitude ceiling, and the plan notes it.
-_NO_LIFT = (
-    "straight transit: one leg near a chimney has no lift (planners.transit.LIFTS_M) that "
-    "clears it below the altitude window's ceiling; the plan notes the leg"
-)
-KNOWN_FAILURES: dict[tuple[str, str, str], str] = {
-    ("paper", "vents-truth", "hull_clearance"): _NO_LIFT,
-    ("greedy+ortools", "vents-truth", "hull_clearance"): _NO_LIFT,
-}
+#: Known failures: (planner, scene, check) -> the reason. Empty is the goal.
+KNOWN_FAILURES: dict[tuple[str, str, str], str] = {}
 
 #: Scenes: name -> (terrain, plan on the ground truth instead of the reconstruction).
 SCENES: dict[str, tuple[str, bool]] = bench_plans.SCENES

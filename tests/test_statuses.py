@@ -1,5 +1,6 @@
 """Honest plan statuses: a start inside the terrain, a leg through the believed mesh, faces left
-that nothing can reach, and a solver stopped early are never reported as ``ok``."""
+that nothing can reach, and a solver stopped early are never reported as ``ok``; a way point
+reached only closer than the clearance is dropped."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from test_stages import _problem
 import planners
 from planners.pipeline import Legs, Pipeline
 from planners.stages import StraightTransit
+from planners.transit import HULL_PRECISION_M
 from replan.validation import Real, RealTuple
 
 
@@ -53,28 +55,53 @@ def test_a_leg_through_the_believed_mesh_makes_the_plan_infeasible():
 
 
 @dataclasses.dataclass(frozen=True)
-class _ThroughToOne(StraightTransit):
-    """Straight transit that reaches the way point at ``bad`` only through the mesh."""
+class _CloseToOne(StraightTransit):
+    """Straight transit that reaches the way point at ``bad`` only with the hull ``at_m`` from
+    the mesh (negative: through it)."""
 
     bad: tuple = ()
+    at_m: float = -0.1
 
-    _constraints: ClassVar = StraightTransit._constraints | {"bad": RealTuple(Real(), 0, 3)}
+    _constraints: ClassVar = StraightTransit._constraints | {
+        "bad": RealTuple(Real(), 0, 3),
+        "at_m": Real(),
+    }
 
     def legs(self, problem, poses, seed, budget, record, known=None):
         legs = super().legs(problem, poses, seed, budget, record, known)
         hit = np.all(np.isclose(poses[:, :3], self.bad), axis=1)
-        return Legs(legs.legs, np.where(hit, -0.1, legs.clearance))
+        return Legs(legs.legs, np.where(hit, self.at_m, legs.clearance))
 
 
-def test_a_way_point_reached_only_through_the_mesh_is_dropped():
+@pytest.mark.parametrize("fraction", [-0.1, 0.0, 0.5])
+def test_a_way_point_reached_only_closer_than_the_clearance_is_dropped(fraction):
+    """Through the mesh, touching it, or at half the clearance: the way point goes."""
     paper = planners.make("paper", min_cover=6)
-    good = paper.plan(_problem())
+    problem = _problem()
+    good = paper.plan(problem)
     bad = tuple(good.poses[2, :3])
-    plan = dataclasses.replace(paper, transit=_ThroughToOne(bad=bad)).plan(_problem())
+    transit = _CloseToOne(bad=bad, at_m=fraction * problem.clearance_m)
+    plan = dataclasses.replace(paper, transit=transit).plan(problem)
     assert plan.status == "ok" and plan.n_waypoints == good.n_waypoints - 1
     assert not np.all(np.isclose(plan.poses[:, :3], bad), axis=1).any()
     assert plan.stats["transit"]["dropped"] == 1
     assert any("1 way points dropped" in note for note in plan.notes)
+    assert plan.min_clearance_m >= problem.clearance_m - HULL_PRECISION_M
+
+
+def test_a_leg_within_the_measurement_precision_of_the_clearance_is_kept():
+    """A recorded clearance is at most HULL_PRECISION_M below the truth: a leg recorded less
+    than that below the clearance may keep it, and is flown (and not called too close)."""
+    paper = planners.make("paper", min_cover=6)
+    problem = _problem()
+    good = paper.plan(problem)
+    bad = tuple(good.poses[2, :3])
+    at_m = problem.clearance_m - 0.5 * HULL_PRECISION_M
+    plan = dataclasses.replace(paper, transit=_CloseToOne(bad=bad, at_m=at_m)).plan(problem)
+    assert plan.n_waypoints == good.n_waypoints
+    assert plan.min_clearance_m == pytest.approx(min(at_m, good.min_clearance_m))
+    assert "dropped" not in plan.stats["transit"]
+    assert plan.stats["transit"]["legs_too_close"] == 0
 
 
 @pytest.mark.parametrize("name", ["cost-benefit+resample", "paper"])
