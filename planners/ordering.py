@@ -560,19 +560,32 @@ def _order_ortools(
 
 
 def pyvrp_iterations(n_nodes: int) -> int:
-    """PyVRP's iteration budget for ``n_nodes``: 12.5 per node, at least 2,000 (about 1.4 s at
-    100 nodes, 4.5 s at 280 here; ``replan bench solvers``)."""
-    return max(2_000, int(12.5 * n_nodes))
+    """PyVRP's iteration budget for ``n_nodes``: 4 per node, at least 1,000. With
+    :data:`PYVRP_HISTORY` on TSPLIB's kroA100, ch150 and a280 (seeds 0-4), 12.5 per node and at
+    least 2,000 gave a mean gap of 0.18 % and a worst of 0.54 % in up to 6.9 s, 6 per node
+    0.20 % and 0.54 % in up to 5.4 s, these 0.21 % and 0.54 % in up to 3.9 s (``replan bench
+    solvers``; a280's time varies by a fifth from run to run here)."""
+    return max(1_000, 4 * n_nodes)
+
+
+#: PyVRP's late-acceptance history: a candidate is accepted if it beats the solution of this
+#: many iterations before. PyVRP's default, 300, suits its default run of 150,000 iterations;
+#: ours are about 40 times fewer. On kroA100, ch150 and a280 (seeds 0-4) 300 left a280 2.17 %
+#: above the optimum at worst (mean 0.51 %), 30 0.54 % (0.24 %), 10 0.54 % (0.18 %).
+PYVRP_HISTORY = 10
 
 
 def _pyvrp_params(n_nodes: int):
-    """PyVRP's search for tours (``replan bench solvers``): large perturbations, restarts
-    after 2,000 iterations without improvement, the relocate and swap operators."""
+    """PyVRP's search for tours (``replan bench solvers``): a short late-acceptance history
+    (:data:`PYVRP_HISTORY`), large perturbations, restarts after 2,000 iterations without
+    improvement, the relocate and swap operators."""
     import pyvrp
     import pyvrp.search as ls
 
     return pyvrp.SolveParams(
-        ils=pyvrp.IteratedLocalSearchParams(num_iters_no_improvement=2_000),
+        ils=pyvrp.IteratedLocalSearchParams(
+            num_iters_no_improvement=2_000, history_length=PYVRP_HISTORY
+        ),
         neighbourhood=ls.NeighbourhoodParams(num_neighbours=max(1, min(50, n_nodes - 2))),
         operators=[
             ls.Relocate1,
