@@ -570,8 +570,9 @@ def pyvrp_iterations(n_nodes: int) -> int:
 
 #: PyVRP's late-acceptance history: a candidate is accepted if it beats the solution of this
 #: many iterations before. PyVRP's default, 300, suits its default run of 150,000 iterations;
-#: ours are about 40 times fewer. On kroA100, ch150 and a280 (seeds 0-4) 300 left a280 2.17 %
-#: above the optimum at worst (mean 0.51 %), 30 0.54 % (0.24 %), 10 0.54 % (0.18 %).
+#: ours are about 40 times fewer. On kroA100, ch150 and a280 (seeds 0-4, 12.5 iterations per
+#: node) 300 left a280 2.17 % above the optimum at worst (mean 0.51 %), 30 0.54 % (0.24 %), 10
+#: 0.54 % (0.18 %).
 PYVRP_HISTORY = 10
 
 

@@ -68,7 +68,9 @@ def following_leg(problem: PlanningProblem, a: np.ndarray, b: np.ndarray) -> np.
     taken there for the legs no lift clears, on `vents` it changed the plans of seed 3, and
     four of them (`paper`, `greedy+ortools`, `ilp+3opt`, `ilp+ortools`) then collided with the
     true seabed where none had (``replan experiment compare``, sea profile): the vertices'
-    samples of the surface miss a chimney between them.
+    samples of the surface miss a chimney between them. That was when it was kept wherever it
+    kept more clearance than the straight leg; the pipelines now drop a way point reached only
+    closer than the clearance instead.
 
     Parameters
     ----------
