@@ -562,9 +562,10 @@ def _order_ortools(
 def pyvrp_iterations(n_nodes: int) -> int:
     """PyVRP's iteration budget for ``n_nodes``: 4 per node, at least 1,000. With
     :data:`PYVRP_HISTORY` on TSPLIB's kroA100, ch150 and a280 (seeds 0-4), 12.5 per node and at
-    least 2,000 gave a mean gap of 0.18 % and a worst of 0.54 % in up to 6.9 s, 6 per node
-    0.20 % and 0.54 % in up to 5.4 s, these 0.21 % and 0.54 % in up to 3.9 s (``replan bench
-    solvers``; a280's time varies by a fifth from run to run here)."""
+    least 2,000 gave a mean gap of 0.18 % and a worst of 0.54 % in up to 10.2 s, 8 per node the
+    same in up to 6.9 s, 6 per node 0.20 % and 0.54 % in up to 5.4 s, these 0.21 % and 0.54 %
+    in up to 4.3 s (``replan bench solvers``; a280's time varies by a fifth from run to run
+    here)."""
     return max(1_000, 4 * n_nodes)
 
 

@@ -564,7 +564,7 @@ class Pipeline:
                     f"{dropped} way points dropped: the transit reached them only closer than "
                     f"{problem.clearance_m} m to the believed mesh"
                 )
-            close = int(surely_too_close(legs.clearance, problem.clearance_m).sum())
+            close = int(short.sum())  # the loop ends having judged the legs it leaves
             entry["legs_too_close"] = close
             through = np.flatnonzero(legs.clearance <= 0)
             if through.size:
