@@ -63,14 +63,12 @@ def following_leg(problem: PlanningProblem, a: np.ndarray, b: np.ndarray) -> np.
     ridge needs, where a lift (held level above the higher end) runs out of the window over
     the lower end. None for a leg too short to hold a vertex.
 
-    The join of a tiled plan takes it for a leg between tiles that would otherwise pass through
-    the believed mesh (:func:`planners.tiling._connection`). :func:`avoiding_legs` does not:
-    taken there for the legs no lift clears, on `vents` it changed the plans of seed 3, and
-    four of them (`paper`, `greedy+ortools`, `ilp+3opt`, `ilp+ortools`) then collided with the
-    true seabed where none had (``replan experiment compare``, sea profile): the vertices'
-    samples of the surface miss a chimney between them. That was when it was kept wherever it
-    kept more clearance than the straight leg; the pipelines now drop a way point reached only
-    closer than the clearance instead.
+    :func:`avoiding_legs` takes it for a leg no lift clears, where it keeps the clearance; the
+    join of a tiled plan for a leg between tiles that would otherwise come closer
+    (:func:`planners.tiling._connection`). (Taken wherever it kept more clearance than the
+    straight leg, even too little, it made four plans on `vents` seed 3 collide with the true
+    seabed: the vertices' samples of the surface miss a chimney between them. Kept only where
+    its swept hull keeps the clearance, it leaves no such leg.)
 
     Parameters
     ----------
@@ -255,7 +253,9 @@ def avoiding_legs(
     A leg a -> b that is too close becomes a -> a' -> b' -> b, with a' and b' straight above a
     and b at max(z_a, z_b) + lift for the first lift of :data:`LIFTS_M` whose swept hull keeps
     the clearance and whose top stays within the altitude window's ceiling over the believed
-    mesh; a leg no lift clears stays straight (the caller notes it).
+    mesh. A leg no lift clears follows the surface (:func:`following_leg`) if that keeps the
+    clearance (within :data:`HULL_PRECISION_M`); otherwise it stays straight, and the caller
+    drops its way point (:func:`surely_too_close`).
 
     Parameters
     ----------
@@ -315,4 +315,10 @@ def avoiding_legs(
             if d >= c:
                 legs[i], clearance[i] = leg, d
                 break
+        if surely_too_close(clearance[i], c) and (over := following_leg(problem, a, b)) is not None:
+            d = legs_clearance(
+                problem.mesh, (over,), step_m, start=start, yaws=p[i : i + 1, 3], **measure
+            )[0]
+            if not surely_too_close(d, c):
+                legs[i], clearance[i] = over, d
     return tuple(legs), clearance, stopped

@@ -1,6 +1,6 @@
 """Straight transit over a ridge between way points at different depths: no lift stays within
-the altitude window over the deeper end, the leg that follows the surface does (the join of a
-tiled plan takes it for a leg between tiles; the planners' own transit leaves the leg)."""
+the altitude window over the deeper end, the leg that follows the surface does (the planners'
+transit takes it for a leg no lift clears, the join of a tiled plan for a leg between tiles)."""
 
 from __future__ import annotations
 
@@ -70,8 +70,9 @@ def test_a_leg_no_lift_clears_follows_the_surface_within_the_window(ridge_proble
     np.testing.assert_array_equal(leg[1, :2], a[:2])  # climbs straight over a first
     np.testing.assert_array_equal(leg[-2, :2], b[:2])
     legs, clearance, stopped = avoiding_legs(problem, target, 0.05)
-    assert not stopped and legs[0].shape == (2, 3)  # no lift: left straight, through
-    assert clearance[0] == pytest.approx(straight)
+    assert not stopped  # no lift clears it: the planners' transit follows the surface too
+    np.testing.assert_array_equal(legs[0], leg)
+    assert clearance[0] >= problem.clearance_m - HULL_PRECISION_M
 
 
 def test_a_leg_too_short_for_a_vertex_has_no_following_leg(ridge_problem):
