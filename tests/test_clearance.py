@@ -309,6 +309,28 @@ def test_the_hull_s_answers_are_the_same_with_the_mesh_in_small_squares(load_ter
         )
 
 
+def test_the_height_grid_proves_poses_clear_and_changes_no_answer(load_terrain, monkeypatch):
+    """The highest vertex per cell settles the poses well above the seabed without fcl: the
+    same clearances and answers of hull_keeps as fcl alone gives, on poses from touching the
+    rough terrain to 3.5 m over it, and beside and across the mesh's edges."""
+    t = load_terrain("rough")
+    poses = _poses_over(t, 11, 400, (0.2, 3.5))
+    poses[:10, 0] = np.linspace(-6.0, 18.0, 10)
+    field = ClearanceField(t.mesh, cap_m=2.0)
+    proven = field._clear_of(TRI_TON_HULL, poses[:, :3], 0.3)  # centre offset 0 for Tri-TON
+    assert 0.2 * len(poses) < proven.sum() < 0.9 * len(poses)
+    got = {cap: field.hull_clearance(TRI_TON_HULL, poses, cap_m=cap) for cap in (0.3, 1.0)}
+    kept = {c: field.hull_keeps(TRI_TON_HULL, poses, c) for c in (0.0, 0.5, 0.9)}
+    monkeypatch.setattr(
+        ClearanceField, "_clear_of", lambda self, hull, centres, grown: np.zeros(len(centres), bool)
+    )
+    for cap, want in got.items():
+        assert (want == cap).sum() > 50 and (want < cap).sum() > 50
+        np.testing.assert_array_equal(field.hull_clearance(TRI_TON_HULL, poses, cap_m=cap), want)
+    for c, want in kept.items():
+        np.testing.assert_array_equal(field.hull_keeps(TRI_TON_HULL, poses, c), want)
+
+
 @pytest.mark.parametrize("cap", [0.05, 0.9, 1.025])
 def test_the_inner_rounded_box_lies_within_the_cap_of_the_hull(cap):
     from replan.clearance import rounded_box_polytope
