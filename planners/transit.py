@@ -68,7 +68,8 @@ def following_leg(problem: PlanningProblem, a: np.ndarray, b: np.ndarray) -> np.
     (:func:`planners.tiling._connection`). (Taken wherever it kept more clearance than the
     straight leg, even too little, it made four plans on `vents` seed 3 collide with the true
     seabed: the vertices' samples of the surface miss a chimney between them. Kept only where
-    its swept hull keeps the clearance, it leaves no such leg.)
+    its swept hull keeps the clearance, the compare collides in the same 12 runs of 225 as
+    without it, all from plans keeping at least 0.895 m.)
 
     Parameters
     ----------
