@@ -54,6 +54,7 @@ __all__ = [
     "tile_problem",
     "worst_status",
     "tile_time_limits",
+    "tile_shares",
     "plan_tiles",
     "plan_in_tiles",
 ]
@@ -415,7 +416,9 @@ def tile_time_limits(tiles: Sequence[Tile], phase_s: float, at_once: int) -> np.
     the whole phase. In proportion to the faces because a tile's planning grows with them
     (faster than linearly: the candidates' cost grows with the faces each view sees), so an
     equal share starves a dense tile while a sparse one finishes early. The phase's wall-clock
-    end caps a tile that starts late (:func:`plan_tiles`).
+    end caps a tile that starts late, and a tile that starts when the tiles before it left
+    time unused gets its share of what is left if that is more (:func:`tile_shares`,
+    :meth:`_TileTask.limit_s`).
     """
     if not tiles:
         return np.zeros(0)
@@ -438,17 +441,38 @@ def tile_time_limits(tiles: Sequence[Tile], phase_s: float, at_once: int) -> np.
 @dataclass(frozen=True, eq=False)
 class _TileTask:
     """What a worker needs besides the problem: the tile, its budget, the wall-clock deadline
-    (``time.time()``) of the tiles' phase."""
+    (``time.time()``) of the tiles' phase, and its share of the time left when it starts."""
 
     tile: Tile
     time_limit_s: float
     deadline_s: float
+    share: float = 0.0
+
+    def limit_s(self, now_s: float) -> float:
+        """The tile's budget if it starts at ``now_s`` (``time.time()``): its own
+        (:func:`tile_time_limits`) or, if more, its share of the time left (what the tiles
+        before it did not use), never past the deadline (:data:`MIN_TILE_S` at least)."""
+        left = self.deadline_s - now_s
+        return min(max(self.time_limit_s, self.share * left), max(left, MIN_TILE_S))
+
+
+def tile_shares(tiles: Sequence[Tile], at_once: int) -> np.ndarray:
+    """(n_tiles,) float64: each tile's share of the phase's time left when it starts, tiles
+    starting in order: ``at_once`` processes' worth of it, in proportion to its faces among
+    those of the tiles not yet started (itself included), at most all of it. The last tile
+    gets all that is left: on field200 in 16 tiles and a 120 s budget, the tiles before it
+    left 30 s unused while it stopped at its own 10.9 s with legs left unlifted."""
+    faces = np.array([t.faces.size for t in tiles], np.float64)
+    from_here = np.cumsum(faces[::-1])[::-1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share = np.where(from_here > 0, int(at_once) * faces / from_here, 1.0)
+    return np.minimum(share, 1.0)
 
 
 def _plan_tile(pipeline: Pipeline, problem: PlanningProblem, task: _TileTask) -> TileOutcome:
     """Plan one tile with ``pipeline`` (whose ``tile_m`` is None) and measure its legs (the
     measure's time is the plan's stage ``tile_legs``)."""
-    limit = min(task.time_limit_s, max(task.deadline_s - time.time(), MIN_TILE_S))
+    limit = task.limit_s(time.time())
     sub, keep = tile_problem(problem, task.tile, limit)
     plan = pipeline.plan(sub, seed=task.tile.seed)
     clock = time.perf_counter()
@@ -813,7 +837,10 @@ def plan_tiles(
     )
     tile_pipeline = pipeline.with_params({"tile_m": None, "min_group_area_m2": 0.0})
     deadline_s = time.time() + phase_s
-    tasks = [_TileTask(t, float(s), deadline_s) for t, s in zip(tiles, limits_s, strict=True)]
+    tasks = [
+        _TileTask(t, float(s), deadline_s, float(f))
+        for t, s, f in zip(tiles, limits_s, tile_shares(tiles, concurrency), strict=True)
+    ]
     clock = time.perf_counter()
     outcomes = _run_tiles(tile_pipeline, problem, tasks, workers, executor)
     record.stats["tile"]["wall_s"] = time.perf_counter() - clock

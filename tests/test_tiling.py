@@ -13,12 +13,14 @@ import pytest
 import planners
 from experiments import bench_plans, cli
 from planners.tiling import (
+    MIN_TILE_S,
     TiledPlan,
     make_tiles,
     plan_in_tiles,
     plan_tiles,
     restricted_report,
     spans_tiles,
+    tile_shares,
     tile_time_limits,
     worst_status,
 )
@@ -148,6 +150,29 @@ def test_tiles_share_the_budget_by_their_faces():
     assert tile_time_limits(tiles, 9.0, 2) == pytest.approx(2 * one)
     assert np.all(tile_time_limits(tiles, 9.0, 64) == 9.0)  # never more than the phase
     assert tile_time_limits((), 9.0, 1).shape == (0,)
+
+
+def test_a_tile_gets_what_the_tiles_before_it_left_unused():
+    from planners.tiling import _TileTask
+
+    tiles = _tiled().tiles
+    assert len(tiles) >= 3
+    faces = np.array([t.faces.size for t in tiles], np.float64)
+    limits, shares = tile_time_limits(tiles, 9.0, 1), tile_shares(tiles, 1)
+    assert shares[0] == pytest.approx(faces[0] / faces.sum()) and shares[-1] == 1.0
+    assert tile_shares(tiles, 2)[-2:].tolist() == [1.0, 1.0]
+    tasks = [
+        _TileTask(t, float(s), 100.0 + 9.0, float(f))
+        for t, s, f in zip(tiles, limits, shares, strict=True)
+    ]
+    assert tasks[0].limit_s(100.0) == pytest.approx(limits[0])  # on time: its own budget
+    # the tiles before the last left 5 s: it gets them all, never past the deadline
+    assert tasks[-1].limit_s(104.0) == pytest.approx(5.0) and limits[-1] < 5.0
+    assert tasks[1].limit_s(100.0 + limits[0] - 2.0) == pytest.approx(
+        max(limits[1], shares[1] * (9.0 - limits[0] + 2.0))
+    )
+    assert tasks[1].limit_s(100.0 + 8.9) == pytest.approx(0.1)  # 0.1 s left: no more
+    assert tasks[1].limit_s(200.0) == MIN_TILE_S  # past the deadline: the floor
 
 
 def test_status_is_time_limit_when_a_tile_stops_at_its_limit():
