@@ -686,7 +686,7 @@ class StraightTransit:
         validate(self)
 
     def prepare(self, problem: PlanningProblem) -> _PreparedStraight:
-        return _PreparedStraight(self, {})
+        return _PreparedStraight(self, {}, {})
 
     def admissible(self, poses: np.ndarray) -> np.ndarray:
         return np.ones(np.asarray(poses).shape[0], bool)
@@ -694,11 +694,20 @@ class StraightTransit:
     def distances(self, problem, positions, seed, record) -> None:
         return None
 
-    def legs(self, problem, poses, seed, budget, record, known: dict | None = None) -> Legs:
-        """The legs; ``known``: placements measured before on ``problem.mesh`` (kept by the
-        prepared transit), added to."""
+    def legs(
+        self,
+        problem,
+        poses,
+        seed,
+        budget,
+        record,
+        known: dict | None = None,
+        found: dict | None = None,
+    ) -> Legs:
+        """The legs; ``known``: placements measured before on ``problem.mesh``, ``found``: legs
+        searched before (both kept by the prepared transit), added to."""
         legs, clearance, stopped = avoiding_legs(
-            problem, poses, self.leg_check_step_m, stop=budget.spent, known=known
+            problem, poses, self.leg_check_step_m, stop=budget.spent, known=known, found=found
         )
         if stopped:
             record.report(status="time_limit")
@@ -709,11 +718,14 @@ class StraightTransit:
 @dataclass(frozen=True, eq=False)
 class _PreparedStraight:
     """:class:`StraightTransit` bound to one problem: the hull's placements measured on its
-    mesh (:meth:`replan.clearance.ClearanceField.hull_clearance`'s ``known``) are kept, so a
-    repair round, which re-runs the legs less a few way points, measures only its new legs."""
+    mesh (:meth:`replan.clearance.ClearanceField.hull_clearance`'s ``known``) and the legs
+    lifted (:func:`planners.transit.avoiding_legs`' ``found``) are kept, so a repair round,
+    which re-runs the legs less a few way points, measures and lifts only its new legs, also
+    once the budget is spent."""
 
     stage: StraightTransit
     known: dict
+    found: dict
 
     routes_around: ClassVar[bool] = False
 
@@ -724,7 +736,9 @@ class _PreparedStraight:
         return self.stage.distances(problem, positions, seed, record)
 
     def legs(self, problem, poses, seed, budget, record) -> Legs:
-        return self.stage.legs(problem, poses, seed, budget, record, known=self.known)
+        return self.stage.legs(
+            problem, poses, seed, budget, record, known=self.known, found=self.found
+        )
 
 
 @dataclass(frozen=True)

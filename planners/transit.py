@@ -246,6 +246,7 @@ def avoiding_legs(
     step_m: float,
     stop: Callable[[], bool] | None = None,
     known: dict | None = None,
+    found: dict | None = None,
 ) -> tuple[tuple[np.ndarray, ...], np.ndarray, bool]:
     """Straight legs, each lifted over the believed mesh where the hull flying it straight
     would come closer than ``problem.clearance_m``: the vehicle's own obstacle avoidance, which
@@ -267,10 +268,16 @@ def avoiding_legs(
         First spacing of the hull's placements (:func:`legs_clearance`).
     stop : callable, optional
         Asked before each leg that would need lifting: True (the planning budget is spent)
-        leaves that leg and the rest straight, their clearance as measured.
+        leaves that leg and the rest straight, their clearance as measured (but for the legs
+        in ``found``).
     known : dict, optional
         The hull's placements measured before on ``problem.mesh``, and where this call adds
         its own (:func:`legs_clearance`): the same answer, fewer measurements.
+    found : dict, optional
+        The legs this plan's calls searched before, by their ends and headings, and where
+        this call adds its own: taken again without a search, also once ``stop`` says the
+        budget is spent (a repair round re-runs the legs less a few way points: the legs it
+        lifted before stay lifted, only the new ones wait for the budget).
 
     Returns
     -------
@@ -296,12 +303,17 @@ def avoiding_legs(
     )
     yaws_before = np.r_[problem.start[3], p[:-1, 3]]
     ceiling = problem.limits.altitude_max_m
+    found = {} if found is None else found
     stopped = False
     for i in np.flatnonzero(clearance < c):
-        if stop is not None and stop():
-            stopped = True
-            break
         a, b = legs[i][0], legs[i][-1]
+        key = (a.tobytes(), b.tobytes(), float(yaws_before[i]), float(p[i, 3]))
+        if key in found:
+            legs[i], clearance[i] = found[key]
+            continue
+        if stopped or (stop is not None and stop()):
+            stopped = True
+            continue
         start = np.r_[a, yaws_before[i]]
         for lift in LIFTS_M:
             z = max(a[2], b[2]) + lift
@@ -322,4 +334,5 @@ def avoiding_legs(
             )[0]
             if not surely_too_close(d, c):
                 legs[i], clearance[i] = over, d
+        found[key] = (legs[i], float(clearance[i]))
     return tuple(legs), clearance, stopped

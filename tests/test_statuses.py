@@ -38,7 +38,7 @@ def test_a_start_beneath_the_seabed_is_infeasible_for_every_planner(name):
 class _ThroughTheMesh(StraightTransit):
     """Straight transit that reports its first leg through the mesh (clearance -0.1 m)."""
 
-    def legs(self, problem, poses, seed, budget, record, known=None):
+    def legs(self, problem, poses, seed, budget, record, known=None, found=None):
         legs = super().legs(problem, poses, seed, budget, record, known)
         clearance = legs.clearance.copy()
         clearance[0] = -0.1
@@ -67,7 +67,7 @@ class _CloseToOne(StraightTransit):
         "at_m": Real(),
     }
 
-    def legs(self, problem, poses, seed, budget, record, known=None):
+    def legs(self, problem, poses, seed, budget, record, known=None, found=None):
         legs = super().legs(problem, poses, seed, budget, record, known)
         hit = np.all(np.isclose(poses[:, :3], self.bad), axis=1)
         return Legs(legs.legs, np.where(hit, self.at_m, legs.clearance))

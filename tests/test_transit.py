@@ -79,3 +79,17 @@ def test_a_leg_too_short_for_a_vertex_has_no_following_leg(ridge_problem):
     problem, _ = ridge_problem
     a = problem.start[:3]
     assert following_leg(problem, a, a + [0.5, 0.0, -0.2]) is None
+
+
+def test_a_leg_searched_before_is_taken_again_once_the_budget_is_spent(ridge_problem):
+    problem, target = ridge_problem
+    found: dict = {}
+    first, clearance, _ = avoiding_legs(problem, target, 0.05, found=found)
+    assert first[0].shape[0] > 2 and len(found) == 1
+    spent = lambda: True  # noqa: E731
+    again, again_clearance, stopped = avoiding_legs(problem, target, 0.05, stop=spent, found=found)
+    assert not stopped  # a repair round keeps what the search found
+    np.testing.assert_array_equal(again[0], first[0])
+    assert again_clearance[0] == clearance[0]
+    fresh, _, stopped = avoiding_legs(problem, target, 0.05, stop=spent)
+    assert stopped and fresh[0].shape == (2, 3)  # nothing found before: left straight
