@@ -273,9 +273,15 @@ class Transit(Protocol):
     elsewhere are left out before selection); ``routes_around`` says whether its legs may leave
     the straight line, and then ``distances`` gives the transit lengths the ordering prices
     (infinite: unreachable); ``legs`` plans the legs of the ordered way points.
+    ``repairs_past_budget`` says whether a repair round (the legs again, less the way points
+    reached only too close) costs little once the budget is spent, keeping the legs it planned
+    before: then the repairs go on past :data:`MAX_REPAIRS` until every leg keeps the
+    clearance (the straight transit's, which only measures its new legs); else they stop
+    there (OMPL's would re-plan every leg with no time left).
     """
 
     routes_around: bool
+    repairs_past_budget: bool
 
     def prepare(self, problem: PlanningProblem) -> Transit: ...
 
@@ -549,10 +555,11 @@ class Pipeline:
                 # its faces with it, while others remain: a plan that keeps its clearance and
                 # images less (each round drops at least one, and the legs to their
                 # successors are new); past MAX_REPAIRS rounds, only while the budget lasts
+                # or the transit repairs cheaply past it
                 short = surely_too_close(legs.clearance, problem.clearance_m)
                 if not short.any() or short.all():
                     break
-                if repair >= MAX_REPAIRS and budget.spent():
+                if repair >= MAX_REPAIRS and budget.spent() and not transit.repairs_past_budget:
                     break
                 kept = tuple(w for w, t in zip(plan.waypoints, short, strict=True) if not t)
                 plan = dataclasses.replace(plan, waypoints=kept, legs=())

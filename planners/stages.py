@@ -680,6 +680,7 @@ class StraightTransit:
     leg_check_step_m: float = 0.05
 
     routes_around: ClassVar[bool] = False
+    repairs_past_budget: ClassVar[bool] = True
     _constraints: ClassVar = {"leg_check_step_m": LEG_CHECK_STEP_M}
 
     def __post_init__(self) -> None:
@@ -728,6 +729,7 @@ class _PreparedStraight:
     found: dict
 
     routes_around: ClassVar[bool] = False
+    repairs_past_budget: ClassVar[bool] = True
 
     def admissible(self, poses: np.ndarray) -> np.ndarray:
         return self.stage.admissible(poses)
@@ -759,6 +761,7 @@ class OmplTransit:
     transit_time_limit_s: float = 1.0
 
     routes_around: ClassVar[bool] = True
+    repairs_past_budget: ClassVar[bool] = False
     _constraints: ClassVar = {
         "leg_check_step_m": LEG_CHECK_STEP_M,
         "transit_time_limit_s": Real(0.0, 3_600.0, closed="right"),
@@ -788,6 +791,7 @@ class _PreparedOmpl:
     space: object
 
     routes_around: ClassVar[bool] = True
+    repairs_past_budget: ClassVar[bool] = False
 
     def admissible(self, poses: np.ndarray) -> np.ndarray:
         return self.space.valid(np.asarray(poses)[:, :3])

@@ -707,7 +707,7 @@ def _join(
                         transit, problem, end, tile, plan, first, budget, record
                     )
                     last = first + 1 >= plan.n_waypoints or (
-                        first >= MAX_REPAIRS and budget.spent()
+                        first >= MAX_REPAIRS and budget.spent() and not transit.repairs_past_budget
                     )
                     if not surely_too_close(leg_clearance, problem.clearance_m) or last:
                         break

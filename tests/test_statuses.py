@@ -131,3 +131,46 @@ def test_straight_transit_stops_lifting_when_the_budget_is_spent():
     assert record.stats["transit"]["status"] == "time_limit"
     assert all(leg.shape[0] == 2 for leg in legs.legs)
     assert (legs.clearance < problem.clearance_m).sum() == (clearance < problem.clearance_m).sum()
+
+
+#: The way points :class:`_OneAtATime` reaches too close (the tour's first six, set by its
+#: first call), and whether its transit has run (the budget is spent from then on).
+_CHAIN: list = []
+
+
+@dataclasses.dataclass(frozen=True)
+class _OneAtATime(StraightTransit):
+    """Straight transit that reaches the first of the chain's way points still in the plan
+    through the mesh: one is dropped per repair round, more rounds than MAX_REPAIRS."""
+
+    def legs(self, problem, poses, seed, budget, record, known=None, found=None):
+        legs = super().legs(problem, poses, seed, budget, record, known, found)
+        if not _CHAIN:
+            _CHAIN.extend(tuple(p) for p in poses[:6, :3])
+        hit = np.array([tuple(p) in _CHAIN for p in poses[:, :3]])
+        first = np.zeros(len(poses), bool)
+        first[np.flatnonzero(hit)[:1]] = True
+        return Legs(legs.legs, np.where(first, -0.1, legs.clearance))
+
+
+@pytest.mark.parametrize("past_budget", [True, False])
+def test_the_straight_transit_repairs_past_the_budget_until_every_leg_keeps_the_clearance(
+    past_budget, monkeypatch
+):
+    """Once the budget is spent, repair rounds go on past MAX_REPAIRS for a transit whose
+    rounds cost little (the straight one keeps the legs it found); a transit whose rounds
+    would re-plan every leg stops at MAX_REPAIRS with a leg through the mesh."""
+    from planners import pipeline, stages
+
+    _CHAIN.clear()
+    monkeypatch.setattr(pipeline.Budget, "spent", lambda self: bool(_CHAIN))
+    monkeypatch.setattr(stages._PreparedStraight, "repairs_past_budget", past_budget)
+    paper = planners.make("paper", min_cover=6)
+    plan = dataclasses.replace(paper, transit=_OneAtATime()).plan(_problem())
+    assert len(_CHAIN) == 6 > pipeline.MAX_REPAIRS
+    if past_budget:
+        assert plan.stats["transit"]["dropped"] == 6 and plan.status != "infeasible"
+        assert plan.min_clearance_m >= _problem().clearance_m - HULL_PRECISION_M
+    else:
+        assert plan.stats["transit"]["dropped"] == pipeline.MAX_REPAIRS
+        assert plan.status == "infeasible"
