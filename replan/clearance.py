@@ -548,6 +548,8 @@ class ClearanceField:
         centres = p[:, :3] + rots @ np.asarray(hull.centre_offset_m)
         meshes = self._near_blocks(hull, centres, cap)
         clear = self._clear_of(hull, centres, cap)  # the answer is the cap, no query needed
+        if known is not None:
+            known.update(((hull, cap, p[i].tobytes()), cap) for i in np.flatnonzero(clear))
         for i in np.flatnonzero(~clear):
             if known is not None:
                 key = (hull, cap, p[i].tobytes())
