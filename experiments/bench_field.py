@@ -8,7 +8,8 @@ samples at a time (time, peak memory, side by side), the reconstruction at the l
 against the grid ``replan.reconstruct.MAX_CELLS`` allows (time, memory, faces, error), every
 return logged and thinned on site against the returns thinned as they are logged, from the
 full laser fan and from the fan cast as many times more sparsely (time, memory, faces,
-error), the survey simulation, the reconstruction and evaluation (per step), the `paper` plan
+error), the survey's hull checks by fcl alone against the height grid first (time, the same
+log), the survey simulation, the reconstruction and evaluation (per step), the `paper` plan
 (per stage), peak memory, the `paper` plan with the believed mesh's clearance index (fcl
 hierarchy, centres' tree) and its face grids (for a subset of faces) built once per mesh and
 subset (now) against once per clearance field and per visibility call (before), and
@@ -165,6 +166,49 @@ def _online_thinning(site, vehicle, config) -> None:
         del log, rec
 
 
+def _height_grid(site, vehicle, config, repeats: int) -> None:
+    """The survey simulation checking every placement of the hull with fcl (before) against
+    the height grid settling those clear of the seabed first (now,
+    :class:`replan.clearance._HeightGrid`), side by side: time (best of ``repeats``, the
+    clearance indexes built anew in each) and whether the logs are the same."""
+    wp = survey_waypoints(site, vehicle, config)
+    _, ranging, voxel = field_survey(site, config)
+    proven = clearance.ClearanceField._clear_of
+
+    def unproven(self, hull, centres, grown_m):
+        return np.zeros(len(centres), bool)
+
+    times: dict[str, list[float]] = {"fcl alone (before)": [], "height grid first (now)": []}
+    logs = {}
+    try:
+        for _ in range(repeats):
+            for label, clear_of in zip(times, (unproven, proven), strict=True):
+                clearance.ClearanceField._clear_of = clear_of
+                clearance._INDEXES.clear()
+                clock = time.perf_counter()
+                logs[label] = simulate_survey(
+                    site,
+                    vehicle,
+                    wp,
+                    seed=0,
+                    profile=config.profile,
+                    ranging=ranging,
+                    thin_voxel_m=voxel,
+                )
+                times[label].append(time.perf_counter() - clock)
+    finally:
+        clearance.ClearanceField._clear_of = proven
+    before, now = (logs[label] for label in times)
+    same = np.array_equal(before.points, now.points) and np.array_equal(
+        before.trajectory, now.trajectory
+    )
+    (b, n) = (min(t) for t in times.values())
+    print(
+        f"  survey simulation, hull clearance by fcl alone (before) {b:.1f} s -> height grid "
+        f"first (now) {n:.1f} s, {b / n:.2f}x (best of {repeats}); the same log: {same}"
+    )
+
+
 def literal_insertion_greedy(
     cands,
     faces,
@@ -254,7 +298,7 @@ def _cost_benefit_selection(problem) -> None:
 
 #: The side-by-sides: survey memory and the reconstruction's grid, online thinning and the
 #: fan, the plans (the per-mesh caches and cost-benefit's greedy).
-PARTS = ("survey", "thinning", "plans")
+PARTS = ("survey", "thinning", "heights", "plans")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -288,6 +332,8 @@ def main(argv: list[str] | None = None) -> int:
         _reconstruct_grid(site, _survey_memory(site, vehicle, config))
     if "thinning" in args.parts:
         _online_thinning(site, vehicle, config)
+    if "heights" in args.parts:
+        _height_grid(site, vehicle, config, args.repeats)
     if "plans" not in args.parts:
         return 0
     profiler = cProfile.Profile() if args.profile_out else None

@@ -13,7 +13,8 @@ the box and each candidate), and the swept
 hull's clearance along a path (:meth:`ClearanceField.sweep_clearance`) a branch and bound over
 placements of that box. A placement whose box lies wholly above the highest vertex of the faces
 within its reach (:class:`_HeightGrid`) is answered without fcl: on field100 that took the
-survey simulation from 28.5 s to 23.3 s, every answer the same.
+survey simulation from 26.9 s to 21.6 s, the same log (``replan bench field --terrain field100
+--parts heights --repeats 1``).
 """
 
 from __future__ import annotations
@@ -185,6 +186,18 @@ def fcl_mesh(vertices: np.ndarray, faces: np.ndarray) -> fcl.CollisionObject:
 FCL_BLOCK_M = 25.0
 
 
+def _centre_cells(mesh: Mesh, side_m: float):
+    """The x-y grid of squares of ``side_m`` over the faces' centres: its origin (2,), each
+    face's square (F, 2) int64, the grid's shape (2,) and the faces' reach (how far, in x or
+    y, a vertex lies from its face's centre)."""
+    xy = mesh.centres[:, :2]
+    origin = xy.min(axis=0) if len(xy) else np.zeros(2)
+    cell = np.floor((xy - origin) / side_m).astype(np.int64)
+    shape = cell.max(axis=0) + 1 if len(xy) else np.ones(2, np.int64)
+    reach = np.abs(mesh.triangles[:, :, :2] - mesh.centres[:, None, :2]).max(initial=0.0)
+    return origin, cell, shape, float(reach)
+
+
 class _FclBlocks:
     """The mesh's faces in squares of :data:`FCL_BLOCK_M` by their centres, each square's
     fcl hierarchy built when a query first comes near it. A face lies within ``reach_m`` (x
@@ -193,15 +206,10 @@ class _FclBlocks:
     def __init__(self, mesh: Mesh):
         self.mesh = mesh
         self.side_m = float(FCL_BLOCK_M)
-        xy = mesh.centres[:, :2]
-        self.origin = xy.min(axis=0) if len(xy) else np.zeros(2)
-        cell = np.floor((xy - self.origin) / self.side_m).astype(np.int64)
-        self.shape = cell.max(axis=0) + 1 if len(xy) else np.ones(2, np.int64)
+        self.origin, cell, self.shape, self.reach_m = _centre_cells(mesh, self.side_m)
         key = cell[:, 0] * self.shape[1] + cell[:, 1]
         self.order = np.argsort(key, kind="stable")
         self.bounds = np.searchsorted(key[self.order], np.arange(int(self.shape.prod()) + 1))
-        spread = np.abs(mesh.triangles[:, :, :2] - mesh.centres[:, None, :2]).max(initial=0.0)
-        self.reach_m = float(spread)
         self._objects: dict[int, fcl.CollisionObject] = {}
         self._near: dict[tuple[int, int, int, int], list[fcl.CollisionObject]] = {}
 
@@ -258,14 +266,9 @@ class _HeightGrid:
 
     def __init__(self, mesh: Mesh):
         self.side_m = float(HEIGHT_CELL_M)
-        xy = mesh.centres[:, :2]
-        self.origin = xy.min(axis=0) if len(xy) else np.zeros(2)
-        cell = np.floor((xy - self.origin) / self.side_m).astype(np.int64)
-        shape = cell.max(axis=0) + 1 if len(xy) else np.ones(2, np.int64)
+        self.origin, cell, shape, self.reach_m = _centre_cells(mesh, self.side_m)
         self.top = np.full(tuple(shape), -np.inf)
         np.maximum.at(self.top, (cell[:, 0], cell[:, 1]), mesh.triangles[:, :, 2].max(axis=1))
-        spread = np.abs(mesh.triangles[:, :, :2] - mesh.centres[:, None, :2]).max(initial=0.0)
-        self.reach_m = float(spread)
         self._filtered: dict[int, np.ndarray] = {}
 
     def clear_below(self, xy: np.ndarray, bottom_z: np.ndarray, radius_m: float) -> np.ndarray:

@@ -39,7 +39,7 @@ class _ThroughTheMesh(StraightTransit):
     """Straight transit that reports its first leg through the mesh (clearance -0.1 m)."""
 
     def legs(self, problem, poses, seed, budget, record, known=None, found=None):
-        legs = super().legs(problem, poses, seed, budget, record, known)
+        legs = super().legs(problem, poses, seed, budget, record, known, found)
         clearance = legs.clearance.copy()
         clearance[0] = -0.1
         return Legs(legs.legs, clearance)
@@ -68,7 +68,7 @@ class _CloseToOne(StraightTransit):
     }
 
     def legs(self, problem, poses, seed, budget, record, known=None, found=None):
-        legs = super().legs(problem, poses, seed, budget, record, known)
+        legs = super().legs(problem, poses, seed, budget, record, known, found)
         hit = np.all(np.isclose(poses[:, :3], self.bad), axis=1)
         return Legs(legs.legs, np.where(hit, self.at_m, legs.clearance))
 
