@@ -7,9 +7,17 @@ the invariant suite's cheap parameters (tests/test_planner_invariants.py) and a 
 suite's 10 s, ``ilp+ortools+ompl+refine`` on ``vents`` did: its OMPL legs got what was left);
 a plan's digest is the SHA-256 of its way points (pose, camera, claimed faces) and legs. The
 committed digests are ``results/plans/digests.json``; the default run compares against them
-and exits 1 on any difference, ``--write`` records the current ones.
+and exits 1 on any difference, ``--write`` records the current ones with the CPU they were
+planned on (:func:`cpu`).
 
-Run: ``replan bench plans [--write] [--planners NAME ...]``.
+The digests are exact, so they hold on the kind of CPU that recorded them: on 2026-12-22 every
+``vents-truth`` plan of 7b1290e, the commit that recorded the digests on another machine,
+differed from its digest on an AVX2-only AMD EPYC with the same packages (likely the
+libraries' vector code, which they pick by the CPU's instruction sets, not traced). On another
+CPU the check is ``--against REV``: the plans of the code at git revision REV, planned on this
+machine in a worktree of their own, against the current code's.
+
+Run: ``replan bench plans [--write] [--against REV] [--planners NAME ...]``.
 """
 
 from __future__ import annotations
@@ -17,6 +25,11 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -55,6 +68,48 @@ def digest(plan: Plan) -> str:
     for leg in plan.legs:
         h.update(np.asarray(leg, np.float64).tobytes())
     return h.hexdigest()
+
+
+def cpu() -> str:
+    """The CPU's model and the instruction sets numpy and Embree pick their vector code by,
+    e.g. ``AMD EPYC (avx2 fma)``."""
+    model, flags = platform.processor() or platform.machine(), set()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() == "model name":
+                model = value.strip()
+            elif key.strip() == "flags":
+                flags = set(value.split())
+    except OSError:
+        pass
+    isa = [f for f in ("avx512f", "avx2", "fma", "sse4_2", "asimd") if f in flags]
+    return f"{model} ({' '.join(isa)})" if isa else model
+
+
+def digests_at(rev: str, names: list[str]) -> dict[str, dict[str, str]]:
+    """The digests of the code at git revision ``rev``, planned on this machine: ``--write``
+    run in a temporary worktree of the revision, in a process of its own."""
+    repo = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory(prefix="bench-plans-") as tmp:
+        tree = Path(tmp) / "tree"
+        added = subprocess.run(
+            ["git", "worktree", "add", "--detach", str(tree), rev],
+            cwd=repo,
+            capture_output=True,
+            text=True,
+        )
+        if added.returncode != 0:
+            raise ValueError(f"--against {rev!r}: git worktree add failed: {added.stderr.strip()}")
+        try:
+            env = os.environ | {"PYTHONPATH": str(tree)}
+            command = [sys.executable, "-m", "experiments.bench_plans", "--write"]
+            subprocess.run([*command, "--planners", *names], cwd=tree, env=env, check=True)
+            return json.loads((tree / DIGESTS).read_text())
+        finally:
+            subprocess.run(
+                ["git", "worktree", "remove", "--force", str(tree)], cwd=repo, check=False
+            )
 
 
 def onsite(scene: str, time_limit_s: float = 10.0):
@@ -99,31 +154,52 @@ def digests(names: list[str]) -> dict[str, dict[str, str]]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--write", action="store_true", help=f"record the digests in {DIGESTS}")
+    parser.add_argument(
+        "--against",
+        metavar="REV",
+        help="compare with the plans of the code at this git revision, planned on this machine",
+    )
     parser.add_argument("--planners", nargs="+", default=planners.available())
     args = parser.parse_args(argv)
     unknown = sorted(set(args.planners) - set(planners.available()))
     if unknown:
         parser.error(f"unknown planners {unknown}; known: {', '.join(planners.available())}")
+    if args.write and args.against:
+        parser.error("--write records this code's digests; --against compares; give one")
+    here = cpu()
+    print(f"cpu: {here}")
+    if args.against:
+        print(f"planning at {args.against} on this machine")
+        reference, label = digests_at(args.against, args.planners), args.against
+        print("planning with the current code")
+    elif not DIGESTS.is_file() and not args.write:
+        print(f"no committed digests at {DIGESTS}; run with --write to record them")
+        return 1
     now = digests(args.planners)
     if args.write:
         DIGESTS.parent.mkdir(parents=True, exist_ok=True)
-        DIGESTS.write_text(json.dumps(now, indent=1, sort_keys=True) + "\n")
+        DIGESTS.write_text(json.dumps(now | {"cpu": here}, indent=1, sort_keys=True) + "\n")
         print(f"wrote {DIGESTS}")
         return 0
-    if not DIGESTS.is_file():
-        print(f"no committed digests at {DIGESTS}; run with --write to record them")
-        return 1
-    committed = json.loads(DIGESTS.read_text())
+    if not args.against:
+        reference, label = json.loads(DIGESTS.read_text()), str(DIGESTS)
     changed = [
         f"{scene}/{name}"
         for scene, plans in now.items()
         for name, d in plans.items()
-        if committed.get(scene, {}).get(name) != d
+        if reference.get(scene, {}).get(name) != d
     ]
     if changed:
-        print(f"{len(changed)} plans differ from {DIGESTS}: {', '.join(changed)}")
+        print(f"{len(changed)} plans differ from {label}: {', '.join(changed)}")
+        recorded = reference.get("cpu")
+        if not args.against and recorded != here:
+            print(
+                f"the digests were recorded on {recorded or 'an unrecorded cpu'}, this is {here}: "
+                "exact digests hold on one kind of CPU; compare with a commit on this machine "
+                "(--against REV)"
+            )
         return 1
-    print(f"every plan equals {DIGESTS}")
+    print(f"every plan equals {label}")
     return 0
 
 

@@ -290,3 +290,54 @@ def test_the_committed_results_hold_every_run_of_their_experiment_as_the_code_na
     committed = Path(__file__).resolve().parents[1] / "results" / name / "runs.csv"
     have = set(pd.read_csv(committed, usecols=["run_id"])["run_id"])
     assert ids <= have, f"{len(ids - have)} of {len(ids)} runs of {name} are not in {committed}"
+
+
+def test_bench_plans_names_the_cpu_digests_were_recorded_on_when_they_differ(
+    monkeypatch, tmp_path, capsys
+):
+    from experiments import bench_plans
+
+    recorded = tmp_path / "digests.json"
+    recorded.write_text(json.dumps({"tank": {"paper": "aa"}, "cpu": "Other CPU (avx512f)"}))
+    monkeypatch.setattr(bench_plans, "DIGESTS", recorded)
+    monkeypatch.setattr(bench_plans, "digests", lambda names: {"tank": {"paper": "bb"}})
+    assert bench_plans.main(["--planners", "paper"]) == 1
+    out = capsys.readouterr().out
+    assert "1 plans differ" in out and "tank/paper" in out
+    assert "recorded on Other CPU (avx512f)" in out and "--against REV" in out
+    monkeypatch.setattr(bench_plans, "digests", lambda names: {"tank": {"paper": "aa"}})
+    assert bench_plans.main(["--planners", "paper"]) == 0
+    assert "every plan equals" in capsys.readouterr().out
+
+
+def test_bench_plans_against_a_revision_compares_with_its_plans_on_this_machine(
+    monkeypatch, capsys
+):
+    from experiments import bench_plans
+
+    asked = []
+    monkeypatch.setattr(
+        bench_plans,
+        "digests_at",
+        lambda rev, names: asked.append((rev, names)) or {"tank": {"paper": "aa"}},
+    )
+    monkeypatch.setattr(bench_plans, "digests", lambda names: {"tank": {"paper": "bb"}})
+    assert bench_plans.main(["--against", "HEAD~1", "--planners", "paper"]) == 1
+    out = capsys.readouterr().out
+    assert asked == [("HEAD~1", ["paper"])]
+    assert "differ from HEAD~1: tank/paper" in out and "recorded on" not in out
+
+
+def test_bench_plans_against_a_revision_git_does_not_know_names_it():
+    from experiments import bench_plans
+
+    with pytest.raises(ValueError, match="--against 'no-such-revision-x1'"):
+        bench_plans.digests_at("no-such-revision-x1", ["paper"])
+
+
+def test_bench_plans_refuses_to_write_and_compare_at_once(capsys):
+    from experiments import bench_plans
+
+    with pytest.raises(SystemExit):
+        bench_plans.main(["--write", "--against", "HEAD"])
+    assert "give one" in capsys.readouterr().err
