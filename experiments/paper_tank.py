@@ -39,6 +39,7 @@ import pandas as pd
 import planners
 from replan import terrain as terrains
 from replan.atomic import atomic_write, write_text
+from replan.benchmark_terrains import TANK_SPEC
 from replan.coverage import visibility
 from replan.errors import profile as error_profile
 from replan.mission import (
@@ -78,6 +79,16 @@ PAPER_TABLES_III_IV = {
     "gap between target 1 and 2": (19.0, 31.0),
     "vertical distance from floor": (492.0, 492.0),
 }
+
+#: Table V of the paper, the calculated way points: x, y (m), depth (m), yaw (deg).
+PAPER_TABLE_V = (
+    (7.1, -2.9, 4.0, 123.9),
+    (4.5, -3.4, 4.0, 80.8),
+    (3.5, -3.4, 4.0, 90.0),
+    (1.3, -2.8, 3.9, 57.1),
+    (3.4, 3.4, 4.5, 268.7),
+    (5.0, 3.5, 4.4, 272.4),
+)
 
 #: The experiment's denoising "was too tight" and "the surface of the wall disappeared partly"
 #: (section VII): a density filter that asks for more close neighbours than the sparsely seen
@@ -284,26 +295,37 @@ def diagnostics(missions: dict[str, MissionResult]) -> dict[str, float]:
     return out
 
 
-#: The two counterfactual worlds of :func:`counterfactuals`: (label, survey pattern, profile
-#: changes). ``strips``: the survey spaced by what criterion [c] credits, so no floor strip is
-#: left between the routes; ``smooth``: the laser ranges and depths without noise (a perfectly
-#: smooth floor, as a smoothing denoiser would leave it).
+#: A mesh five times coarser than :data:`PAPER_MESH` before its long edges are split (300
+#: faces, the rim free to move): the decimation the paper's splitting step suggests, if its
+#: faces came out too large for one image.
+COARSE_MESH = {
+    "decimate": DecimateParams(target_faces=300, preserve_border=False),
+    "max_edge_m": PAPER_MESH["max_edge_m"],
+}
+
+#: The counterfactual worlds of :func:`counterfactuals`: (label, survey pattern, profile
+#: changes, mesh). ``strips``: the survey spaced by what criterion [c] credits, so no floor
+#: strip is left between the routes; ``smooth``: the laser ranges and depths without noise (a
+#: perfectly smooth floor, as a smoothing denoiser would leave it); ``coarse``: the mesh
+#: decimated to :data:`COARSE_MESH`.
 COUNTERFACTUALS = (
-    ("strips", "credited", {}),
-    ("smooth", "paper", {"range_sigma_m": 0.0, "depth_sigma_m": 0.0}),
+    ("strips", "credited", {}, PAPER_MESH),
+    ("smooth", "paper", {"range_sigma_m": 0.0, "depth_sigma_m": 0.0}, PAPER_MESH),
+    ("coarse", "paper", {}, COARSE_MESH),
 )
 
 
 def counterfactuals(seed: int) -> dict[str, float]:
-    """The original variant (M = 15, tight denoising) in two worlds kinder than the paper's,
-    to measure what the floor strips and the floor's roughness do to the plan: per world, the
-    plan's way points and forward ones, the uncovered floor after the survey, the mean flat and
-    steep face areas, and the re-observation's coverage."""
+    """The original variant (M = 15, tight denoising) in worlds other than the paper's, to
+    measure what the floor strips, the floor's roughness and the mesh's resolution do to the
+    plan: per world, the plan's way points and forward ones, the uncovered floor after the
+    survey, the faces and the mean flat and steep face areas, and the re-observation's
+    coverage."""
     tank = terrains.load("tank", seed=seed)
     out: dict[str, float] = {}
-    for label, pattern, changes in COUNTERFACTUALS:
+    for label, pattern, changes, mesh_params in COUNTERFACTUALS:
         config = MissionConfig(
-            reconstruct=ReconstructParams(noise=TIGHT_NOISE, **PAPER_MESH),
+            reconstruct=ReconstructParams(noise=TIGHT_NOISE, **mesh_params),
             profile=error_profile(PROFILE).replace(**changes),
             survey_pattern=pattern,
             waypoint_handling="ignore_limits",
@@ -319,6 +341,7 @@ def counterfactuals(seed: int) -> dict[str, float]:
             f"{label}_waypoints": plan.n_waypoints,
             f"{label}_forward": sum(w.camera == "forward" for w in plan.waypoints),
             f"{label}_uncovered_flat": float(mesh.areas[uncovered & ~steep].sum() / mesh.area),
+            f"{label}_faces": mesh.n_faces,
             f"{label}_face_flat_m2": float(mesh.areas[~steep].mean()),
             f"{label}_face_steep_m2": float(mesh.areas[steep].mean()),
             f"{label}_coverage": float(mission.rounds[0].report.ratio),
@@ -530,6 +553,21 @@ def _raised_tilt_deg() -> float:
     return float(np.degrees(np.arctan2(up, VIEW_DISTANCE_M * np.cos(depression)) - depression))
 
 
+def _table_v_below_floor_m() -> float:
+    """How far under the floor eq. 3 puts the face of Table V's deepest way point at
+    :data:`VIEW_DISTANCE_M`, metres."""
+    deepest = max(depth for _, _, depth, _ in PAPER_TABLE_V)
+    face_depth = deepest + VIEW_DISTANCE_M * np.sin(np.deg2rad(13.2))
+    return face_depth + TANK_SPEC.floor_z_m
+
+
+def _table_v_max_view_distance_m() -> float:
+    """The largest D at which eq. 3 keeps the faces of every Table V way point at or above the
+    floor, metres."""
+    deepest = max(depth for _, _, depth, _ in PAPER_TABLE_V)
+    return (-TANK_SPEC.floor_z_m - deepest) / np.sin(np.deg2rad(13.2))
+
+
 def _mean(frame: pd.DataFrame, column: str) -> float:
     return float(frame[column].mean()) if column in frame else float("nan")
 
@@ -578,9 +616,10 @@ def _differences(table: pd.DataFrame, tanks: pd.DataFrame, diags: pd.DataFrame) 
         "staying at 0.67-0.66 from survey to re-observation, say that its floor views fell "
         "under M = 15 while its wall views did not: its floor faces were several times larger "
         "than its wall faces, or its uncovered floor was elsewhere (e.g. outside the mesh). "
-        "Neither is in the text. Two kinder worlds measure both (`counterfactuals`, same seeds, "
-        "M = 15): with the routes spaced by what [c] credits (5 tracks, no floor strips) the "
-        f"uncovered floor falls to {_mean(d, 'strips_uncovered_flat'):.3f} and the plan to "
+        "Neither is in the text. Three other worlds measure both (`counterfactuals`, same "
+        "seeds, M = 15): with the routes spaced by what [c] credits (5 tracks, no floor "
+        "strips) the uncovered floor falls to "
+        f"{_mean(d, 'strips_uncovered_flat'):.3f} and the plan to "
         f"{_mean(d, 'strips_waypoints'):.1f} way points, {_mean(d, 'strips_forward'):.1f} "
         f"forward (coverage {_mean(d, 'strips_coverage'):.3f}): the strips are where our "
         "downward way points come from, but forward views stay as few as with the strips. "
@@ -590,9 +629,16 @@ def _differences(table: pd.DataFrame, tanks: pd.DataFrame, diags: pd.DataFrame) 
         f"{_mean(d, 'smooth_face_steep_m2'):.3f} m^2 (the 2.5-D Delaunay mesh keeps its "
         "borders and holes finely divided), "
         f"{_mean(d, 'smooth_waypoints'):.1f} way points, {_mean(d, 'smooth_forward'):.1f} "
-        "forward. So neither the survey's strips nor the floor's roughness alone gives the "
-        "paper's all-forward plan; the scene (target sizes and the meshed area, Figs. 7-9) is "
-        "the part of the paper this reproduction cannot recover from the text.",
+        "forward. Decimated five times harder (`COARSE_MESH`: 300 faces with the rim free, "
+        "then split at 1 m, as the paper's splitting step suggests if its faces came out larger "
+        f"than an image: {_mean(d, 'coarse_faces'):.0f} faces), the walls coarsen with the "
+        f"floor (flat {_mean(d, 'coarse_face_flat_m2'):.3f} against steep "
+        f"{_mean(d, 'coarse_face_steep_m2'):.3f} m^2) and M = 15 turns away the wall views with "
+        f"the floor ones: {_mean(d, 'coarse_waypoints'):.1f} way points, "
+        f"{_mean(d, 'coarse_forward'):.1f} forward (coverage {_mean(d, 'coarse_coverage'):.3f}). "
+        "So neither the survey's strips, the floor's roughness nor the mesh's resolution gives "
+        "the paper's all-forward plan; the scene (target sizes and the meshed area, Figs. "
+        "7-9) is the part of the paper this reproduction cannot recover from the text.",
         "",
         "**Re-observation (clipped) equals simulation.** Ours "
         f"{cov('original', 're-observation'):.3f} and {cov('original', 'simulation'):.3f} "
@@ -602,7 +648,11 @@ def _differences(table: pd.DataFrame, tanks: pd.DataFrame, diags: pd.DataFrame) 
         f"cover {_mean(d, 'm15_new_computed'):.3f} of the mesh newly when computed and "
         f"{_mean(d, 'm15_new_clipped'):.3f} when clipped. The paper's way points were all "
         "forward views at 0.45-0.95 m altitude (Table V: depth 4.0-4.5 m over a 4.95 m floor), "
-        "all six below the 1.0 m limit, four on the y limit; ours are mostly downward views at "
+        "all six below the 1.0 m limit, four on the y limit. Their depths and D do not agree: "
+        f"by eq. 3 a forward view stands D sin(13.2 deg) above its face, so at D = "
+        f"{VIEW_DISTANCE_M} m (what Table V's y column implies) way point 5's face would lie "
+        f"{_table_v_below_floor_m():.2f} m under the floor; the depth column holds for D <= "
+        f"{_table_v_max_view_distance_m():.2f} m. Ours are mostly downward views at "
         f"D = {VIEW_DISTANCE_M} m altitude, inside the limits, and our forward views stand "
         f"D sin(13.2 deg) = {VIEW_DISTANCE_M * np.sin(np.deg2rad(13.2)):.2f} m above their "
         "face, so only those of faces lower than "

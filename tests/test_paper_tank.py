@@ -11,19 +11,20 @@ import pytest
 
 from experiments import paper_tank
 from replan.benchmark_terrains import TANK_SPEC, tank_target_footprints
-from replan.reconstruct import NoiseParams, remove_noise, voxel_thin
+from replan.reconstruct import (
+    NoiseParams,
+    ReconstructParams,
+    reconstruct_mesh,
+    remove_noise,
+    voxel_thin,
+)
 from replan.survey import lawnmower, simulate_survey
 from replan.terrain import load
 from replan.vehicle import TRI_TON
 
-#: The paper's Table V: x, y, depth, yaw (deg) of way points 2, 3, 5 and 6, the forward views
-#: along +-y of the targets' side walls.
-TABLE_V_SIDE_VIEWS = (
-    (4.5, -3.4, 4.0, 80.8),
-    (3.5, -3.4, 4.0, 90.0),
-    (3.4, 3.4, 4.5, 268.7),
-    (5.0, 3.5, 4.4, 272.4),
-)
+#: The paper's Table V: way points 2, 3, 5 and 6, the forward views along +-y of the targets'
+#: side walls.
+TABLE_V_SIDE_VIEWS = paper_tank.PAPER_TABLE_V[1:3] + paper_tank.PAPER_TABLE_V[4:]
 
 
 def test_view_distance_is_what_table_v_implies():
@@ -36,6 +37,18 @@ def test_view_distance_is_what_table_v_implies():
         implied.append(horizontal / np.cos(depression))
     assert 2.4 < min(implied) and max(implied) < 2.6, implied
     assert min(implied) - 0.05 <= paper_tank.VIEW_DISTANCE_M <= max(implied) + 0.05
+
+
+def test_table_v_depths_fit_a_shorter_view_distance_than_its_y():
+    # eq. 3: a forward view stands D sin(13.2 deg) above its face; way point 5 (depth 4.5 m)
+    # over the 4.95 m floor leaves room for D <= 1.97 m, where its y says 2.44-2.54 m
+    assert paper_tank._table_v_max_view_distance_m() == pytest.approx(
+        0.45 / np.sin(np.deg2rad(13.2))
+    )
+    assert paper_tank._table_v_max_view_distance_m() < 2.0 < paper_tank.VIEW_DISTANCE_M
+    assert paper_tank._table_v_below_floor_m() == pytest.approx(
+        4.5 + 2.5 * np.sin(np.deg2rad(13.2)) - 4.95
+    )
 
 
 @pytest.fixture(scope="module")
@@ -74,6 +87,26 @@ def test_tight_denoising_removes_part_of_the_walls_and_keeps_the_floor(ideal_clo
         ideal_cloud, NoiseParams(k_neighbours=16, std_ratio=0.5, radius_m=0.04, min_neighbours=12)
     )
     assert twelve["floor"] < 0.7
+
+
+def _face_areas(cloud: np.ndarray, mesh_params: dict) -> tuple[float, float, int]:
+    """Mean area of the flat and of the steep faces ([d]: more than 45 deg from level) of the
+    mesh the tight denoising and ``mesh_params`` build of ``cloud``, and its faces."""
+    params = ReconstructParams(noise=paper_tank.TIGHT_NOISE, **mesh_params)
+    mesh = reconstruct_mesh(cloud, params)
+    steep = mesh.normals[:, 2] < np.cos(np.deg2rad(45.0))
+    return float(mesh.areas[~steep].mean()), float(mesh.areas[steep].mean()), mesh.n_faces
+
+
+def test_a_harder_decimation_coarsens_the_walls_with_the_floor(ideal_cloud):
+    # table.md: the paper's all-forward plan would need floor faces several times larger than
+    # wall faces; decimating harder (the paper's splitting step suggests faces larger than an
+    # image) does not give that: QEM coarsens the targets' walls as much as the floor
+    flat, steep, faces = _face_areas(ideal_cloud, paper_tank.PAPER_MESH)
+    coarse_flat, coarse_steep, coarse_faces = _face_areas(ideal_cloud, paper_tank.COARSE_MESH)
+    assert coarse_faces < 0.6 * faces
+    assert coarse_steep > 1.5 * steep
+    assert coarse_flat < 1.5 * coarse_steep and flat < 1.5 * steep
 
 
 def test_route_registration_differences():
