@@ -319,7 +319,9 @@ def avoiding_legs(
             z = max(a[2], b[2]) + lift
             top = np.array([[a[0], a[1], z], [b[0], b[1], z]])
             _, altitude = problem.mesh.below(top)
-            if not np.all(altitude <= ceiling):
+            # nothing beneath (past the believed mesh's edge, as at a survey's last corner):
+            # no ceiling is known there, as for following_leg
+            if not np.all(np.isinf(altitude) | (altitude <= ceiling)):
                 break
             leg = np.vstack([a, top, b])
             d = legs_clearance(

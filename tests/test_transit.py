@@ -93,3 +93,29 @@ def test_a_leg_searched_before_is_taken_again_once_the_budget_is_spent(ridge_pro
     assert again_clearance[0] == clearance[0]
     fresh, _, stopped = avoiding_legs(problem, target, 0.05, stop=spent)
     assert stopped and fresh[0].shape == (2, 3)  # nothing found before: left straight
+
+
+def test_a_lift_from_a_start_past_the_mesh_edge_is_taken():
+    # a survey ends at its last corner, where the believed mesh may not reach beneath the
+    # vehicle: nothing beneath the lift's first vertex is no ceiling broken (as for
+    # following_leg); before, every lift of the first leg was refused there, and on field50
+    # cost-benefit dropped 73 way points one repair round at a time
+    x = np.arange(0.0, 30.0 + 1e-9, _SPACING_M)
+    y = np.arange(0.0, 8.0 + 1e-9, _SPACING_M)
+    z = np.where((x >= 8.0) & (x <= 10.0), -0.8, -2.0)  # a bump 1.2 m high on the floor
+    terrain = from_heightmap(np.tile(z[None, :], (y.size, 1)), _SPACING_M)
+    start = np.array([-0.5, 4.0, -0.5, 0.0])  # 0.5 m past the mesh's edge
+    problem = SimpleNamespace(
+        mesh=terrain.mesh,
+        vehicle=TRI_TON,
+        clearance_m=0.9,
+        start=start,
+        limits=Limits.of(terrain.bounds_xy_m, TRI_TON),
+    )
+    assert np.isinf(problem.mesh.below(start[None, :3])[1][0])
+    target = np.array([[20.0, 4.0, -0.5, 0.0]])
+    assert _clearance(problem, np.stack([start[:3], target[0, :3]]), target) <= 0.0
+    legs, clearance, _ = avoiding_legs(problem, target, 0.05)
+    lift = next(m for m in LIFTS_M if -0.5 + m - TRI_TON.hull.height_m / 2 >= -0.8 + 0.9)
+    np.testing.assert_allclose(legs[0][1:3, 2], -0.5 + lift)  # a, a', b', b
+    assert legs[0].shape == (4, 3) and clearance[0] >= problem.clearance_m
