@@ -71,8 +71,8 @@ def digest(plan: Plan) -> str:
 
 
 def cpu() -> str:
-    """The CPU's model and the instruction sets numpy and Embree pick their vector code by,
-    e.g. ``AMD EPYC (avx2 fma)``."""
+    """The CPU's model and the instruction sets that libraries pick their vector code by, e.g.
+    ``AMD EPYC (avx2 fma sse4_2)``."""
     model, flags = platform.processor() or platform.machine(), set()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -166,23 +166,25 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unknown planners {unknown}; known: {', '.join(planners.available())}")
     if args.write and args.against:
         parser.error("--write records this code's digests; --against compares; give one")
-    here = cpu()
-    print(f"cpu: {here}")
-    if args.against:
-        print(f"planning at {args.against} on this machine")
-        reference, label = digests_at(args.against, args.planners), args.against
-        print("planning with the current code")
-    elif not DIGESTS.is_file() and not args.write:
+    if not (args.write or args.against or DIGESTS.is_file()):
         print(f"no committed digests at {DIGESTS}; run with --write to record them")
         return 1
+    here = cpu()
+    print(f"cpu: {here}")
+    reference = None
+    if args.against:
+        print(f"planning at {args.against} on this machine")
+        reference = digests_at(args.against, args.planners)
+        print("planning with the current code")
     now = digests(args.planners)
     if args.write:
         DIGESTS.parent.mkdir(parents=True, exist_ok=True)
         DIGESTS.write_text(json.dumps(now | {"cpu": here}, indent=1, sort_keys=True) + "\n")
         print(f"wrote {DIGESTS}")
         return 0
-    if not args.against:
-        reference, label = json.loads(DIGESTS.read_text()), str(DIGESTS)
+    if reference is None:
+        reference = json.loads(DIGESTS.read_text())
+    label = args.against or str(DIGESTS)
     changed = [
         f"{scene}/{name}"
         for scene, plans in now.items()
