@@ -550,6 +550,7 @@ class Pipeline:
         with record.stage("transit") as entry:
             legs = transit.legs(problem, plan.poses, seed, budget, record)
             dropped = 0
+            left_once: set[bytes] = set()
             for repair in itertools.count():
                 # a way point the transit reaches only closer than the clearance is dropped,
                 # its faces with it, while others remain: a plan that keeps its clearance and
@@ -561,9 +562,10 @@ class Pipeline:
                     break
                 if repair >= MAX_REPAIRS and budget.spent() and not transit.repairs_past_budget:
                     break
-                kept = tuple(w for w, t in zip(plan.waypoints, short, strict=True) if not t)
+                drop = repair_drops(plan.waypoints, short, left_once)
+                kept = tuple(w for w, d in zip(plan.waypoints, drop, strict=True) if not d)
                 plan = dataclasses.replace(plan, waypoints=kept, legs=())
-                dropped += int(short.sum())
+                dropped += int(drop.sum())
                 legs = transit.legs(problem, plan.poses, seed, budget, record)
             if dropped:
                 entry["dropped"] = dropped
@@ -620,6 +622,26 @@ def _params_class(pipeline: Pipeline, fields: tuple) -> type:
         namespace={"__post_init__": validate},
         frozen=True,
     )
+
+
+def repair_drops(waypoints: tuple, short: np.ndarray, left_once: set[bytes]) -> np.ndarray:
+    """(n,) bool: the way points a repair round drops for its legs too close (``short``, leg i
+    into way point i): each such leg's way point, unless a leg from the same way point before
+    it was too close in an earlier round (``left_once``: the departures that cost their
+    destination once, added to). A way point that two legs in turn cannot leave within the
+    clearance is dropped itself, not each of its successors in turn: on `vents` (sea, seed 3)
+    `cost-benefit` dropped the 18 way points after one, one repair round each. The start is
+    never dropped."""
+    drop = np.zeros(len(waypoints), bool)
+    for i in np.flatnonzero(short):
+        if i > 0:
+            departure = waypoints[i - 1].pose.tobytes()
+            if departure in left_once:
+                drop[i - 1] = True
+                continue
+            left_once.add(departure)
+        drop[i] = True
+    return drop
 
 
 def _start_trouble(problem: PlanningProblem) -> str:

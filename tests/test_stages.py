@@ -259,3 +259,24 @@ def test_screening_s_groups_equal_selecting_each_group_s_rows_and_columns():
         assert s0.shape == s1.shape and (s0 != s1).nnz == 0
     with pytest.raises(ValueError, match="must not share faces"):
         list(_per_group(cands, [groups[0], groups[0][:3]], n_faces))
+
+
+def test_a_way_point_two_legs_in_turn_cannot_leave_is_dropped_itself():
+    from types import SimpleNamespace
+
+    from planners.pipeline import repair_drops
+
+    points = [SimpleNamespace(pose=np.array([float(i), 0.0, 0.0, 0.0])) for i in range(5)]
+    left_once: set[bytes] = set()
+    # round 1: the legs into way points 0 (from the start) and 2 are too close: they go
+    short = np.array([True, False, True, False, False])
+    np.testing.assert_array_equal(repair_drops(points, short, left_once), short)
+    assert left_once == {points[1].pose.tobytes()}  # the start is never a departure dropped
+    # round 2 (way points 1, 3, 4 left): the leg from 1 to 3 is too close again: 1 goes
+    kept = [points[1], points[3], points[4]]
+    drop = repair_drops(kept, np.array([False, True, False]), left_once)
+    np.testing.assert_array_equal(drop, [True, False, False])
+    # the leg from the start is too close in every round: its way point goes, never the start
+    np.testing.assert_array_equal(
+        repair_drops(kept[1:], np.array([True, False]), left_once), [True, False]
+    )
