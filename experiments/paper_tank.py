@@ -110,6 +110,11 @@ PAPER_MESH = {"decimate": DecimateParams(target_faces=1500), "max_edge_m": 1.0}
 #: and 272.4 deg: D' = 2.38-2.48 m back, so D = D' / cos(13.2 deg) = 2.44-2.54 m.
 VIEW_DISTANCE_M = 2.5
 
+#: How far below the horizontal the forward camera looks (Tri-TON's, Table II), radians.
+FORWARD_DEPRESSION_RAD = -np.deg2rad(
+    next(c for c in TRI_TON.cameras if c.name == "forward").depression_deg
+)
+
 #: The world of the experiment.
 PROFILE = "tank"
 
@@ -544,28 +549,33 @@ def report(table: pd.DataFrame, tanks: pd.DataFrame, diags: pd.DataFrame) -> str
     return "\n".join(lines) + "\n"
 
 
+def _rise_m(view_distance_m: float) -> float:
+    """Eq. 3: how far a forward view stands above its face, D sin(13.2 deg), metres."""
+    return float(view_distance_m * np.sin(FORWARD_DEPRESSION_RAD))
+
+
 def _raised_tilt_deg() -> float:
     """How far off the image centre a forward view of a face at the floor's foot moves when
     clipping raises it from D sin(13.2 deg) to the 1 m altitude limit, degrees."""
-    depression = np.deg2rad(13.2)
-    rise = max(TRI_TON.altitude_min_m - VIEW_DISTANCE_M * np.sin(depression), 0.0)
-    up = VIEW_DISTANCE_M * np.sin(depression) + rise
-    return float(np.degrees(np.arctan2(up, VIEW_DISTANCE_M * np.cos(depression)) - depression))
+    up = max(TRI_TON.altitude_min_m, _rise_m(VIEW_DISTANCE_M))
+    across = VIEW_DISTANCE_M * np.cos(FORWARD_DEPRESSION_RAD)
+    return float(np.degrees(np.arctan2(up, across) - FORWARD_DEPRESSION_RAD))
+
+
+#: The depth of Table V's deepest way point (way point 5), metres.
+_TABLE_V_DEEPEST_M = max(depth for _, _, depth, _ in PAPER_TABLE_V)
 
 
 def _table_v_below_floor_m() -> float:
     """How far under the floor eq. 3 puts the face of Table V's deepest way point at
     :data:`VIEW_DISTANCE_M`, metres."""
-    deepest = max(depth for _, _, depth, _ in PAPER_TABLE_V)
-    face_depth = deepest + VIEW_DISTANCE_M * np.sin(np.deg2rad(13.2))
-    return face_depth + TANK_SPEC.floor_z_m
+    return _TABLE_V_DEEPEST_M + _rise_m(VIEW_DISTANCE_M) + TANK_SPEC.floor_z_m
 
 
 def _table_v_max_view_distance_m() -> float:
     """The largest D at which eq. 3 keeps the faces of every Table V way point at or above the
     floor, metres."""
-    deepest = max(depth for _, _, depth, _ in PAPER_TABLE_V)
-    return (-TANK_SPEC.floor_z_m - deepest) / np.sin(np.deg2rad(13.2))
+    return (-TANK_SPEC.floor_z_m - _TABLE_V_DEEPEST_M) / _rise_m(1.0)
 
 
 def _mean(frame: pd.DataFrame, column: str) -> float:
@@ -654,9 +664,9 @@ def _differences(table: pd.DataFrame, tanks: pd.DataFrame, diags: pd.DataFrame) 
         f"{_table_v_below_floor_m():.2f} m under the floor; the depth column holds for D <= "
         f"{_table_v_max_view_distance_m():.2f} m. Ours are mostly downward views at "
         f"D = {VIEW_DISTANCE_M} m altitude, inside the limits, and our forward views stand "
-        f"D sin(13.2 deg) = {VIEW_DISTANCE_M * np.sin(np.deg2rad(13.2)):.2f} m above their "
+        f"D sin(13.2 deg) = {_rise_m(VIEW_DISTANCE_M):.2f} m above their "
         "face, so only those of faces lower than "
-        f"{1.0 - VIEW_DISTANCE_M * np.sin(np.deg2rad(13.2)):.2f} m fall under the 1 m limit "
+        f"{TRI_TON.altitude_min_m - _rise_m(VIEW_DISTANCE_M):.2f} m fall under the 1 m limit "
         f"({_mean(d, 'm15_forward_below_1m'):.1f} a plan; lowest forward way point "
         f"{_mean(d, 'm15_forward_altitude_min_m'):.2f} m up). Raised to 1 m, such a view tilts "
         f"its face at most {_raised_tilt_deg():.0f} deg off the image centre, inside [c]'s "

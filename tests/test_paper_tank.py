@@ -41,14 +41,11 @@ def test_view_distance_is_what_table_v_implies():
 
 def test_table_v_depths_fit_a_shorter_view_distance_than_its_y():
     # eq. 3: a forward view stands D sin(13.2 deg) above its face; way point 5 (depth 4.5 m)
-    # over the 4.95 m floor leaves room for D <= 1.97 m, where its y says 2.44-2.54 m
-    assert paper_tank._table_v_max_view_distance_m() == pytest.approx(
-        0.45 / np.sin(np.deg2rad(13.2))
-    )
-    assert paper_tank._table_v_max_view_distance_m() < 2.0 < paper_tank.VIEW_DISTANCE_M
-    assert paper_tank._table_v_below_floor_m() == pytest.approx(
-        4.5 + 2.5 * np.sin(np.deg2rad(13.2)) - 4.95
-    )
+    # over the 4.95 m floor leaves room for D <= 0.45 / 0.2284 = 1.970 m, where its y says
+    # 2.44-2.54 m; at D = 2.5 m its face would be 4.5 + 0.571 - 4.95 = 0.121 m under the floor
+    assert paper_tank._table_v_max_view_distance_m() == pytest.approx(1.970, abs=1e-3)
+    assert paper_tank._table_v_below_floor_m() == pytest.approx(0.121, abs=1e-3)
+    assert paper_tank._table_v_max_view_distance_m() < paper_tank.VIEW_DISTANCE_M
 
 
 @pytest.fixture(scope="module")
