@@ -94,7 +94,19 @@ class MissionConfig:
         The planner's budget (``PlanningProblem.time_limit_s``): what an AUV waits on site
         (the paper's whole calculation phase took 50 s).
     rounds : int
-        How many times ②-③ run (at most 100).
+        At most how many times ②-③ run (at most 100); fewer when a rule below stops the
+        mission first. The first round is always flown.
+    min_round_gain : float
+        No round follows one whose believed coverage gain (share of the believed mesh's area)
+        was below this: the vehicle judges a round by its own evaluation, never by the truth.
+    min_gain_per_m : float
+        A round after the first is flown only if its plan's predicted gain (the area of the
+        faces its way points are meant for, as a share of the believed mesh's) per metre of
+        path cost is at least this.
+    dive_budget_s : float or None
+        Time on site after the survey, seconds: every round's calculation and flight share it.
+        A round's plan is flown only as far as what is left of it allows (way points past it
+        are cut off, whole); None: no limit but ``rounds``.
     waypoint_handling : str
         One of :data:`WAYPOINT_HANDLING`.
     plan_on_truth : bool
@@ -112,6 +124,9 @@ class MissionConfig:
     clearance_m: float | None = None
     planner_time_limit_s: float = 50.0
     rounds: int = 1
+    min_round_gain: float = 0.0
+    min_gain_per_m: float = 0.0
+    dive_budget_s: float | None = None
     waypoint_handling: str = "check"
     plan_on_truth: bool = False
 
@@ -127,6 +142,9 @@ class MissionConfig:
         "clearance_m": Real(0.0, 10.0, none=True),
         "planner_time_limit_s": Real(0.0, 86_400.0, closed="right"),
         "rounds": Integer(1, 100),
+        "min_round_gain": Real(0.0, 1.0),
+        "min_gain_per_m": Real(0.0, 1.0),
+        "dive_budget_s": Real(0.0, 1e6, closed="right", none=True),
         "waypoint_handling": Options(*WAYPOINT_HANDLING),
         "plan_on_truth": Boolean(),
     }
@@ -205,6 +223,10 @@ class MissionResult:
         The best image per face of the believed mesh over all images (eq. 6).
     images : tuple of Image
         Every image of the mission in time order.
+    stop_reason : str
+        Why no further round was flown: ``rounds`` (all of them were), ``collision``, ``dive
+        budget spent``, ``nothing left to plan``, ``round gain below min_round_gain`` or ``gain
+        per metre below min_gain_per_m``.
     """
 
     terrain: str
@@ -218,6 +240,7 @@ class MissionResult:
     rounds: tuple[Round, ...]
     best: BestImages
     images: tuple[Image, ...]
+    stop_reason: str = "rounds"
 
     @property
     def plan(self) -> Plan:
@@ -566,6 +589,37 @@ def _believed_clearance(field_: ClearanceField, vehicle: Vehicle, plan: Plan) ->
     return float(field_.sweep_clearance(vehicle.hull, seq).min())
 
 
+def planned_gain(mesh: Mesh, report: CoverageReport, plan: Plan) -> float:
+    """The coverage a plan is meant to add: the area of the uncovered faces its way points are
+    meant for, over the mesh's area (what the vehicle predicts before flying it)."""
+    if plan.is_empty:
+        return 0.0
+    faces = np.unique(np.concatenate([w.faces for w in plan.waypoints]))
+    faces = faces[~report.covered[faces]]
+    areas = mesh.areas
+    return float(areas[faces].sum() / areas.sum())
+
+
+def fit_to_budget(plan: Plan, W: float, vehicle: Vehicle, left_s: float) -> tuple[Plan, bool]:  # noqa: N803
+    """The longest prefix of ``plan`` (whole way points, their legs with them) whose duration
+    by the motion model fits in ``left_s`` seconds, and whether anything was cut off."""
+    if plan.is_empty or plan_cost(plan, W, vehicle).duration_s <= left_s:
+        return plan, False
+    lo, hi = 0, plan.n_waypoints  # the prefix of lo way points fits, of hi does not
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if plan_cost(_prefix(plan, mid), W, vehicle).duration_s <= left_s:
+            lo = mid
+        else:
+            hi = mid
+    return _prefix(plan, lo), True
+
+
+def _prefix(plan: Plan, n: int) -> Plan:
+    """The plan's first n way points and the legs to them."""
+    return dataclasses.replace(plan, waypoints=plan.waypoints[:n], legs=plan.legs[:n])
+
+
 def _seeds(seed: int, n: int) -> list[int]:
     """n independent seeds derived from one: [0] the survey, [1 + k] round k's flight."""
     return [int(s) for s in np.random.SeedSequence(seed).generate_state(n)]
@@ -613,6 +667,8 @@ def run_mission(
     believed_field = ClearanceField(onsite.mesh)
     judging = config.judging
     rounds = []
+    stop_reason = "rounds"
+    budget_left_s = np.inf if config.dive_budget_s is None else float(config.dive_budget_s)
     for k in range(config.rounds):
         suffix = f" {k + 1}" if config.rounds > 1 else ""
         stage(f"plan{suffix}")
@@ -623,6 +679,26 @@ def run_mission(
         stage_times = {"plan": time.perf_counter() - clock}
         if k == 0:
             stage_times = onsite.stage_times_s | stage_times
+        # the calculation is charged at its budget, not its wall clock: the same seed, the
+        # same mission on any machine
+        budget_left_s -= config.planner_time_limit_s
+        if k > 0 and plan.is_empty:
+            stop_reason = "nothing left to plan"
+            break
+        if k > 0 and planned_gain(onsite.mesh, report, plan) < config.min_gain_per_m * max(
+            plan_cost(plan, problem.W, vehicle).cost, 1e-9
+        ):
+            stop_reason = "gain per metre below min_gain_per_m"
+            break
+        plan, cut = fit_to_budget(plan, problem.W, vehicle, budget_left_s)
+        if cut and plan.is_empty and k == 0:
+            raise ValueError(
+                f"dive_budget_s={config.dive_budget_s} is shorter than the first leg of the "
+                f"first round's plan (with its {config.planner_time_limit_s:g} s calculation)"
+            )
+        if plan.is_empty and k > 0:
+            stop_reason = "dive budget spent"
+            break
         stage(f"re-observe{suffix}")
         flown = reobserve(
             terrain,
@@ -655,8 +731,17 @@ def run_mission(
                 limit_violations=flown.limit_violations,
             )
         )
+        budget_left_s -= flown.duration_s
         if flown.collision_time_s is not None:
+            stop_reason = "collision"
             break  # the vehicle hit the seabed: the mission ends there
+        if cut:
+            stop_reason = "dive budget spent"
+            break
+        gained = rounds[-1].report.ratio - (rounds[-2].report.ratio if k else onsite.report.ratio)
+        if gained < config.min_round_gain and k + 1 < config.rounds:
+            stop_reason = "round gain below min_round_gain"
+            break
     stage("best images")
     best = best_images(onsite.mesh, images, vehicle, judging, visibility=report.visibility)
     return MissionResult(
@@ -671,4 +756,5 @@ def run_mission(
         rounds=tuple(rounds),
         best=best,
         images=tuple(images),
+        stop_reason=stop_reason,
     )
