@@ -3,8 +3,10 @@ against path cost, with the Pareto front per terrain.
 
 Writes ``results/compare/``: ``runs.csv`` (every run's rows, see :mod:`experiments.runner`),
 ``table.md`` (mean ± sd over seeds of the re-observation: coverage on the believed mesh and on
-the ground truth, path cost, duration, calculation time) and ``pareto.png`` (truth coverage
-against path cost, one panel per terrain, the front of the planners' means drawn). ``--quick``
+the ground truth, the truth coverage's share of the coverable ceiling where ``results/ceiling/``
+holds it (:mod:`experiments.ceiling`), path cost, duration, calculation time) and
+``pareto.png`` (truth coverage against path cost, one panel per terrain, the front of the
+planners' means drawn). ``--quick``
 runs 2 terrains × 2 seeds into the same ``runs.csv`` (its runs are a subset of the full ones)
 and writes ``table_quick.md`` and ``pareto_quick.png``.
 
@@ -41,6 +43,7 @@ METRICS = {
 HEADERS = {
     "coverage": "coverage (believed)",
     "coverage_truth": "coverage (truth)",
+    "share_of_ceiling": "share of ceiling",
     "cost": "path cost (m)",
     "length_m": "length (m)",
     "duration_s": "duration (s)",
@@ -96,9 +99,56 @@ def config(quick: bool = False, profile: str = "sea") -> ExperimentConfig:
     )
 
 
-def summary(rows: pd.DataFrame) -> pd.DataFrame:
+def ceiling_folder(folder: Path) -> Path:
+    """Where the ceiling of this comparison's runs is: ``ceiling`` beside ``folder``, with the
+    suffix of ``folder``'s name (``compare-field20`` -> ``ceiling-field20``: the same terrains,
+    vehicle or survey, as :mod:`experiments.runner` names the folders)."""
+    from experiments import ceiling
+
+    folder = Path(folder)
+    suffix = folder.name[len(NAME) :] if folder.name.startswith(NAME) else ""
+    return folder.parent / f"{ceiling.NAME}{suffix}"
+
+
+def share_of_ceiling(rows: pd.DataFrame, ceilings: pd.DataFrame) -> pd.DataFrame:
+    """Per (terrain, planner): each run's final truth coverage over the ceiling of its terrain
+    and seed (:func:`experiments.ceiling.ceilings`), its mean and sd over the seeds whose
+    ceiling is known (failed runs left out, as in :func:`summary`).
+
+    Returns
+    -------
+    DataFrame
+        Columns ``terrain``, ``planner``, ``share_of_ceiling_mean``, ``share_of_ceiling_sd``
+        (NaN for one seed) and ``share_of_ceiling_seeds``; no row for a (terrain, planner) with
+        no known ceiling.
+    """
+    columns = ["terrain", "planner", "share_of_ceiling_mean", "share_of_ceiling_sd"]
+    columns.append("share_of_ceiling_seeds")
+    if not len(rows) or ceilings is None or not len(ceilings):
+        return pd.DataFrame(columns=columns)
+    last = analysis.final_phase(rows)
+    last = last[last["status"] != "failed"]
+    known = ceilings.assign(seed=ceilings["seed"].astype(int))[["terrain", "seed", "ceiling"]]
+    paired = last.assign(seed=last["seed"].astype(int)).merge(known, on=["terrain", "seed"])
+    paired = paired.assign(
+        share=pd.to_numeric(paired["coverage_truth"], errors="coerce") / paired["ceiling"]
+    )
+    paired = paired[paired["share"].notna()]
+    if not len(paired):
+        return pd.DataFrame(columns=columns)
+    out = paired.groupby(["terrain", "planner"], sort=False)["share"].agg(
+        share_of_ceiling_mean="mean",
+        share_of_ceiling_sd=lambda v: v.std(ddof=1),
+        share_of_ceiling_seeds="count",
+    )
+    return out.reset_index()[columns]
+
+
+def summary(rows: pd.DataFrame, ceilings: pd.DataFrame | None = None) -> pd.DataFrame:
     """Mean and sd per (terrain, planner) of the final phase, with ``pareto``: whether the
-    planner's mean (path cost, truth coverage) is on its terrain's front."""
+    planner's mean (path cost, truth coverage) is on its terrain's front; and, where
+    ``ceilings`` (:func:`experiments.ceiling.ceilings`) know a ceiling of the runs' terrain and
+    seed, the share of it (:func:`share_of_ceiling`; the columns are absent where none is)."""
     table = analysis.experiment_table(rows, metrics=list(metrics_of(rows)))
     # terrains and planners in registry order, whatever order the runs finished in
     from replan import terrain as terrains
@@ -116,7 +166,21 @@ def summary(rows: pd.DataFrame) -> pd.DataFrame:
     for _, group in safe.groupby("terrain", sort=False):
         on = analysis.pareto_front(group, x="cost_mean", y="coverage_truth_mean")
         table.loc[group.index[on], "pareto"] = True
+    shares = share_of_ceiling(rows, ceilings)
+    if len(shares):
+        table = table.merge(shares, on=["terrain", "planner"], how="left")
     return table
+
+
+def table_metrics(rows: pd.DataFrame, table: pd.DataFrame) -> dict[str, int]:
+    """The metrics a :func:`summary` table shows, and their decimals: :func:`metrics_of`, with
+    ``share_of_ceiling`` after the truth coverage when the table has it."""
+    out = {}
+    for metric, digits in metrics_of(rows).items():
+        out[metric] = digits
+        if metric == "coverage_truth" and "share_of_ceiling_mean" in table:
+            out["share_of_ceiling"] = 3
+    return out
 
 
 def against_baseline(table: pd.DataFrame) -> pd.DataFrame:
@@ -164,9 +228,15 @@ def against_markdown(against: pd.DataFrame) -> str:
     )
 
 
-def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None) -> str:
-    """``table.md``: how it was run, then one row per terrain and planner."""
-    metrics = metrics_of(rows)
+def table_markdown(
+    rows: pd.DataFrame,
+    table: pd.DataFrame,
+    wall_s: float | None,
+    ceiling_source: Path | None = None,
+) -> str:
+    """``table.md``: how it was run, then one row per terrain and planner. ``ceiling_source``:
+    the folder the share of the ceiling comes from, named in the text when the table has it."""
+    metrics = table_metrics(rows, table)
     text = analysis.format_table(table, list(metrics), metrics)
     text["pareto"] = np.where(table["pareto"], "●", "")
     text = text.rename(columns=HEADERS)
@@ -186,6 +256,18 @@ def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None
         "planner's mean dominates on that terrain. `failed` counts runs that raised (left out "
         "of the means)."
     )
+    if "share_of_ceiling" in metrics:
+        from experiments import ceiling
+
+        source = f"`{ceiling_source}/runs.csv`, " if ceiling_source is not None else ""
+        intro += (
+            " `share of ceiling` is the mean ± sd over seeds of each run's truth coverage over "
+            "the coverable ceiling of its terrain and seed, over the seeds whose ceiling is known "
+            f"({source}`replan experiment {ceiling.NAME}`: the {ceiling.PROFILE} world and the "
+            f"same survey, planned on the ground truth by `{ceiling.PLANNER}` on the rich and "
+            "pooled candidates, dense and not, rounds until one gains under "
+            f"{ceiling.MIN_ROUND_GAIN}; the maximum over those runs)."
+        )
     title = "compare: every planner on every terrain"
     page = analysis.results_page(title, intro, rows, wall_s, text)
     return page.rstrip("\n") + "\n" + against_markdown(against_baseline(table))
@@ -277,9 +359,14 @@ def save_pareto_figure(rows: pd.DataFrame, table: pd.DataFrame, path: Path) -> N
 def write(
     rows: pd.DataFrame, folder: Path, quick: bool, wall_s: float | None = None
 ) -> pd.DataFrame:
-    """Write the table and the figure; return the summary table."""
-    table = summary(rows)
-    write_text(folder / quick_name("table.md", quick), table_markdown(rows, table, wall_s))
+    """Write the table and the figure; return the summary table (with the share of the ceiling
+    where :func:`ceiling_folder` holds ceiling runs of its terrains and seeds)."""
+    from experiments.ceiling import ceiling_by_terrain_seed
+
+    source = ceiling_folder(folder)
+    table = summary(rows, ceiling_by_terrain_seed(source))
+    text = table_markdown(rows, table, wall_s, source)
+    write_text(folder / quick_name("table.md", quick), text)
     save_pareto_figure(rows, table, folder / quick_name("pareto.png", quick))
     return table
 
@@ -287,7 +374,7 @@ def write(
 def report(rows: pd.DataFrame, folder: Path, quick: bool, wall_s: float) -> list[str]:
     """Write the table and the figure, print the table; return the names of the files."""
     table = write(rows, folder, quick, wall_s)
-    metrics = metrics_of(rows)
+    metrics = table_metrics(rows, table)
     text = analysis.format_table(table, list(metrics), metrics).rename(columns=HEADERS)
     with pd.option_context("display.width", 220, "display.max_columns", 20):
         print(text.to_string(index=False))
