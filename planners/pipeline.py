@@ -33,6 +33,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from planners.giveup import STATS_PREFIX, Sampling, classify_unobservable
 from planners.grouping import group_faces
 from planners.transit import surely_too_close
 from planners.viewpoints import ViewCandidates
@@ -502,7 +503,8 @@ class Pipeline:
             entry["candidates"] = cands.n
             entry["unobservable_faces"] = int(cands.unobservable.size)
         if cands.unobservable.size:
-            record.note(f"{cands.unobservable.size} faces have no usable view point")
+            with record.stage("viewpoints") as entry:
+                record.note(_give_up(problem, self.candidates, cands.unobservable, budget, entry))
         if cands.n == 0:
             # candidates there were, but the transit reaches none: faces remain, no plan
             return self._empty(problem, record, "infeasible" if left_out else "empty")
@@ -642,6 +644,27 @@ def repair_drops(waypoints: tuple, short: np.ndarray, left_once: set[bytes]) -> 
             left_once.add(departure)
         drop[i] = True
     return drop
+
+
+def _give_up(
+    problem: PlanningProblem,
+    stage: Any,
+    unobservable: np.ndarray,
+    budget: Budget,
+    entry: dict[str, Any],
+) -> str:
+    """Why the faces without a usable view point have none (:func:`planners.giveup.
+    classify_unobservable`, over the poses the candidate ``stage`` tries), counted into the
+    viewpoints stage's ``entry`` as ``giveup_<category>``; the note saying so. Once the budget
+    is spent they are not classified: ``giveup_skipped`` counts them."""
+    n = int(unobservable.size)
+    if budget.spent():
+        entry[f"{STATS_PREFIX}skipped"] = n
+        return f"{n} faces have no usable view point (not classified: the budget is spent)"
+    giveup = classify_unobservable(problem, unobservable, Sampling.of(stage))
+    for category, count in giveup.counts.items():
+        entry[f"{STATS_PREFIX}{category}"] = count
+    return f"{n} faces have no usable view point: {giveup.summary()}"
 
 
 def _start_trouble(problem: PlanningProblem) -> str:
