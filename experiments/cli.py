@@ -31,6 +31,7 @@ EXPERIMENTS: dict[str, str] = {
     "sweep_turn_weight": "experiments.sweep_turn_weight:main",
     "scaling": "experiments.scaling:main",
     "error_sources": "experiments.error_sources:main",
+    "ablation": "experiments.ablation:main",
     "ceiling": "experiments.ceiling:main",
 }
 

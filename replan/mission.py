@@ -31,8 +31,16 @@ from replan.errors import ErrorProfile, NavState
 from replan.errors import profile as error_profile
 from replan.images import Image
 from replan.mesh import Mesh
+from replan.navigation import MapReference, NavFilter, NavigationParams
 from replan.planning import Plan, Planner, PlanningProblem
 from replan.reconstruct import ReconstructParams, reconstruct_mesh
+from replan.risk import (
+    PoseSigma,
+    collision_probability,
+    plan_sigma,
+    risk_clearance,
+    robust_criteria,
+)
 from replan.survey import (
     SURVEY_PATTERNS,
     RangingParams,
@@ -88,8 +96,26 @@ class MissionConfig:
     turn_weight_m_per_rad : float or None
         W; None: speed / yaw rate.
     clearance_m : float or None
-        The clearance planners keep between the hull and the believed mesh; None: the
-        profile's (:attr:`replan.errors.ErrorProfile.clearance_m`); stored resolved.
+        The clearance planners keep between the hull and the believed mesh, fixed; None: set
+        each round from ``risk`` (:func:`replan.risk.risk_clearance`: k sigma of the hull's
+        predicted error relative to the map), or the profile's
+        (:attr:`replan.errors.ErrorProfile.clearance_m`) if ``risk`` is None, stored resolved.
+    risk : float or None
+        The mission's collision risk budget, a probability in (0, 0.5) (``--risk``; 0.01 is
+        the ablation's): unless ``clearance_m`` is given, the clearance is set so that
+        :data:`replan.risk.RISK_TRIALS` legs at it stay within it. None: the profile's fixed
+        clearance. Every plan records its own predicted collision probability
+        (``Round.predicted_risk``) either way.
+    navigation : NavigationParams
+        What the vehicle does to navigate: track-to-track registration of the survey,
+        terrain-relative fixes on every flight after it, the depth filter
+        (:mod:`replan.navigation`); the default is dead reckoning on the raw sensors,
+        ``NavigationParams.aided()`` the depth filter and terrain fixes.
+    robust_views : bool
+        Plan with criteria tightened by the predicted pose error at a view
+        (:func:`replan.risk.robust_criteria`), so that a face a view is meant for stays covered
+        when the view is flown as the vehicle will fly it; images are judged by the criteria
+        themselves.
     planner_time_limit_s : float
         The planner's budget (``PlanningProblem.time_limit_s``): what an AUV waits on site
         (the paper's whole calculation phase took 50 s).
@@ -122,6 +148,9 @@ class MissionConfig:
     criteria: Criteria = field(default_factory=Criteria)
     turn_weight_m_per_rad: float | None = None
     clearance_m: float | None = None
+    risk: float | None = None
+    navigation: NavigationParams = field(default_factory=NavigationParams)
+    robust_views: bool = False
     planner_time_limit_s: float = 50.0
     rounds: int = 1
     min_round_gain: float = 0.0
@@ -140,6 +169,9 @@ class MissionConfig:
         "criteria": Instance(Criteria),
         "turn_weight_m_per_rad": Real(0.0, 1e6, none=True),
         "clearance_m": Real(0.0, 10.0, none=True),
+        "risk": Real(0.0, 0.5, closed="neither", none=True),
+        "navigation": Instance(NavigationParams),
+        "robust_views": Boolean(),
         "planner_time_limit_s": Real(0.0, 86_400.0, closed="right"),
         "rounds": Integer(1, 100),
         "min_round_gain": Real(0.0, 1.0),
@@ -152,7 +184,7 @@ class MissionConfig:
     def __post_init__(self) -> None:
         validate(self)
         object.__setattr__(self, "profile", error_profile(self.profile))
-        if self.clearance_m is None:
+        if self.clearance_m is None and self.risk is None:
             object.__setattr__(self, "clearance_m", self.profile.clearance_m)
 
     def replace(self, **changes) -> MissionConfig:
@@ -165,6 +197,9 @@ class MissionConfig:
             and self.clearance_m == self.profile.clearance_m
         ):
             changes["clearance_m"] = None
+        if changes.get("risk", self.risk) is not None and "clearance_m" not in changes:
+            if self.risk is None and self.clearance_m == self.profile.clearance_m:
+                changes["clearance_m"] = None
         return dataclasses.replace(self, **changes)
 
     @property
@@ -193,6 +228,13 @@ class Round:
     believed_clearance_m: float = float("inf")
     duration_flown_s: float = 0.0
     limit_violations: int = 0  # true trajectory samples (at the control rate) outside limits
+    clearance_m: float = float("nan")  # the clearance the plan was made to keep
+    sigma: PoseSigma | None = None  # the hull's predicted error relative to the map
+    predicted_risk: float = float("nan")  # the plan's predicted collision probability
+    fixes: int = 0  # terrain fixes tried on the flight
+    fixes_ok: int = 0
+    nav_sigma_end_m: float = float("nan")  # the vehicle's belief of its error at the end
+    nav_error_end_m: float = float("nan")  # its true navigation error then (a diagnostic)
 
     @property
     def collided(self) -> bool:
@@ -311,6 +353,16 @@ class MissionResult:
             "believed_clearance_m": r.believed_clearance_m if r else np.inf,
             "duration_flown_s": r.duration_flown_s if r else survey_flight.duration_s,
             "limit_violations": r.limit_violations if r else 0,
+            "clearance_m": r.clearance_m if r else np.nan,
+            "sigma_normal_m": r.sigma.normal_m if r and r.sigma else np.nan,
+            "predicted_risk": r.predicted_risk if r else 0.0,
+            "fixes": r.fixes if r else 0,
+            "fixes_ok": r.fixes_ok if r else 0,
+            "nav_sigma_m": r.nav_sigma_end_m if r else survey_flight.nav_filter.sigma_m,
+            "nav_error_m": (
+                r.nav_error_end_m if r else float(np.hypot(*survey_flight.nav_end.error[:2]))
+            ),
+            "stop_reason": self.stop_reason if r is self.rounds[-1] else "",
         }
         return row
 
@@ -374,14 +426,20 @@ class OnSite:
         """The navigation error when the calculation phase starts."""
         return self.survey.flight.nav_end
 
+    @property
+    def nav_filter(self) -> NavFilter:
+        """The vehicle's belief of its own error (relative to its map) then."""
+        return self.survey.flight.nav_filter
+
 
 @dataclass(frozen=True, eq=False)
 class Reobservation:
     """A flown plan (phase ③).
 
     ``end_pose`` is where the vehicle believes it ended (its estimate), ``nav`` the navigation
-    error then; ``collision_time_s`` is set if the hull touched the true terrain (the flight
-    stopped there); ``limit_violations`` counts true poses outside the limits."""
+    error then, ``nav_filter`` the vehicle's belief of it; ``collision_time_s`` is set if the
+    hull touched the true terrain (the flight stopped there); ``limit_violations`` counts true
+    poses outside the limits; ``fixes`` and ``fixes_ok`` count the flight's terrain fixes."""
 
     flown_plan: Plan
     images: list[Image]
@@ -393,6 +451,9 @@ class Reobservation:
     collision_time_s: float | None = None
     duration_s: float = 0.0
     limit_violations: int = 0
+    nav_filter: NavFilter | None = None
+    fixes: int = 0
+    fixes_ok: int = 0
 
 
 def planning_problem(
@@ -402,21 +463,42 @@ def planning_problem(
     onsite: OnSite,
     report: CoverageReport | None = None,
     start: np.ndarray | None = None,
+    nav_filter: NavFilter | None = None,
 ) -> PlanningProblem:
-    """The calculation phase's problem after ``onsite`` (a later round: its ``report`` and
-    ``start``), as :func:`run_mission` plans it: the believed mesh, the judging criteria, the
-    site's limits, the configured clearance, turning weight and planning budget."""
+    """The calculation phase's problem after ``onsite`` (a later round: its ``report``,
+    ``start`` and the vehicle's belief of its error, ``nav_filter``), as :func:`run_mission`
+    plans it: the believed mesh, the judging criteria (tightened for robust views), the site's
+    limits, the clearance (fixed, or from the risk budget), turning weight and planning
+    budget."""
+    sigma = predicted_sigma(
+        vehicle, config, onsite.nav_filter if nav_filter is None else nav_filter
+    )
     return PlanningProblem(
         mesh=onsite.mesh,
         report=onsite.report if report is None else report,
         vehicle=vehicle,
         start=onsite.start if start is None else start,
-        criteria=config.judging,
+        criteria=robust_criteria(config.judging, sigma, config.profile)
+        if config.robust_views
+        else config.judging,
         turn_weight_m_per_rad=config.turn_weight_m_per_rad,
         limits=terrain.limits(vehicle),
-        clearance_m=config.clearance_m,
+        clearance_m=mission_clearance(config, sigma),
         time_limit_s=config.planner_time_limit_s,
     )
+
+
+def predicted_sigma(vehicle: Vehicle, config: MissionConfig, nav_filter: NavFilter) -> PoseSigma:
+    """The hull's error relative to the map that a plan flown from ``nav_filter`` is predicted
+    to reach (:func:`replan.risk.plan_sigma`)."""
+    return plan_sigma(config.profile, nav_filter, config.navigation, vehicle.speed_mps)
+
+
+def mission_clearance(config: MissionConfig, sigma: PoseSigma) -> float:
+    """The configured clearance, or the risk budget's for ``sigma``."""
+    if config.clearance_m is not None:
+        return float(config.clearance_m)
+    return risk_clearance(config.risk, sigma.normal_m)
 
 
 def field_survey(terrain: Terrain, config: MissionConfig):
@@ -475,6 +557,7 @@ def observe_initial(
         profile=config.profile,
         ranging=ranging,
         thin_voxel_m=voxel,
+        navigation=config.navigation,
     )
     stage("reconstruct")
     clock = time.perf_counter()
@@ -508,6 +591,8 @@ def reobserve(
     truth_field: ClearanceField | None = None,
     believed: Mesh | None = None,
     nav: NavState | None = None,
+    reference: MapReference | None = None,
+    nav_filter: NavFilter | None = None,
 ) -> Reobservation:
     """Fly a plan on the true terrain in the config's error profile, imaging at the image cycle
     and at every way point; a contact of the hull with the true terrain ends the flight.
@@ -519,11 +604,15 @@ def reobserve(
     check; x, y and the altitude are clipped into the limits, as the paper's actual way points
     were. ``ignore_limits``: flown as computed. Where no surface lies beneath a way point
     (beyond the terrain's rim) its altitude is left as commanded. ``nav`` is the navigation
-    error to continue from (the survey's at its end).
+    error to continue from (the survey's at its end); ``reference`` the believed mesh that
+    terrain fixes register against (with ``config.navigation.terrain_fixes``) and
+    ``nav_filter`` the vehicle's belief of its error at the start.
     """
     handling = config.waypoint_handling
     if plan.is_empty:
-        return Reobservation(plan, [], plan.start, t0_s, float("inf"), nav=nav)
+        return Reobservation(
+            plan, [], plan.start, t0_s, float("inf"), nav=nav, nav_filter=nav_filter
+        )
     limits = terrain.limits(vehicle)
     if handling == "check" and believed is not None:
         bad = limits.violations(plan.poses, believed.below(plan.poses[:, :3])[1])
@@ -550,6 +639,9 @@ def reobserve(
         t0_s=t0_s,
         check_limits=False,
         truth_field=field_,
+        navigation=config.navigation,
+        reference=reference,
+        nav_filter=nav_filter,
     )
     true = flight.trajectory
     altitude = terrain.altitude(true[:, 1:4])
@@ -565,6 +657,9 @@ def reobserve(
         collision_time_s=flight.collision_time_s,
         duration_s=flight.duration_s,
         limit_violations=len({msg.split(":")[0] for msg in outside}),
+        nav_filter=flight.nav_filter,
+        fixes=len(flight.fixes),
+        fixes_ok=sum(f.ok for f in flight.fixes),
     )
 
 
@@ -580,13 +675,18 @@ def _plan_from_sequence(plan: Plan, seq: np.ndarray, mask: np.ndarray) -> Plan:
     return dataclasses.replace(plan, waypoints=waypoints, legs=legs)
 
 
-def _believed_clearance(field_: ClearanceField, vehicle: Vehicle, plan: Plan) -> float:
-    """The mission's own check of a plan: the smallest clearance of the hull swept along it,
-    on the believed mesh (inf for an empty plan)."""
+def _believed_clearances(field_: ClearanceField, vehicle: Vehicle, plan: Plan) -> np.ndarray:
+    """The mission's own check of a plan: the clearance of the hull swept along each move of
+    it, on the believed mesh (capped at the field's cap; none for an empty plan)."""
     if plan.is_empty:
-        return float("inf")
+        return np.zeros(0)
     seq, _ = leg_sequence(plan.start, plan.legs, plan.poses[:, 3])
-    return float(field_.sweep_clearance(vehicle.hull, seq).min())
+    return field_.sweep_clearance(vehicle.hull, seq)
+
+
+#: The believed mesh's clearance field measures up to this (metres): a move farther from the
+#: mesh adds nothing to a plan's predicted risk worth counting (Phi(-2 / 0.3) ~ 1e-11).
+RISK_CAP_M = 2.0
 
 
 def planned_gain(mesh: Mesh, report: CoverageReport, plan: Plan) -> float:
@@ -664,7 +764,9 @@ def run_mission(
     images = list(onsite.survey.images)
     report, start, t_now, nav = onsite.report, onsite.start, onsite.time_s, onsite.nav
     truth_field = ClearanceField(terrain.mesh)
-    believed_field = ClearanceField(onsite.mesh)
+    believed_field = ClearanceField(onsite.mesh, cap_m=RISK_CAP_M)
+    reference = MapReference(onsite.mesh) if config.navigation.terrain_fixes else None
+    nav_filter = onsite.nav_filter
     judging = config.judging
     rounds = []
     stop_reason = "rounds"
@@ -673,7 +775,8 @@ def run_mission(
         suffix = f" {k + 1}" if config.rounds > 1 else ""
         stage(f"plan{suffix}")
         clock = time.perf_counter()
-        problem = planning_problem(terrain, vehicle, config, onsite, report, start)
+        problem = planning_problem(terrain, vehicle, config, onsite, report, start, nav_filter)
+        sigma = predicted_sigma(vehicle, config, nav_filter)
         plan = planner.plan(problem, seed=seed + k)
         problem.check_plan(plan)
         stage_times = {"plan": time.perf_counter() - clock}
@@ -710,9 +813,13 @@ def run_mission(
             truth_field,
             onsite.mesh,
             nav,
+            reference,
+            nav_filter,
         )
         images += flown.images
         start, t_now, nav = flown.end_pose, flown.end_time_s, flown.nav
+        nav_filter = flown.nav_filter or nav_filter
+        clearances = _believed_clearances(believed_field, vehicle, plan)
         report = evaluate(onsite.mesh, images, vehicle, judging, previous=report)
         rounds.append(
             Round(
@@ -726,9 +833,16 @@ def run_mission(
                 min_clearance_truth_m=flown.min_clearance_truth_m,
                 waypoints_adjusted=flown.adjusted,
                 collision_time_s=flown.collision_time_s,
-                believed_clearance_m=_believed_clearance(believed_field, vehicle, plan),
+                believed_clearance_m=float(clearances.min()) if clearances.size else np.inf,
                 duration_flown_s=flown.duration_s,
                 limit_violations=flown.limit_violations,
+                clearance_m=problem.clearance_m,
+                sigma=sigma,
+                predicted_risk=collision_probability(clearances, sigma.normal_m),
+                fixes=flown.fixes,
+                fixes_ok=flown.fixes_ok,
+                nav_sigma_end_m=nav_filter.sigma_m,
+                nav_error_end_m=float(np.hypot(*nav.error[:2])) if nav else np.nan,
             )
         )
         budget_left_s -= flown.duration_s

@@ -25,6 +25,15 @@ from replan.errors import profile as error_profile
 from replan.geometry import as_poses, wrap_angle
 from replan.images import Image
 from replan.motion import Motion, hover_motion
+from replan.navigation import (
+    Fix,
+    MapReference,
+    NavFilter,
+    NavigationParams,
+    SurveyRegistration,
+    filter_depth,
+    register_survey,
+)
 from replan.reconstruct import OnlineThin
 from replan.terrain import Terrain
 from replan.vehicle import TRI_TON, Camera, Vehicle
@@ -122,6 +131,10 @@ class Flight:
         When the hull touched the true terrain; the flight stopped there.
     min_clearance_m : float
         Smallest hull clearance to the true terrain along the flight (capped; nan unchecked).
+    nav_filter : NavFilter
+        The vehicle's belief of its own horizontal error (relative to its map) at the end.
+    fixes : tuple of Fix
+        The terrain-relative fixes of the flight, in time order (none: dead reckoning).
     """
 
     waypoints: np.ndarray
@@ -135,6 +148,8 @@ class Flight:
     nav_end: NavState = field(repr=False)
     collision_time_s: float | None = None
     min_clearance_m: float = float("nan")
+    nav_filter: NavFilter = field(default_factory=NavFilter.start, repr=False)
+    fixes: tuple[Fix, ...] = field(default=(), repr=False)
 
     @property
     def collided(self) -> bool:
@@ -199,6 +214,9 @@ class SurveyLog:
         The error profile it was flown in.
     thin_voxel_m : float
         The voxel the returns were thinned at as they were logged; 0: every return kept.
+    registration : SurveyRegistration or None
+        The track-to-track registration applied to ``points``, the images' logged poses and
+        the flight's estimate (None: not registered).
     """
 
     points: np.ndarray
@@ -214,6 +232,7 @@ class SurveyLog:
     flight: Flight | None = field(default=None, repr=False)
     profile: str = "ideal"
     thin_voxel_m: float = 0.0
+    registration: SurveyRegistration | None = field(default=None, repr=False)
 
     @property
     def collided(self) -> bool:
@@ -603,6 +622,10 @@ def fly_waypoints(
     collisions: bool = True,
     check_limits: bool = True,
     truth_field: ClearanceField | None = None,
+    navigation: NavigationParams | None = None,
+    reference: MapReference | None = None,
+    nav_filter: NavFilter | None = None,
+    ranging: RangingParams | None = None,
 ) -> Flight:
     """Fly way points (the hovering motion of :mod:`replan.motion`) in an error profile, and
     record the images and the true and estimated trajectories.
@@ -640,6 +663,16 @@ def fly_waypoints(
         Reject commanded way points outside the vehicle's limits (``ValueError``).
     truth_field : ClearanceField, optional
         The true terrain's field, to reuse between flights.
+    navigation : NavigationParams, optional
+        What the vehicle does to navigate (its depth filter; with ``reference`` and
+        ``navigation.terrain_fixes``, terrain-relative fixes: :func:`terrain_fixes`); None:
+        dead reckoning on the raw sensors.
+    reference : MapReference, optional
+        The believed mesh the fixes register against.
+    nav_filter : NavFilter, optional
+        The vehicle's belief of its own error at the start (default: none).
+    ranging : RangingParams, optional
+        The lasers' range (``max_range_m``) for the fixes.
 
     Returns
     -------
@@ -661,6 +694,12 @@ def fly_waypoints(
     rng_reach, rng_control, rng_nav, rng_image = rng.spawn(4)
     nav = nav or NavState.start(prof, rng_nav, t0_s, wp[0])
     field_ = (truth_field or ClearanceField(terrain.mesh)) if collisions else None
+    fixing = None
+    if navigation is not None and navigation.terrain_fixes and reference is not None:
+        # the fixes' own stream, so that a flight without them draws what it always drew
+        fixing = _Fixing(
+            terrain, reference, navigation, ranging or RangingParams(), rng.spawn(1)[0]
+        )
     return _fly(
         vehicle,
         wp,
@@ -672,6 +711,9 @@ def fly_waypoints(
         t0_s,
         control_rate_hz,
         field_,
+        navigation=navigation,
+        fixing=fixing,
+        nav_filter=nav_filter,
     ).flight
 
 
@@ -716,10 +758,15 @@ def _fly(
     truth_field: ClearanceField | None,
     sample_every_s: float | None = None,
     hold: AltitudeHold | None = None,
+    *,
+    navigation: NavigationParams | None = None,
+    fixing: _Fixing | None = None,
+    nav_filter: NavFilter | None = None,
 ) -> _Flown:
     """The flight, and its poses on the fine time grid (which holds the trajectory's times,
     the images' and, every ``sample_every_s``, the terrain samples'); with ``hold``, the depth
-    follows the seabed truly beneath (a survey)."""
+    follows the seabed truly beneath (a survey); with ``navigation``, the depth estimate is
+    filtered, and with ``fixing`` terrain fixes correct the estimate along the way."""
     rng_reach, rng_control, rng_nav, rng_image = rngs
     reached = _reach(prof, rng_reach, wp, mask)
     motion = hover_motion(reached, vehicle.speed_mps, vehicle.yaw_rate_rps, t0_s)
@@ -739,6 +786,17 @@ def _fly(
     est[:, :3] += control_error(prof, rng_control, grid)
     # the error is driven by the true displacement, which the estimate's equals to first order
     error, nav_end = nav.advance(prof, rng_nav, grid, est[:, :2] - np.asarray(nav.error[:2]))
+    if navigation is not None and navigation.depth_filter_s > 0:
+        error[:, 2] = filter_depth(grid, error[:, 2], navigation.depth_filter_s)
+    belief = nav_filter or NavFilter.start()
+    fixes: tuple[Fix, ...] = ()
+    if fixing is not None:
+        error, belief, fixes = terrain_fixes(fixing, vehicle, prof, grid, est, error, belief)
+        nav_end = dataclasses.replace(
+            nav_end, error=(float(error[-1, 0]), float(error[-1, 1]), *nav_end.error[2:])
+        )
+    else:
+        belief = belief.travelled(prof, _travelled_m(est)[-1])
     true = est - error
     if hold is not None:
         dz = hold.depth_change(true[:, :2], commanded_xy)
@@ -800,9 +858,119 @@ def _fly(
         nav_end=nav_end,
         collision_time_s=collision_t,
         min_clearance_m=min_clear,
+        nav_filter=belief,
+        fixes=fixes,
     )
     sample_t = sample_t[sample_t <= stop]
     return _Flown(flight, grid, true, est, sample_t)
+
+
+def _travelled_m(est: np.ndarray) -> np.ndarray:
+    """(T,) the horizontal distance the estimate has travelled at each pose of a track."""
+    step = np.hypot(*np.diff(est[:, :2], axis=0).T) if len(est) > 1 else np.zeros(0)
+    return np.r_[0.0, np.cumsum(step)]
+
+
+@dataclass(frozen=True, eq=False)
+class _Fixing:
+    """What terrain fixes on a flight need: the true terrain (for the simulated returns), the
+    believed mesh they register against, the vehicle's parameters and a random stream."""
+
+    terrain: Terrain
+    reference: MapReference
+    params: NavigationParams
+    ranging: RangingParams
+    rng: np.random.Generator
+
+
+def _returns(
+    vehicle: Vehicle,
+    prof: ErrorProfile,
+    mesh,
+    true: np.ndarray,
+    rays_per_laser: int,
+    max_range_m: float,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The laser returns from true poses (S, 4): range noise, and backscatter short of the hit
+    (as :func:`simulate_survey` draws them); (points (P, 3), index of each one's pose)."""
+    origins, dirs = laser_rays(vehicle, true, rays_per_laser)
+    _, dist = mesh.first_hit(origins, dirs, max_range_m)
+    k = len(dist)
+    noise = rng.normal(0.0, prof.range_sigma_m, k)
+    outlier = rng.random(k) < prof.outlier_fraction
+    short = np.sqrt(rng.random(k))
+    with np.errstate(invalid="ignore"):
+        r = np.where(outlier, short * dist, dist + noise)
+    hit = np.isfinite(dist) & (r > 0)
+    per_pose = len(vehicle.lasers) * int(rays_per_laser)
+    return origins[hit] + r[hit, None] * dirs[hit], np.flatnonzero(hit) // per_pose
+
+
+def terrain_fixes(
+    fixing: _Fixing,
+    vehicle: Vehicle,
+    prof: ErrorProfile,
+    grid: np.ndarray,
+    est: np.ndarray,
+    error: np.ndarray,
+    belief: NavFilter,
+) -> tuple[np.ndarray, NavFilter, tuple[Fix, ...]]:
+    """Terrain-relative navigation along a flight: every ``window_s`` the returns of the
+    window's terrain samples (cast from the true poses, logged at the estimate) are matched
+    against the believed mesh's heights (:func:`~replan.navigation.terrain_fix`), and the fix
+    corrects the estimate from then on (the vehicle, flying its estimate along the command,
+    moves by the correction).
+
+    Parameters
+    ----------
+    grid : (T,) float64
+        The flight's time grid.
+    est : (T, 4) float64
+        The estimate along it.
+    error : (T, 4) float64
+        The navigation's error (estimate minus truth) without fixes.
+    belief : NavFilter
+        The vehicle's belief of its error at the start.
+
+    Returns
+    -------
+    error : (T, 4) float64
+        With the fixes.
+    belief : NavFilter
+        At the end.
+    fixes : tuple of Fix
+    """
+    params = fixing.params
+    error = error.copy()
+    travelled = _travelled_m(est)
+    samples = np.arange(grid[0], grid[-1] + 1e-9, vehicle.terrain_sample_s)
+    at = np.unique(np.minimum(np.searchsorted(grid, samples), len(grid) - 1))
+    fixes = []
+    done_m = 0.0
+    for end in np.arange(grid[0] + params.window_s, grid[-1] + 1e-9, params.window_s):
+        idx = at[(grid[at] > end - params.window_s) & (grid[at] <= end)]
+        if idx.size == 0:
+            continue
+        belief = belief.travelled(prof, travelled[idx[-1]] - done_m)
+        done_m = travelled[idx[-1]]
+        true = est[idx] - error[idx]
+        points, pose = _returns(
+            vehicle,
+            prof,
+            fixing.terrain.mesh,
+            true,
+            params.fix_rays_per_laser,
+            fixing.ranging.max_range_m,
+            fixing.rng,
+        )
+        logged = _log_points(points, pose, true, est[idx])
+        fix = fixing.reference.fix(logged, belief.covariance, params, fixing.rng)
+        step, belief = belief.update(fix)
+        error[grid > end, :2] += step
+        fixes.append(fix)
+    belief = belief.travelled(prof, travelled[-1] - done_m)
+    return error, belief, tuple(fixes)
 
 
 @dataclass(frozen=True, eq=False)
@@ -834,6 +1002,7 @@ def simulate_survey(
     collisions: bool = True,
     truth_field: ClearanceField | None = None,
     thin_voxel_m: float | None = None,
+    navigation: NavigationParams | None = None,
 ) -> SurveyLog:
     """Fly a survey and simulate what the light-section ranging system and the cameras record.
 
@@ -874,6 +1043,11 @@ def simulate_survey(
         Thin the returns as they are logged, one centroid per voxel of this side
         (:class:`~replan.reconstruct.OnlineThin`; a field site's survey, whose every return
         would not fit in memory); None: log every return.
+    navigation : NavigationParams, optional
+        What the vehicle does with its data: its depth filter along the survey and, with
+        ``register_survey``, the track-to-track registration of the returns before they are
+        meshed (:func:`~replan.navigation.register_survey`), which moves the points, the
+        images' logged poses and the estimate by the same correction. None: neither.
 
     Returns
     -------
@@ -921,6 +1095,7 @@ def simulate_survey(
         field_,
         vehicle.terrain_sample_s,
         None if prof.navigates_perfectly else AltitudeHold.over(terrain, wp),
+        navigation=navigation,
     )
     flight, sample_t = flown.flight, flown.sample_s
     at = np.searchsorted(flown.grid_s, sample_t)
@@ -972,6 +1147,20 @@ def simulate_survey(
     rng_outlier.bit_generator.state = rng_spread.bit_generator.state
     del parts, thinner
 
+    registration = None
+    if navigation is not None and navigation.register_survey and len(points):
+        travelled = _travelled_m(flown.estimate[:, :2])
+        at_point = np.interp(sample_t[ray_sample], flown.grid_s, travelled)
+        registration = register_survey(
+            points, sample_t[ray_sample], at_point, prof, navigation, seed=seed
+        )
+        points = points + registration.offset_at(sample_t[ray_sample])
+        flight = _registered(flight, registration)
+    else:
+        # relative to its own map the vehicle errs by what it drifted since it mapped the
+        # ground beside it: about a track ago (the lawn-mower's neighbouring track)
+        track_m = float(np.max(np.hypot(*np.diff(wp[:, :2], axis=0).T), initial=0.0))
+        flight = dataclasses.replace(flight, nav_filter=NavFilter.start().travelled(prof, track_m))
     return SurveyLog(
         points=points,
         point_track=sample_track[ray_sample].astype(np.int64),
@@ -986,6 +1175,29 @@ def simulate_survey(
         flight=flight,
         profile=prof.name,
         thin_voxel_m=0.0 if thin_voxel_m is None else float(thin_voxel_m),
+        registration=registration,
+    )
+
+
+def _registered(flight: Flight, registration: SurveyRegistration) -> Flight:
+    """The survey's flight as the registration corrects it: the images' logged poses, the
+    estimate and the navigation's error at the end moved by the correction at their times,
+    and the vehicle's belief of its error the registration's."""
+    shift = registration.offset_at(flight.estimate[:, 0])
+    estimate = flight.estimate.copy()
+    estimate[:, 1:4] += shift
+    images = []
+    for image in flight.images:
+        pose = image.pose.copy()
+        pose[:3] += registration.offset_at(np.array([image.time_s]))[0]
+        images.append(dataclasses.replace(image, pose=pose))
+    end = shift[-1]
+    nav = flight.nav_end
+    nav = dataclasses.replace(
+        nav, error=(nav.error[0] + end[0], nav.error[1] + end[1], *nav.error[2:])
+    )
+    return dataclasses.replace(
+        flight, estimate=estimate, images=images, nav_end=nav, nav_filter=registration.nav
     )
 
 

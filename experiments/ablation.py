@@ -1,0 +1,188 @@
+"""The `ablation` experiment: what each part of closing the loop at sea buys.
+
+Every part on (`all`: the depth filter, terrain-relative fixes on every flight, the risk-bounded
+clearance at a 1 % budget, robust views, up to three rounds while a round gains at least 0.002
+of the believed mesh, the survey's track-to-track registration), then each switched off in turn,
+and nothing (`none`: dead reckoning on the raw sensors, the profile's fixed clearance, one
+round, as every committed comparison was made), on the benchmark terrains in the `sea` profile
+with `ilp+ortools`. Writes ``results/ablation/``: ``runs.csv`` and ``table.md`` (per terrain
+and variant: truth coverage and its share of the coverable ceiling where
+``results/ceiling`` has it, believed − truth, collisions, passes within 0.1 m of the true
+seabed, the predicted collision probability, path cost, duration, calculation time).
+
+Run: ``replan experiment ablation [--quick] [--seeds N] [--force] [--dask-local N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import pandas as pd
+
+from experiments import analysis, runner
+from experiments.config import ExperimentConfig, PlannerSpec
+from experiments.store import quick_name, write_text
+from replan.mission import MissionConfig
+from replan.navigation import NavigationParams
+
+NAME = "ablation"
+PLANNER = "ilp+ortools"
+QUICK_TERRAINS = ("tank", "vents")
+#: Everything on.
+ALL = MissionConfig(
+    profile="sea",
+    survey_pattern="credited",
+    survey_overlap=0.2,
+    navigation=NavigationParams.aided(register_survey=True),
+    risk=0.01,
+    robust_views=True,
+    rounds=3,
+    min_round_gain=0.002,
+)
+#: variant -> the changes to :data:`ALL` that switch one part off.
+VARIANTS: dict[str, dict] = {
+    "all": {},
+    "no registration": {"navigation": NavigationParams.aided(register_survey=False)},
+    "no terrain fixes": {
+        "navigation": dataclasses.replace(ALL.navigation, terrain_fixes=False)
+    },
+    "no depth filter": {"navigation": dataclasses.replace(ALL.navigation, depth_filter_s=0.0)},
+    "fixed clearance": {"risk": None, "clearance_m": ALL.profile.clearance_m},
+    "no robust views": {"robust_views": False},
+    "one round": {"rounds": 1},
+    "none": {
+        "navigation": NavigationParams(),
+        "risk": None,
+        "clearance_m": ALL.profile.clearance_m,
+        "robust_views": False,
+        "rounds": 1,
+    },
+}
+#: A pass closer than this to the true seabed is a near miss.
+NEAR_PASS_M = 0.1
+
+
+def configs(terrains: Sequence[str], seeds: Sequence[int]) -> list[ExperimentConfig]:
+    """One experiment per variant, all into ``results/ablation/`` (the variant is the
+    planner's label)."""
+    return [
+        ExperimentConfig(
+            name=NAME,
+            terrains=tuple(terrains),
+            planners=(PlannerSpec(PLANNER, label=variant),),
+            seeds=tuple(seeds),
+            mission=ALL.replace(**changes),
+        )
+        for variant, changes in VARIANTS.items()
+    ]
+
+
+def table(rows: pd.DataFrame, ceiling: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Per terrain and variant: means over seeds of the last round, collisions and near
+    passes counted; ``share of ceiling`` where ``ceiling`` (terrain, seed, ceiling) has the
+    run's terrain and seed."""
+    last = analysis.final_phase(rows)
+    last = last[last["status"] != "failed"].copy()
+    last["believed - truth"] = last["coverage"] - last["coverage_truth"]
+    totals = rows[rows["phase"] != "initial"].groupby("run_id")
+    last["cost_total"] = last["run_id"].map(totals["cost"].sum())
+    last["duration_total"] = last["run_id"].map(totals["duration_s"].sum())
+    last["calc_total"] = last["run_id"].map(totals["calc_time_s"].sum())
+    last["rounds_flown"] = last["run_id"].map(totals.size())
+    closest = rows.groupby("run_id")["min_clearance_truth_m"].min()
+    last["near"] = last["run_id"].map(closest < NEAR_PASS_M)
+    hit = analysis.collided_runs(rows)
+    last["collided_any"] = last["run_id"].isin(hit)
+    if ceiling is not None and len(ceiling):
+        key = ceiling.set_index(["terrain", "seed"])["ceiling"]
+        index = pd.MultiIndex.from_arrays([last["terrain"], last["seed"]])
+        last["share"] = last["coverage_truth"].to_numpy() / key.reindex(index).to_numpy()
+    order = {v: k for k, v in enumerate(VARIANTS)}
+    out = (
+        last.groupby(["terrain", "planner"], sort=False)
+        .agg(
+            runs=("run_id", "size"),
+            truth=("coverage_truth", "mean"),
+            **({"share of ceiling": ("share", "mean")} if "share" in last else {}),
+            believed_minus_truth=("believed - truth", "mean"),
+            collisions=("collided_any", "sum"),
+            near_passes=("near", "sum"),
+            predicted_risk=("predicted_risk", "mean"),
+            clearance_m=("clearance_m", "mean"),
+            rounds=("rounds_flown", "mean"),
+            path_cost_m=("cost_total", "mean"),
+            duration_s=("duration_total", "mean"),
+            calc_time_s=("calc_total", "mean"),
+        )
+        .reset_index()
+        .rename(columns={"planner": "variant", "believed_minus_truth": "believed - truth"})
+    )
+    out["_o"] = out["variant"].map(order)
+    return out.sort_values(["terrain", "_o"], kind="stable").drop(columns="_o")
+
+
+def _ceiling() -> pd.DataFrame | None:
+    try:
+        from experiments.ceiling import ceiling_by_terrain_seed
+    except ImportError:
+        return None
+    try:
+        return ceiling_by_terrain_seed(Path("results/ceiling"))
+    except (FileNotFoundError, KeyError):
+        return None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from replan import terrain as terrains
+
+    parser = argparse.ArgumentParser(
+        prog="replan experiment ablation", description=__doc__.splitlines()[0]
+    )
+    parser.add_argument("--quick", action="store_true", help="tank and vents, one seed")
+    parser.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 (default 5)")
+    runner.add_executor_arguments(parser)
+    args = parser.parse_args(argv)
+    if args.seeds < 1:
+        parser.error(f"--seeds must be at least 1; got {args.seeds}")
+    names = QUICK_TERRAINS if args.quick else tuple(terrains.available("tank"))
+    seeds = (0,) if args.quick else tuple(range(args.seeds))
+    parts, wall_s = [], 0.0
+    try:
+        for cfg in configs(names, seeds):
+            rows, seconds = runner.run_from_args(cfg, args)
+            parts.append(rows[rows["run_id"].isin({r.run_id for r in cfg.runs()})])
+            wall_s += seconds
+    except runner.Interrupted as stop:
+        print(f"\n{stop}", file=sys.stderr)
+        return 130
+    rows = pd.concat(parts, ignore_index=True)
+    result = table(rows, _ceiling())
+    intro = (
+        f"`{PLANNER}` in the `sea` profile, survey tracks spaced by criterion [c]'s footprint; "
+        "`all`: depth filter, terrain fixes, risk-bounded clearance (1 %), robust views, up to "
+        "3 rounds while a round gains >= 0.002, survey registration; each other row switches "
+        "one part off; `none` is how the committed comparisons were made. Means over seeds of "
+        "the last round flown; path cost, duration and calculation time summed over rounds; "
+        f"near passes: runs whose hull came within {NEAR_PASS_M} m of the true seabed; "
+        "predicted risk: the plan's own collision probability (`replan.risk`)."
+    )
+    folder = args.out / NAME
+    name = quick_name("table.md", args.quick)
+    page = analysis.results_page(
+        "ablation: what each part of closing the loop buys", intro, rows, wall_s, result.round(3)
+    )
+    write_text(folder / name, page)
+    with pd.option_context("display.width", 240, "display.max_columns", 20):
+        print(result.round(3).to_string(index=False))
+    n_failed = runner.report_failures(rows, ("terrain", "planner", "seed", "error"))
+    print(f"\nwrote {folder}/runs.csv and {name}")
+    return 1 if n_failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
+
