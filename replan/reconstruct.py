@@ -40,6 +40,7 @@ if TYPE_CHECKING:
 __all__ = [
     "ThinParams",
     "NoiseParams",
+    "NOISE_METHODS",
     "TriangulateParams",
     "DecimateParams",
     "ReconstructParams",
@@ -84,6 +85,10 @@ class ThinParams:
         _positive("ThinParams", "voxel_m", self.voxel_m)
 
 
+#: The outlier filters :func:`remove_noise` offers (``NoiseParams.method``).
+NOISE_METHODS = ("pcl", "support")
+
+
 @dataclass(frozen=True)
 class NoiseParams:
     """Outlier removal (see :func:`remove_noise`).
@@ -91,26 +96,63 @@ class NoiseParams:
     Parameters
     ----------
     k_neighbours : int
-        Neighbours whose mean distance the statistical filter compares (>= 1).
+        Neighbours whose mean distance the statistical filter compares (>= 1; ``pcl`` only).
     std_ratio : float
         A point is an outlier if its mean neighbour distance exceeds the cloud's mean by more
-        than this many standard deviations (> 0).
+        than this many standard deviations (> 0; ``pcl`` only).
     radius_m : float
         Radius of the density filter (> 0).
     min_neighbours : int
         Fewest other points within ``radius_m`` for a point to be kept (>= 1).
+    method : str
+        ``"pcl"`` (the default): the statistical and radius filters. ``"support"``: the radius
+        filter and, instead of the statistical one (a threshold on the whole cloud's mean,
+        which takes a wall seen sparsely beside a floor seen densely for noise), surface
+        support: a laser line through the point (two others within ``line_radius_m``) or a
+        plane of its ``plane_neighbours`` nearest that it lies on. One of
+        :data:`NOISE_METHODS`.
+    line_radius_m : float
+        ``support``: a point whose second-nearest neighbour lies within this is on a laser line
+        and kept (> 0). A light-section line samples a surface far more densely along it than
+        the survey's sheets do across it (returns a voxel apart, sheets ~10 cm apart), so two
+        neighbours a voxel or two away are what every line holds, on a sparse wall as on the
+        floor, and what a floater a few cm off a surface lacks. A spacing:
+        :meth:`ReconstructParams.for_cloud` scales it with the voxel.
+    plane_neighbours : int
+        ``support``: neighbours the plane of a point off any line is fitted to (>= 3).
+    plane_tol_m : float
+        ``support``: a point off any line is kept within this of its neighbours' plane (> 0):
+        above the ranging noise of a voxel's centroid. A noise level, which
+        :meth:`ReconstructParams.for_cloud` leaves as it is.
+    plane_ratio : float
+        ``support``: ... or within this many times the neighbours' RMS distance from their
+        plane (> 0), which spares edges and corners, whose neighbours fit no plane well.
     """
 
     k_neighbours: int = 8
     std_ratio: float = 2.0
     radius_m: float = 0.08
     min_neighbours: int = 4
+    method: str = "pcl"
+    line_radius_m: float = 0.04
+    plane_neighbours: int = 16
+    plane_tol_m: float = 0.02
+    plane_ratio: float = 3.0
 
     def __post_init__(self) -> None:
         _count_at_least("NoiseParams", "k_neighbours", self.k_neighbours, 1)
         _positive("NoiseParams", "std_ratio", self.std_ratio)
         _positive("NoiseParams", "radius_m", self.radius_m)
         _count_at_least("NoiseParams", "min_neighbours", self.min_neighbours, 1)
+        if self.method not in NOISE_METHODS:
+            raise ValueError(
+                f"NoiseParams: method={self.method!r} is not one of "
+                f"{', '.join(map(repr, NOISE_METHODS))}"
+            )
+        _positive("NoiseParams", "line_radius_m", self.line_radius_m)
+        _count_at_least("NoiseParams", "plane_neighbours", self.plane_neighbours, 3)
+        _positive("NoiseParams", "plane_tol_m", self.plane_tol_m)
+        _positive("NoiseParams", "plane_ratio", self.plane_ratio)
 
 
 @dataclass(frozen=True)
@@ -250,8 +292,9 @@ class ReconstructParams:
     def for_cloud(self, points: np.ndarray, max_cells: int | None = None) -> ReconstructParams:
         """These parameters, or, where the cloud's x-y extent holds more than ``max_cells``
         (default :data:`MAX_CELLS`; 0: no limit) cells of ``triangulate.cell_m``, the point
-        steps' lengths (``thin.voxel_m``, ``noise.radius_m``, ``triangulate.cell_m``,
-        ``triangulate.max_edge_m``) grown by the one factor that brings it to ``max_cells``.
+        steps' lengths (``thin.voxel_m``, ``noise.radius_m``, ``noise.line_radius_m``,
+        ``triangulate.cell_m``, ``triangulate.max_edge_m``) grown by the one factor that brings
+        it to ``max_cells``.
 
         A field site's cloud is tens of millions of points: meshed this way, the mesh is
         coarser before its long edges are split (``max_edge_m`` stays), and the planners get
@@ -282,7 +325,11 @@ class ReconstructParams:
             self,
             max_split_growth=growth,
             thin=dataclasses.replace(self.thin, voxel_m=self.thin.voxel_m * k),
-            noise=dataclasses.replace(self.noise, radius_m=self.noise.radius_m * k),
+            noise=dataclasses.replace(
+                self.noise,
+                radius_m=self.noise.radius_m * k,
+                line_radius_m=self.noise.line_radius_m * k,
+            ),
             triangulate=dataclasses.replace(
                 tri, cell_m=tri.cell_m * k, max_edge_m=tri.max_edge_m * k
             ),
@@ -463,7 +510,9 @@ def _grid_groups(p: np.ndarray, cell_m: float) -> tuple[np.ndarray, int]:
 def remove_noise(
     points: np.ndarray, params: NoiseParams | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Remove outliers with statistical outlier removal and a radius-density filter.
+    """Remove outliers: statistical outlier removal and a radius-density filter
+    (``params.method="pcl"``), or the radius filter and a test of each point's surface support
+    (``"support"``).
 
     The paper cites "Sun's method" [4] plus "the spatial relations among the points"; we do not
     have that reference's text, so this implements the two standard filters of the Point Cloud
@@ -477,9 +526,26 @@ def remove_noise(
       ``min_neighbours`` others within ``radius_m`` are outliers (computed from the same
       nearest-neighbour query: the ``min_neighbours``-th neighbour must lie within the radius).
 
-    A point is kept if it passes both. Both thresholds are local-density tests, so on a cloud of
-    very uneven density (thin it first, see :func:`voxel_thin`) sparse but real surfaces such as
-    far walls can go too - as the paper saw ("the surface of the wall disappeared partly").
+    A point is kept if it passes both (``method="pcl"``). Both thresholds are local-density
+    tests, so on a cloud of very uneven density (thin it first, see :func:`voxel_thin`) sparse
+    but real surfaces such as far walls can go too - as the paper saw ("the surface of the wall
+    disappeared partly") - while backscatter a few cm short of a surface passes them: the
+    surface itself gives it its neighbours.
+
+    ``method="support"`` keeps the radius filter, drops the statistical one (its threshold is
+    the whole cloud's, so a wall seen sparsely beside a floor seen densely falls out of it),
+    and asks each point for surface support instead (:func:`_surface_support`): a laser line
+    through it (its second-nearest neighbour within ``line_radius_m``: consecutive returns of
+    one sheet lie a voxel apart, on a sparsely seen wall as on the floor), else a plane of its
+    ``plane_neighbours`` nearest that it lies on (within ``plane_tol_m``, or ``plane_ratio``
+    times their scatter about it, which spares edges and corners). A floater a few cm above
+    the floor or in front of a wall has neither: its neighbours lie on the surface and it lies
+    off their plane. The test uses no sensor pose: one along each return's ray (surface seen
+    behind it by neighbouring rays) would need each voxel's laser origin, and at sea it takes
+    the nearer of two misregistered sheets of one surface for floaters in front of the other.
+    ``"pcl"`` stays the default: on the benchmark terrains' surveys ``"support"`` keeps a half
+    to two thirds of the backscatter PCL keeps, but drops a few more of the sparsest wall
+    returns, and neither changes the mesh's error or its coverage beyond a survey's noise.
 
     Parameters
     ----------
@@ -494,26 +560,54 @@ def remove_noise(
     Raises
     ------
     ValueError
-        On non-finite points or a wrong shape.
+        On non-finite points, a wrong shape, or no more points than the neighbours asked for.
     """
     params = NoiseParams() if params is None else params
     p = _as_cloud(points)
     n = p.shape[0]
-    k = max(params.k_neighbours, params.min_neighbours)
-    if n <= k:
-        raise ValueError(
-            f"remove_noise needs more than {k} points (k_neighbours={params.k_neighbours}, "
-            f"min_neighbours={params.min_neighbours}); got {n}"
+    if params.method == "support":
+        k = max(params.min_neighbours, 2)
+        asked = (
+            f"min_neighbours={params.min_neighbours}, plane_neighbours={params.plane_neighbours}"
         )
+        need = max(k, params.plane_neighbours)
+    else:
+        k = need = max(params.k_neighbours, params.min_neighbours)
+        asked = f"k_neighbours={params.k_neighbours}, min_neighbours={params.min_neighbours}"
+    if n <= need:
+        raise ValueError(f"remove_noise needs more than {need} points ({asked}); got {n}")
     # an unbalanced, uncompacted tree builds and queries faster on survey clouds (measured 1.7x)
     tree = cKDTree(p, balanced_tree=False, compact_nodes=False)
     dist, _ = tree.query(p, k=k + 1, workers=-1)
     dist = dist[:, 1:]  # the first neighbour is the point itself
-    mean_d = dist[:, : params.k_neighbours].mean(axis=1)
-    statistical = mean_d <= mean_d.mean() + params.std_ratio * mean_d.std()
-    dense = dist[:, params.min_neighbours - 1] <= params.radius_m
-    keep = statistical & dense
+    keep = dist[:, params.min_neighbours - 1] <= params.radius_m
+    if params.method == "support":
+        off_line = np.flatnonzero(keep & (dist[:, 1] > params.line_radius_m))
+        keep[off_line[~_surface_support(p, off_line, tree, params)]] = False
+    else:
+        mean_d = dist[:, : params.k_neighbours].mean(axis=1)
+        keep &= mean_d <= mean_d.mean() + params.std_ratio * mean_d.std()
     return p[keep], keep
+
+
+def _surface_support(
+    p: np.ndarray, test: np.ndarray, tree: cKDTree, params: NoiseParams
+) -> np.ndarray:
+    """(T,) bool: whether each point ``p[test]`` lies on the plane of its
+    ``params.plane_neighbours`` nearest others (not itself): within ``plane_tol_m`` of their
+    least-squares plane, or within ``plane_ratio`` times their RMS distance from it."""
+    if test.size == 0:
+        return np.zeros(0, bool)
+    k = params.plane_neighbours
+    _, idx = tree.query(p[test], k=k + 1, workers=-1)
+    nb = p[idx[:, 1:]]  # (T, k, 3), the point itself left out
+    centre = nb.mean(axis=1)
+    rel = nb - centre[:, None, :]
+    eigval, eigvec = np.linalg.eigh(rel.transpose(0, 2, 1) @ rel / k)
+    normal = eigvec[:, :, 0]  # eigenvalues ascend: the plane's normal comes first
+    offset = np.abs(np.einsum("ni,ni->n", p[test] - centre, normal))
+    scatter = np.sqrt(np.maximum(eigval[:, 0], 0.0))
+    return (offset <= params.plane_tol_m) | (offset <= params.plane_ratio * scatter)
 
 
 # -- step 2: triangulation ------------------------------------------------------------------------

@@ -109,6 +109,21 @@ def test_survey_outliers_are_removed(tank, tank_log):
     assert keep[near].mean() >= 0.99
 
 
+def test_survey_backscatter_a_few_cm_off_the_surface_goes_with_the_support_test(tank, tank_log):
+    # the returns PCL's density filters keep more than 5 cm off the true surface are backscatter
+    # whose neighbours the surface gives; the support test drops nearly all and keeps the surface
+    thinned, _ = voxel_thin(tank_log.points)
+    every = slice(None, None, 4)
+    distance = distance_to_mesh(thinned[every], tank.mesh)
+    pcl = remove_noise(thinned)[1][every]
+    support = remove_noise(thinned, NoiseParams(method="support"))[1][every]
+    off = distance > 0.05
+    assert pcl[off].sum() >= 10
+    assert support[off].sum() <= pcl[off].sum() / 4
+    near = distance < 0.02
+    assert support[near].mean() >= 0.999
+
+
 # -- each step ------------------------------------------------------------------------------------
 def test_triangulate_normals_up_and_no_bridges():
     rng = np.random.default_rng(2)
@@ -342,6 +357,8 @@ def test_a_cloud_over_more_cells_than_max_cells_is_meshed_at_a_coarser_grid():
     assert scaled.triangulate.max_edge_m == pytest.approx(0.3 * k)
     assert scaled.thin.voxel_m == pytest.approx(0.02 * k)
     assert scaled.noise.radius_m == pytest.approx(0.08 * k)
+    assert scaled.noise.line_radius_m == pytest.approx(0.04 * k)
+    assert scaled.noise.plane_tol_m == params.noise.plane_tol_m  # a noise level, not a spacing
     # what is not a point step's length stays: the edge split and the decimation
     assert scaled.max_edge_m == 0.3 and scaled.decimate == params.decimate
     # larger faces before the split: the split may multiply them k^2 more
