@@ -171,12 +171,19 @@ def cmd_mission(args: argparse.Namespace) -> int:
 
     planner = planners.make(args.planner, **_params(args.param, args.planner))
     vf = vehicle_from_args(args)
+    from replan.navigation import NavigationParams
+
     config = MissionConfig(
         rounds=args.rounds,
         waypoint_handling=args.waypoints,
         profile=resolve_profile(args.profile, vf, "sea"),
         survey_pattern=args.survey,
         survey_altitude_m=args.survey_altitude,
+        risk=args.risk,
+        navigation=NavigationParams.aided(args.register) if args.aided else NavigationParams(),
+        robust_views=args.robust_views,
+        min_round_gain=args.min_round_gain,
+        dive_budget_s=args.dive_budget,
     )
     t = terrains.load(args.terrain, seed=args.seed)
     result = run_mission(t, planner, vf.vehicle, config=config, seed=args.seed)
@@ -442,7 +449,40 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--terrain", default="tank")
     p.add_argument("--planner", default="paper")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--rounds", type=int, default=1)
+    p.add_argument("--rounds", type=int, default=1, help="at most this many rounds (default 1)")
+    p.add_argument(
+        "--risk",
+        type=float,
+        metavar="P",
+        help="per-mission collision risk budget in (0, 0.5), e.g. 0.01: the clearance is k sigma "
+        "of the hull's predicted error (default: the profile's fixed clearance)",
+    )
+    p.add_argument(
+        "--aided",
+        action="store_true",
+        help="the depth filter and terrain-relative fixes on every flight after the survey",
+    )
+    p.add_argument(
+        "--register",
+        action="store_true",
+        help="with --aided: register the survey's tracks to each other before meshing",
+    )
+    p.add_argument(
+        "--robust-views", action="store_true", help="plan views robust to the predicted pose error"
+    )
+    p.add_argument(
+        "--min-round-gain",
+        type=float,
+        default=0.0,
+        metavar="G",
+        help="no round after one whose believed coverage gain was below G",
+    )
+    p.add_argument(
+        "--dive-budget",
+        type=float,
+        metavar="S",
+        help="time on site after the survey, s (calculation at its budget, flights)",
+    )
     p.add_argument("--waypoints", default="check", help="check | clip | ignore_limits")
     p.add_argument("--param", action="append", metavar="NAME=VALUE", help="planner parameter")
     p.add_argument(

@@ -28,7 +28,44 @@ _SURVEY_FIELDS = (
     "reconstruct",
     "criteria",
     "plan_on_truth",
+    "navigation",
 )
+
+
+#: MissionConfig fields (and ``reconstruct.noise`` fields) added after runs were first
+#: committed, with the value every run before them had implicitly: a run whose option keeps
+#: that value hashes as it did, so that committed results stay the runs the code asks for.
+def _later_fields() -> dict[str, Any]:
+    from replan.navigation import NavigationParams
+
+    return {
+        "min_round_gain": 0.0,
+        "min_gain_per_m": 0.0,
+        "dive_budget_s": None,
+        "risk": None,
+        "navigation": dataclasses.asdict(NavigationParams()),
+        "robust_views": False,
+    }
+
+
+_LATER_NOISE_FIELDS = ("method", "line_radius_m", "plane_neighbours", "plane_tol_m", "plane_ratio")
+
+
+def mission_identity(mission: MissionConfig) -> dict[str, Any]:
+    """The MissionConfig as a run id hashes it: its fields, less those added later that keep
+    the value runs had before them (:func:`_later_fields`)."""
+    from replan.reconstruct import NoiseParams
+
+    spec = dataclasses.asdict(mission)
+    for name, before in _later_fields().items():
+        if name in spec and spec[name] == before:
+            del spec[name]
+    noise = spec.get("reconstruct", {}).get("noise", {})
+    default_noise = dataclasses.asdict(NoiseParams())
+    for name in _LATER_NOISE_FIELDS:
+        if name in noise and noise[name] == default_noise.get(name):
+            del noise[name]
+    return spec
 
 
 def canonical_json(value: Any) -> str:
@@ -162,7 +199,7 @@ class RunSpec:
             "planner": self.planner,
             "label": self.label,
             "params": dict(self.params),
-            "mission": dataclasses.asdict(self.mission),
+            "mission": mission_identity(self.mission),
             "seed": self.seed,
         }
         if (other := _other_vehicle(self.vehicle)) is not None:

@@ -54,6 +54,7 @@ def execute_run(spec: RunSpec, context: Mapping[str, Any]) -> list[dict[str, Any
     metadata fixed by the submitting process (experiment name, git revision).
     """
     import planners
+    from planners.giveup import giveup_counts
     from replan import terrain as terrains
     from replan.mission import observe_initial, run_mission
 
@@ -113,6 +114,7 @@ def execute_run(spec: RunSpec, context: Mapping[str, Any]) -> list[dict[str, Any
                 name = f"calc_{stage}_s"
                 row[name if name not in row else f"calc_plan_{stage}_s"] = seconds
             notes, params_all = "; ".join(r.plan.notes), canonical_json(r.plan.params)
+            row |= {f"giveup_{k}": v for k, v in giveup_counts(r.plan.stats).items()}
         rows.append(row | {"error": "", "notes": notes, "params_all": params_all})
     # how many rows the run wrote: a file holding fewer of them holds an incomplete run
     return [row | {"wall_s": wall_s, "run_rows": len(rows)} | memory | meta for row in rows]

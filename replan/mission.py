@@ -545,6 +545,7 @@ def observe_initial(
     thinned at that grid's voxel as they are logged (:class:`~replan.reconstruct.OnlineThin`),
     from a laser fan cast as many times more sparsely (:meth:`~replan.survey.RangingParams.
     coarser`)."""
+    _check_navigation(vehicle, config)
     stage = on_stage or _no_stage
     stage("survey")
     waypoints = survey_waypoints(terrain, vehicle, config)
@@ -689,6 +690,17 @@ def _believed_clearances(field_: ClearanceField, vehicle: Vehicle, plan: Plan) -
 RISK_CAP_M = 2.0
 
 
+def _check_navigation(vehicle: Vehicle, config: MissionConfig) -> None:
+    """``ValueError`` if the navigation asks for laser data the vehicle cannot give."""
+    nav = config.navigation
+    if (nav.register_survey or nav.terrain_fixes) and not vehicle.lasers:
+        asked = [n for n in ("register_survey", "terrain_fixes") if getattr(nav, n)]
+        raise ValueError(
+            f"navigation {' and '.join(asked)} need laser returns, and vehicle "
+            f"{vehicle.name!r} has no lasers"
+        )
+
+
 def planned_gain(mesh: Mesh, report: CoverageReport, plan: Plan) -> float:
     """The coverage a plan is meant to add: the area of the uncovered faces its way points are
     meant for, over the mesh's area (what the vehicle predicts before flying it)."""
@@ -754,6 +766,7 @@ def run_mission(
         images``), for progress displays.
     """
     config = config or MissionConfig()
+    _check_navigation(vehicle, config)
     stage = on_stage or _no_stage
     # a planner's view distance beyond the criteria's reach fails now, not after the survey
     check_reach = getattr(getattr(planner, "candidates", None), "check_reach", None)
