@@ -32,6 +32,7 @@ EXPERIMENTS: dict[str, str] = {
     "scaling": "experiments.scaling:main",
     "error_sources": "experiments.error_sources:main",
     "ablation": "experiments.ablation:main",
+    "risk_check": "experiments.risk_check:main",
     "ceiling": "experiments.ceiling:main",
 }
 

@@ -267,8 +267,10 @@ class MissionResult:
         Every image of the mission in time order.
     stop_reason : str
         Why no further round was flown: ``rounds`` (all of them were), ``collision``, ``dive
-        budget spent``, ``nothing left to plan``, ``round gain below min_round_gain`` or ``gain
-        per metre below min_gain_per_m``.
+        budget spent``, ``nothing left to plan``, ``round gain below min_round_gain``, ``gain
+        per metre below min_gain_per_m`` or ``plan touches the believed mesh`` (the round flew
+        its way points up to the leg that would: a vehicle does not fly into what it believes
+        is the seabed).
     """
 
     terrain: str
@@ -676,6 +678,18 @@ def _plan_from_sequence(plan: Plan, seq: np.ndarray, mask: np.ndarray) -> Plan:
     return dataclasses.replace(plan, waypoints=waypoints, legs=legs)
 
 
+def _before_contact(plan: Plan, field_: ClearanceField, vehicle: Vehicle) -> tuple[Plan, bool]:
+    """The plan up to its first leg whose hull sweep touches the believed mesh (a vehicle does
+    not fly into what it believes is the seabed), and whether one did."""
+    if plan.is_empty:
+        return plan, False
+    seq, leg_of_move = leg_sequence(plan.start, plan.legs, plan.poses[:, 3])
+    touching = np.flatnonzero(field_.sweep_clearance(vehicle.hull, seq) <= 0.0)
+    if touching.size == 0:
+        return plan, False
+    return _prefix(plan, int(leg_of_move[touching[0]])), True
+
+
 def _believed_clearances(field_: ClearanceField, vehicle: Vehicle, plan: Plan) -> np.ndarray:
     """The mission's own check of a plan: the clearance of the hull swept along each move of
     it, on the believed mesh (capped at the field's cap; none for an empty plan)."""
@@ -806,6 +820,7 @@ def run_mission(
         ):
             stop_reason = "gain per metre below min_gain_per_m"
             break
+        plan, touches = _before_contact(plan, believed_field, vehicle)
         plan, cut = fit_to_budget(plan, problem.W, vehicle, budget_left_s)
         if cut and plan.is_empty and k == 0:
             raise ValueError(
@@ -862,6 +877,9 @@ def run_mission(
         if flown.collision_time_s is not None:
             stop_reason = "collision"
             break  # the vehicle hit the seabed: the mission ends there
+        if touches:
+            stop_reason = "plan touches the believed mesh"
+            break
         if cut:
             stop_reason = "dive budget spent"
             break
