@@ -331,28 +331,33 @@ def test_each_run_records_its_own_peak_memory_and_the_stage_files_are_cleared(tm
 
 
 def test_observe_and_mission_name_each_stage_as_it_starts(tank_mission_stages):
-    assert tank_mission_stages == [
+    # the second round plans nothing (Algorithm 1 finds no view covering more than M faces
+    # left), so it is not flown: the mission stops there
+    stages, stop_reason = tank_mission_stages
+    assert stages == [
         "survey",
         "reconstruct",
         "evaluate",
         "plan 1",
         "re-observe 1",
         "plan 2",
-        "re-observe 2",
         "best images",
     ]
+    assert stop_reason == "nothing left to plan"
 
 
 @pytest.fixture(scope="module")
-def tank_mission_stages() -> list[str]:
+def tank_mission_stages() -> tuple[list[str], str]:
     import planners
     from replan import terrain
     from replan.mission import run_mission
 
     seen: list[str] = []
     config = MissionConfig(rounds=2, planner_time_limit_s=5.0)
-    run_mission(terrain.load("tank"), planners.make("paper"), config=config, on_stage=seen.append)
-    return seen
+    done = run_mission(
+        terrain.load("tank"), planners.make("paper"), config=config, on_stage=seen.append
+    )
+    return seen, done.stop_reason
 
 
 def test_other_terrains_run_into_a_folder_of_their_own():
