@@ -277,7 +277,7 @@ def test_tradeoff_reads_w_and_findings_find_the_least_duration():
 
 
 @pytest.mark.parametrize(
-    "name", ["compare", "sweep_threshold", "sweep_turn_weight", "error_sources"]
+    "name", ["compare", "sweep_threshold", "sweep_turn_weight", "error_sources", "ceiling"]
 )
 def test_the_committed_results_hold_every_run_of_their_experiment_as_the_code_names_it(name):
     """A change to what a run id hashes (a new field of MissionConfig, say) would leave the
