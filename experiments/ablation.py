@@ -1,8 +1,9 @@
 """The `ablation` experiment: what each part of closing the loop at sea buys.
 
 Every part on (`all`: the depth filter, terrain-relative fixes on every flight, the risk-bounded
-clearance at a 1 % budget, robust views, up to three rounds while a round gains at least 0.002
-of the believed mesh, the survey's track-to-track registration), then each switched off in turn,
+clearance at a 1 % budget, robust views, up to two rounds while a round gains at least 0.002 of
+the believed mesh), then each switched off in turn, the survey's track-to-track registration
+added (`+ registration`: opt-in, it does not yet place the tracks better than dead reckoning),
 and nothing (`none`: dead reckoning on the raw sensors, the profile's fixed clearance, one
 round, as every committed comparison was made), on the benchmark terrains in the `sea` profile
 with `ilp+ortools`. Writes ``results/ablation/``: ``runs.csv`` and ``table.md`` (per terrain
@@ -37,16 +38,15 @@ ALL = MissionConfig(
     profile="sea",
     survey_pattern="credited",
     survey_overlap=0.2,
-    navigation=NavigationParams.aided(register_survey=True),
+    navigation=NavigationParams.aided(),
     risk=0.01,
     robust_views=True,
-    rounds=3,
+    rounds=2,
     min_round_gain=0.002,
 )
 #: variant -> the changes to :data:`ALL` that switch one part off.
 VARIANTS: dict[str, dict] = {
     "all": {},
-    "no registration": {"navigation": NavigationParams.aided(register_survey=False)},
     "no terrain fixes": {
         "navigation": dataclasses.replace(ALL.navigation, terrain_fixes=False)
     },
@@ -61,6 +61,7 @@ VARIANTS: dict[str, dict] = {
         "robust_views": False,
         "rounds": 1,
     },
+    "+ registration": {"navigation": NavigationParams.aided(register_survey=True)},
 }
 #: A pass closer than this to the true seabed is a near miss.
 NEAR_PASS_M = 0.1
@@ -144,11 +145,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--quick", action="store_true", help="tank and vents, one seed")
     parser.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 (default 5)")
+    parser.add_argument("--terrains", nargs="+", help="terrains (default: the tank family)")
     runner.add_executor_arguments(parser)
     args = parser.parse_args(argv)
     if args.seeds < 1:
         parser.error(f"--seeds must be at least 1; got {args.seeds}")
-    names = QUICK_TERRAINS if args.quick else tuple(terrains.available("tank"))
+    names = QUICK_TERRAINS if args.quick else tuple(args.terrains or terrains.available("tank"))
     seeds = (0,) if args.quick else tuple(range(args.seeds))
     parts, wall_s = [], 0.0
     try:
@@ -164,8 +166,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     intro = (
         f"`{PLANNER}` in the `sea` profile, survey tracks spaced by criterion [c]'s footprint; "
         "`all`: depth filter, terrain fixes, risk-bounded clearance (1 %), robust views, up to "
-        "3 rounds while a round gains >= 0.002, survey registration; each other row switches "
-        "one part off; `none` is how the committed comparisons were made. Means over seeds of "
+        "2 rounds while a round gains >= 0.002; each row after it switches one part off; `none` "
+        "is how the committed comparisons were made; `+ registration` adds the survey's "
+        "track-to-track registration to `all`. Means over seeds of "
         "the last round flown; path cost, duration and calculation time summed over rounds; "
         f"near passes: runs whose hull came within {NEAR_PASS_M} m of the true seabed; "
         "predicted risk: the plan's own collision probability (`replan.risk`)."
