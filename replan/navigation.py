@@ -17,8 +17,8 @@ returns as it logged them (at its estimated pose) and the map it built, never th
   with distance travelled; a fix replaces it by its posterior (a world that navigates perfectly
   has no prior to correct: nothing changes there).
 - :func:`register_survey`: track-to-track registration of a survey before meshing: each window
-  of returns matched against the heights the windows before it mapped, so drift leaves one
-  surface, not two sheets.
+  of returns matched against the heights the neighbouring tracks mapped, and all windows'
+  corrections solved at once (a pose graph), so drift leaves one surface, not two sheets.
 - :func:`filter_depth`: the pressure sensor's white noise fused with the DVL's vertical
   velocity (a first-order complementary filter).
 """
@@ -29,7 +29,8 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
-from scipy import ndimage
+from scipy import ndimage, sparse
+from scipy.sparse.linalg import splu
 
 from replan.errors import ErrorProfile
 from replan.validation import Boolean, Integer, Real, validate
@@ -250,13 +251,41 @@ def terrain_fix(
     reach = min(4.0 * sigma, params.max_search_m)
     if reach < params.cell_m:
         return Fix(np.zeros(2), prior, int(p.shape[0]), float("nan"), "no prior")
+    match = _match(p, height_map, reach, params, rng)
+    if isinstance(match, int):
+        return Fix(np.zeros(2), prior, match, float("nan"), "few returns")
+    offsets, log_lik, seen_best, var = match
+    inv_prior = np.linalg.inv(prior + np.eye(2) * 1e-12)
+    log_post = log_lik - 0.5 * np.einsum("ki,ij,kj->k", offsets, inv_prior, offsets)
+    mean, cov = _moments(offsets, log_post, params.cell_m)
+    if np.trace(cov) >= 0.5 * np.trace(prior):
+        return Fix(np.zeros(2), prior, seen_best, float(np.sqrt(var)), "unobservable")
+    return Fix(mean, cov, seen_best, float(np.sqrt(var)), "ok")
+
+
+def _match(
+    p: np.ndarray,
+    height_map: HeightMap,
+    reach: float,
+    params: NavigationParams,
+    rng: np.random.Generator,
+    step_m: float | None = None,
+    independent: int | None = None,
+) -> tuple[np.ndarray, np.ndarray, int, float] | int:
+    """The height match's log likelihood over the grid of offsets (``step_m`` steps, by default
+    ``params.cell_m``) within ``reach``: the offsets (K, 2), their log likelihoods (K,) (0 at
+    the best), the returns matched and the best offset's mean squared residual; or, too few
+    returns over the map, their number. The likelihood counts at most ``independent`` returns
+    (by default ``params.independent_returns``) as independent."""
+    step_m = params.cell_m if step_m is None else step_m
+    independent = params.independent_returns if independent is None else independent
     p = p[np.isfinite(height_map.at(p[:, :2]))]
     if p.shape[0] < params.min_returns:
-        return Fix(np.zeros(2), prior, int(p.shape[0]), float("nan"), "few returns")
+        return int(p.shape[0])
     if p.shape[0] > params.sample_returns:
         p = p[rng.choice(p.shape[0], params.sample_returns, replace=False)]
-    steps = np.arange(-np.floor(reach / params.cell_m), np.floor(reach / params.cell_m) + 1)
-    dx, dy = np.meshgrid(steps * params.cell_m, steps * params.cell_m, indexing="ij")
+    steps = np.arange(-np.floor(reach / step_m), np.floor(reach / step_m) + 1)
+    dx, dy = np.meshgrid(steps * step_m, steps * step_m, indexing="ij")
     offsets = np.column_stack([dx.ravel(), dy.ravel()])  # (K, 2)
     # the same returns for every offset: those over the map wherever the search puts them (a
     # return that falls off the map at some offsets would favour them over the others)
@@ -266,7 +295,7 @@ def terrain_fix(
         on_map &= np.isfinite(height_map.at(p[None, :, :2] + part[:, None, :])).all(axis=0)
     p = p[on_map]
     if p.shape[0] < params.min_returns:
-        return Fix(np.zeros(2), prior, int(p.shape[0]), float("nan"), "few returns")
+        return int(p.shape[0])
     score = np.empty(len(offsets))
     for lo in range(0, len(offsets), 256):  # (256, P) residuals at a time
         part = offsets[lo : lo + 256]
@@ -274,20 +303,21 @@ def terrain_fix(
         dev = np.minimum(np.abs(r - np.median(r, axis=1, keepdims=True)), RESIDUAL_CAP_M)
         score[lo : lo + 256] = np.mean(dev**2, axis=1)
     best = int(np.argmin(score))
-    seen_best = int(p.shape[0])
     var = max(float(score[best]), 1e-6)
-    n = min(seen_best, params.independent_returns)
-    log_post = -0.5 * n * (score - score[best]) / var
-    inv_prior = np.linalg.inv(prior + np.eye(2) * 1e-12)
-    log_post = log_post - 0.5 * np.einsum("ki,ij,kj->k", offsets, inv_prior, offsets)
-    w = np.exp(log_post - log_post.max())
+    n = min(int(p.shape[0]), independent)
+    return offsets, -0.5 * n * (score - score[best]) / var, int(p.shape[0]), var
+
+
+def _moments(
+    offsets: np.ndarray, log_w: np.ndarray, cell_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mean (2,) and covariance (2, 2) of a distribution on the grid of offsets, given its
+    log weights (the grid's quantisation added to the covariance)."""
+    w = np.exp(log_w - log_w.max())
     w /= w.sum()
     mean = w @ offsets
     centred = offsets - mean
-    cov = (w[:, None] * centred).T @ centred + np.eye(2) * params.cell_m**2 / 12.0
-    if np.trace(cov) >= 0.5 * np.trace(prior):
-        return Fix(np.zeros(2), prior, seen_best, float(np.sqrt(var)), "unobservable")
-    return Fix(mean, cov, seen_best, float(np.sqrt(var)), "ok")
+    return mean, (w[:, None] * centred).T @ centred + np.eye(2) * cell_m**2 / 12.0
 
 
 @dataclass(frozen=True)
@@ -403,12 +433,23 @@ def register_survey(
     prof: ErrorProfile,
     params: NavigationParams,
     seed: int = 0,
+    track: np.ndarray | None = None,
 ) -> SurveyRegistration:
-    """Track-to-track registration: the survey's returns cut into windows of
-    ``params.window_s``, each matched (:func:`terrain_fix`) against the heights of the
-    corrected returns of the windows before it, with the prior the vehicle's error model grows
-    over the distance travelled since (:class:`NavFilter`). The first window is the map's
-    frame.
+    """Track-to-track registration, all windows at once: the survey's returns cut into windows
+    of ``params.window_s``; each window's returns are height-matched against the heights of
+    each of the :data:`MAX_TRACK_GAP` tracks before its own that saw the same ground
+    (:func:`terrain_fix`'s likelihood without its prior), which measures the difference of the
+    window's correction and the mean of those of the track's windows under it, along the
+    directions the ground shows it; and the corrections of
+    all windows are the least-squares solution of those measurements and of the vehicle's
+    error model between consecutive windows (:meth:`NavFilter.growth_m2`: a random walk from
+    zero at the survey's start, which is the map's frame), a pose graph. A measurement the
+    solution disagrees with is down-weighted and the graph solved again (a wrong match on a
+    repeating pattern or a wall seen in part). Windows of the same track never measure each
+    other: what one track's windows see of each other's ground (the forward laser's view
+    then the downward one's) tells nothing of the drift across the track that the
+    neighbouring tracks tell. A window on flat ground measures nothing and follows the walk
+    between the windows that do.
 
     Parameters
     ----------
@@ -422,45 +463,251 @@ def register_survey(
         The error model the vehicle was built with (its sensors' specifications).
     params : NavigationParams
     seed : int
-        Which returns a fix samples.
+        Which returns a match samples.
+    track : (P,) int64, optional
+        The survey track of each return (:attr:`~replan.survey.SurveyLog.point_track`); None:
+        windows that follow each other directly never measure each other, all others may.
 
     Returns
     -------
     SurveyRegistration
+        A window's fix is its correction's solution and marginal covariance, ``ok`` if one of
+        the matches it took part in constrained it.
     """
-    p = np.asarray(points, np.float64)
+    p = np.asarray(points, np.float64).reshape(-1, 3)
     t = np.asarray(time_s, np.float64)
+    dist = np.asarray(distance_m, np.float64)
     if p.shape[0] == 0:
         return SurveyRegistration(np.zeros(0), np.zeros((0, 3)), (), np.zeros(0), NavFilter.start())
-    rng = np.random.default_rng(seed)
-    margin = params.max_search_m + 1.0
-    sums = _HeightSums(p[:, :2].min(axis=0) - margin, p[:, :2].max(axis=0) + margin, params.cell_m)
     edges = np.arange(t.min(), t.max() + params.window_s, params.window_s)
     window = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, len(edges) - 1)
+    _, window = np.unique(window, return_inverse=True)  # the windows with returns, in order
+    n_w = int(window.max()) + 1
     order = np.argsort(window, kind="stable")
-    starts = np.searchsorted(window[order], np.arange(len(edges) + 1))
-    nav = NavFilter.start()
-    offset = np.zeros(2)
-    ends, offsets, fixes, sigmas = [], [], [], []
-    last_distance = float(distance_m[order[0]])
-    for w in range(len(edges)):
-        mine = order[starts[w] : starts[w + 1]]
-        if mine.size == 0:
-            continue
-        nav = nav.travelled(prof, float(distance_m[mine].max()) - last_distance)
-        last_distance = float(distance_m[mine].max())
-        moved = p[mine] + np.r_[offset, 0.0]
-        fix = terrain_fix(moved, sums.heights(), nav.covariance, params, rng)
-        step, nav = nav.update(fix)
-        offset = offset + step
-        sums.add(p[mine] + np.r_[offset, 0.0])
-        ends.append(float(t[mine].max()))
-        offsets.append(np.r_[offset, 0.0])
-        fixes.append(fix)
-        sigmas.append(nav.sigma_m)
-    return SurveyRegistration(
-        np.asarray(ends), np.asarray(offsets), tuple(fixes), np.asarray(sigmas), nav
+    starts = np.searchsorted(window[order], np.arange(n_w + 1))
+    members = [order[starts[w] : starts[w + 1]] for w in range(n_w)]
+    end_t = np.array([t[m].max() for m in members])
+    end_d = np.array([dist[m].max() for m in members])
+    step_var = np.array(
+        [NavFilter.growth_m2(prof, end_d[0] - dist.min())]
+        + [NavFilter.growth_m2(prof, d, 0.0) for d in np.diff(end_d)]
     )
+    if 4.0 * np.sqrt(step_var.sum()) < params.cell_m:  # the vehicle knows where it is
+        fixes = tuple(
+            Fix(np.zeros(2), np.zeros((2, 2)), int(m.size), float("nan"), "no prior")
+            for m in members
+        )
+        return SurveyRegistration(
+            end_t, np.zeros((n_w, 3)), fixes, np.zeros(n_w), NavFilter.start()
+        )
+    rng = np.random.default_rng(seed)
+    tracks = window if track is None else np.asarray(track)
+    measured = _pair_measurements(
+        p, t, dist, tracks, members, end_t, prof, params, rng, by_track=track is not None
+    )
+    x, cov = _solve_graph(n_w, step_var, measured)
+    ok = np.zeros(n_w, bool)
+    returns = np.zeros(n_w, np.int64)
+    rms: list[list[float]] = [[] for _ in range(n_w)]
+    tried = np.zeros(n_w, bool)
+    for m in measured:
+        for w in np.flatnonzero(np.abs(m.row) > 0.1):
+            tried[w] = True
+            rms[w].append(m.rms_m)
+            if m.information.any():
+                ok[w] = True
+                returns[w] += m.returns
+    fixes = tuple(
+        Fix(
+            x[w],
+            cov[w],
+            int(returns[w]),
+            float(np.median(rms[w])) if rms[w] else float("nan"),
+            "ok" if ok[w] else "unobservable" if tried[w] else "few returns",
+        )
+        for w in range(n_w)
+    )
+    sigmas = np.sqrt(np.maximum(np.linalg.eigvalsh(cov)[:, -1], 0.0))
+    last_ok = end_d[np.flatnonzero(ok)[-1]] if ok.any() else float(dist.min())
+    nav = NavFilter(cov[-1], float(end_d[-1] - last_ok))
+    return SurveyRegistration(end_t, np.column_stack([x, np.zeros(n_w)]), fixes, sigmas, nav)
+
+
+@dataclass(frozen=True)
+class _Measured:
+    """One window's height match against another track's map: ``offset`` (2,) measures
+    ``row`` (W,) times the windows' corrections (the window's mean correction minus the mean
+    of the map's under it), with ``information`` (2, 2) (zero along a direction the ground
+    does not show)."""
+
+    window: int
+    other: int
+    row: np.ndarray
+    offset: np.ndarray
+    information: np.ndarray
+    returns: int
+    rms_m: float
+
+
+#: The relative error of two tracks' returns beyond the drift between them (standard
+#: deviation, metres): each window's own drift over its length, the heading misalignment's
+#: lever on a forward laser's returns (7 cm sideways 4 m ahead at 1 deg, the other way on the
+#: next track).
+PAIR_FLOOR_M = 0.08
+
+#: A registration's match counts this many returns as independent (fewer than a fix on a
+#: flight does: over a search as wide as the drift between tracks, the score's noise on flat
+#: ground made false peaks with 100).
+PAIR_INDEPENDENT = 20
+
+#: A registration's match samples at most this many of the window's returns.
+PAIR_SAMPLE = 800
+
+#: A window is matched against the tracks at most this many before its own (measured on the
+#: tank, rough and vents: 1 loses the vents' information, more than 2 adds false matches on
+#: the tank's flat floor, which the farther tracks see only at the fans' grazing edges).
+MAX_TRACK_GAP = 2
+
+#: A match's offset farther than this many standard deviations out in its prior is dropped.
+PAIR_GATE = 3.0
+
+#: Measurements whose whitened residual exceeds this many standard deviations are down-weighted
+#: (Cauchy) when the graph is solved again.
+ROBUST_K = 3.0
+
+
+def _track_maps(
+    p: np.ndarray, t: np.ndarray, tracks: np.ndarray, cell_m: float
+) -> dict[int, tuple[HeightMap, HeightMap]]:
+    """Per track, the heights of its returns and the mean time of the returns in each cell."""
+    out = {}
+    for k in np.unique(tracks):
+        q, tk = p[tracks == k], t[tracks == k]
+        lo, hi = q[:, :2].min(axis=0) - cell_m, q[:, :2].max(axis=0) + cell_m
+        z, when = _HeightSums(lo, hi, cell_m), _HeightSums(lo, hi, cell_m)
+        z.add(q)
+        when.add(np.column_stack([q[:, :2], tk]))
+        out[int(k)] = (z.heights(), when.heights())
+    return out
+
+
+def _pair_measurements(
+    p: np.ndarray,
+    t: np.ndarray,
+    dist: np.ndarray,
+    tracks: np.ndarray,
+    members: list[np.ndarray],
+    end_t: np.ndarray,
+    prof: ErrorProfile,
+    params: NavigationParams,
+    rng: np.random.Generator,
+    by_track: bool,
+) -> list[_Measured]:
+    """Height-match every window against the maps of the earlier tracks (up to
+    :data:`MAX_TRACK_GAP` before) its returns overlap, over the drift's four standard
+    deviations on a grid of two cells. ``by_track`` False: ``tracks`` are the windows
+    themselves, and a window is matched against every window but the one before it."""
+    maps = _track_maps(p, t, tracks, params.cell_m)
+    by_time = np.argsort(t)
+    step = 2 * params.cell_m
+    out = []
+    for v, mine in enumerate(members):
+        first = int(tracks[mine].min())
+        for k, (heights, when) in maps.items():
+            gap = first - k
+            if gap < 1 or (by_track and gap > MAX_TRACK_GAP) or (not by_track and gap < 2):
+                continue
+            q, qt = p[mine], t[mine]
+            on = np.isfinite(heights.at(q[:, :2]))
+            if on.sum() < params.min_returns:
+                continue
+            q, qt = q[on], qt[on]
+            if q.shape[0] > PAIR_SAMPLE:
+                pick = rng.choice(q.shape[0], PAIR_SAMPLE, replace=False)
+                q, qt = q[pick], qt[pick]
+            ref_t = when.at(q[:, :2])  # when the map's returns under these were logged
+            ref_d = np.interp(ref_t, t[by_time], dist[by_time])
+            my_d = np.interp(qt, t[by_time], dist[by_time])
+            var = NavFilter.growth_m2(prof, float(np.mean(np.abs(my_d - ref_d))))
+            var += PAIR_FLOOR_M**2
+            reach = min(4.0 * np.sqrt(var), params.max_search_m)
+            match = _match(q, heights, reach, params, rng, step, PAIR_INDEPENDENT)
+            if isinstance(match, int):
+                continue
+            offsets, log_lik, n, score = match
+            mean, cov = _moments(offsets, log_lik, step)
+            val, vec = np.linalg.eigh(cov)
+            along = vec.T @ mean
+            # a direction counts where the match narrowed it to under half the prior's
+            # variance, its best offset is not at the search's edge, and not far out in the
+            # prior (a match far out is more often a false peak than a true drift)
+            keep = (val < 0.5 * var) & (np.abs(along) < reach - 2 * step)
+            keep &= along**2 < PAIR_GATE**2 * (var + val)
+            info = (vec[:, keep] / val[keep]) @ vec[:, keep].T
+            row = _mean_weights(qt, end_t) - _mean_weights(ref_t, end_t)
+            out.append(_Measured(v, k, row, mean, info, n, float(np.sqrt(score))))
+    return out
+
+
+def _mean_weights(times: np.ndarray, end_t: np.ndarray) -> np.ndarray:
+    """(W,): the mean over ``times`` of the weights :meth:`SurveyRegistration.offset_at`
+    gives each window's correction (linear between the windows' ends)."""
+    n_w = len(end_t)
+    j = np.clip(np.searchsorted(end_t, times), 0, n_w - 1)  # the first end at or after
+    prev = np.maximum(j - 1, 0)
+    span = end_t[j] - end_t[prev]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        a = np.clip(np.where(span > 0, (times - end_t[prev]) / span, 1.0), 0.0, 1.0)
+    out = np.bincount(j, a, minlength=n_w) + np.bincount(prev, 1.0 - a, minlength=n_w)
+    return out / max(len(times), 1)
+
+
+def _solve_graph(
+    n_w: int, step_var: np.ndarray, measured: list[_Measured]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The windows' corrections (W, 2) and their marginal covariances (W, 2, 2): weighted
+    least squares over the random walk (step variances ``step_var``, from zero before the
+    first window) and the pair measurements, solved by its normal equations (sparse LU), and
+    solved again a few times with the measurements re-weighted (Cauchy, :data:`ROBUST_K`)."""
+    walk = sparse.diags([np.ones(n_w), -np.ones(n_w - 1)], [0, -1], format="csr")
+    walk = sparse.diags(1.0 / np.sqrt(np.maximum(step_var, 1e-12))) @ walk
+    walk = sparse.kron(walk, sparse.eye(2), format="csr")
+    used = [m for m in measured if m.information.any()]
+    roots = []
+    for m in used:
+        val, vec = np.linalg.eigh(m.information)
+        roots.append((vec * np.sqrt(np.maximum(val, 0.0))).T)  # L with L^T L = information
+    robust = np.ones(len(used))
+    for _ in range(6):
+        blocks, rhs = [walk], [np.zeros(2 * n_w)]
+        for m, root, r in zip(used, roots, robust, strict=True):
+            blocks.append(sparse.csr_matrix(np.sqrt(r) * np.kron(m.row[None, :], root)))
+            rhs.append(np.sqrt(r) * root @ m.offset)
+        a = sparse.vstack(blocks, format="csc")
+        lu = splu((a.T @ a).tocsc())
+        x = lu.solve(a.T @ np.concatenate(rhs)).reshape(n_w, 2)
+        if not used:
+            break
+        resid = np.array(
+            [
+                np.linalg.norm(root @ (m.offset - m.row @ x))
+                for m, root in zip(used, roots, strict=True)
+            ]
+        )
+        new = 1.0 / (1.0 + (resid / ROBUST_K) ** 2)
+        if np.allclose(new, robust, atol=1e-3):
+            break
+        robust = new
+    cov = np.empty((n_w, 2, 2))
+    for lo in range(0, 2 * n_w, 256):  # the inverse's diagonal blocks, 256 columns at a time
+        cols = np.arange(lo, min(lo + 256, 2 * n_w))
+        unit = np.zeros((2 * n_w, cols.size))
+        unit[cols, np.arange(cols.size)] = 1.0
+        z = lu.solve(unit)
+        for i, c in enumerate(cols):
+            w, k = divmod(int(c), 2)
+            cov[w, :, k] = z[2 * w : 2 * w + 2, i]
+    return x, cov
 
 
 class MapReference:

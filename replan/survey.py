@@ -1152,7 +1152,13 @@ def simulate_survey(
         travelled = _travelled_m(flown.estimate[:, :2])
         at_point = np.interp(sample_t[ray_sample], flown.grid_s, travelled)
         registration = register_survey(
-            points, sample_t[ray_sample], at_point, prof, navigation, seed=seed
+            points,
+            sample_t[ray_sample],
+            at_point,
+            prof,
+            navigation,
+            seed=seed,
+            track=sample_track[ray_sample],
         )
         points = points + registration.offset_at(sample_t[ray_sample])
         flight = _registered(flight, registration)
