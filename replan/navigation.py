@@ -643,6 +643,8 @@ def _pair_measurements(
             # prior (a match far out is more often a false peak than a true drift)
             keep = (val < 0.5 * var) & (np.abs(along) < reach - 2 * step)
             keep &= along**2 < PAIR_GATE**2 * (var + val)
+            if np.abs(offsets[np.argmax(log_lik)]).max() > reach - 1.5 * step:
+                keep[:] = False  # the likelihood rises to the search's edge: a trend, no peak
             info = (vec[:, keep] / val[keep]) @ vec[:, keep].T
             row = _mean_weights(qt, end_t) - _mean_weights(ref_t, end_t)
             out.append(_Measured(v, k, row, mean, info, n, float(np.sqrt(score))))
