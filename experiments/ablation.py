@@ -3,7 +3,7 @@
 Every part on (`all`: the depth filter, terrain-relative fixes on every flight, the risk-bounded
 clearance at a 1 % budget, robust views, up to two rounds while a round gains at least 0.002 of
 the believed mesh), then each switched off in turn, the survey's track-to-track registration
-added (`+ registration`: opt-in, it does not yet place the tracks better than dead reckoning),
+added (`+ registration`: opt-in, measured after the rest),
 and nothing (`none`: dead reckoning on the raw sensors, the profile's fixed clearance, one
 round, as every committed comparison was made), on the benchmark terrains in the `sea` profile
 with `ilp+ortools`. Writes ``results/ablation/``: ``runs.csv`` and ``table.md`` (per terrain

@@ -1162,11 +1162,11 @@ def simulate_survey(
         )
         points = points + registration.offset_at(sample_t[ray_sample])
         flight = _registered(flight, registration)
-    else:
-        # relative to its own map the vehicle errs by what it drifted since it mapped the
-        # ground beside it: about a track ago (the lawn-mower's neighbouring track)
-        track_m = float(np.max(np.hypot(*np.diff(wp[:, :2], axis=0).T), initial=0.0))
-        flight = dataclasses.replace(flight, nav_filter=NavFilter.start().travelled(prof, track_m))
+    # relative to its own map the vehicle errs by what it drifted since it mapped the ground
+    # beside it: about a track ago (the lawn-mower's neighbouring track). The registration's
+    # own covariance is of the map's frame (the survey's start), not of the map near it
+    track_m = float(np.max(np.hypot(*np.diff(wp[:, :2], axis=0).T), initial=0.0))
+    flight = dataclasses.replace(flight, nav_filter=NavFilter.start().travelled(prof, track_m))
     return SurveyLog(
         points=points,
         point_track=sample_track[ray_sample].astype(np.int64),
@@ -1187,8 +1187,7 @@ def simulate_survey(
 
 def _registered(flight: Flight, registration: SurveyRegistration) -> Flight:
     """The survey's flight as the registration corrects it: the images' logged poses, the
-    estimate and the navigation's error at the end moved by the correction at their times,
-    and the vehicle's belief of its error the registration's."""
+    estimate and the navigation's error at the end moved by the correction at their times."""
     shift = registration.offset_at(flight.estimate[:, 0])
     estimate = flight.estimate.copy()
     estimate[:, 1:4] += shift
@@ -1202,9 +1201,7 @@ def _registered(flight: Flight, registration: SurveyRegistration) -> Flight:
     nav = dataclasses.replace(
         nav, error=(nav.error[0] + end[0], nav.error[1] + end[1], *nav.error[2:])
     )
-    return dataclasses.replace(
-        flight, estimate=estimate, images=images, nav_end=nav, nav_filter=registration.nav
-    )
+    return dataclasses.replace(flight, estimate=estimate, images=images, nav_end=nav)
 
 
 def _log_points(
