@@ -320,3 +320,18 @@ def test_navigation_on_laser_returns_needs_a_laser():
     config = MissionConfig(navigation=NavigationParams.aided())
     with pytest.raises(ValueError, match=r"terrain_fixes need laser returns.*'Blind' has no"):
         observe_initial(terrain.load("tank", 0), blind, config, 0)
+
+
+def test_options_added_later_enter_a_run_id_only_when_they_leave_their_old_value():
+    from experiments.config import ExperimentConfig, PlannerSpec
+    from replan.mission import MissionConfig
+
+    def ids(mission):
+        cfg = ExperimentConfig("t", ("tank",), (PlannerSpec("paper"),), (0,), mission)
+        return cfg.runs()[0].run_id
+
+    base = MissionConfig(profile="sea")
+    assert ids(base) == ids(base.replace(navigation=NavigationParams(), risk=None))
+    assert ids(base) != ids(base.replace(navigation=NavigationParams.aided()))
+    assert ids(base) != ids(base.replace(risk=0.01))
+    assert ids(base) != ids(base.replace(dive_budget_s=3600.0))

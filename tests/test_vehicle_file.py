@@ -17,7 +17,13 @@ import pandas as pd
 import pytest
 
 from experiments import cli_vehicle, runner, worker
-from experiments.config import ExperimentConfig, PlannerSpec, RunSpec, canonical_json
+from experiments.config import (
+    ExperimentConfig,
+    PlannerSpec,
+    RunSpec,
+    canonical_json,
+    mission_identity,
+)
 from replan.errors import IDEAL, SEA, TANK
 from replan.imaging import COASTAL
 from replan.mission import MissionConfig
@@ -420,7 +426,7 @@ def _old_run_id(spec: RunSpec) -> str:
         "planner": spec.planner,
         "label": spec.label,
         "params": dict(spec.params),
-        "mission": dataclasses.asdict(spec.mission),
+        "mission": mission_identity(spec.mission),
         "seed": spec.seed,
     }
     return hashlib.sha256(canonical_json(old).encode()).hexdigest()[:16]
