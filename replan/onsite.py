@@ -26,7 +26,8 @@ from replan.cost import PlanCost, plan_cost
 from replan.coverage import CoverageReport, evaluate
 from replan.images import Image
 from replan.mesh import Mesh
-from replan.mission import MissionConfig
+from replan.mission import MissionConfig, mission_clearance, predicted_sigma
+from replan.navigation import NavFilter
 from replan.planning import Plan, Planner, PlanningProblem
 from replan.reconstruct import reconstruct_mesh
 from replan.vehicle import Limits, Vehicle
@@ -308,7 +309,8 @@ def plan_from_logs(
         criteria=judging,
         turn_weight_m_per_rad=config.turn_weight_m_per_rad,
         limits=limits,
-        clearance_m=config.clearance_m,
+        # a risk budget's clearance: the vehicle is where its log ends, on the map it just made
+        clearance_m=mission_clearance(config, predicted_sigma(vehicle, config, NavFilter.start())),
         time_limit_s=config.planner_time_limit_s,
     )
     plan = planner.plan(problem, seed=seed)
