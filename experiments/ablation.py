@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from experiments import analysis, runner
+from experiments import analysis, ceiling, compare, runner
 from experiments.config import ExperimentConfig, PlannerSpec
 from experiments.store import quick_name, write_text
 from replan.mission import MissionConfig
@@ -47,9 +47,7 @@ ALL = MissionConfig(
 #: variant -> the changes to :data:`ALL` that switch one part off.
 VARIANTS: dict[str, dict] = {
     "all": {},
-    "no terrain fixes": {
-        "navigation": dataclasses.replace(ALL.navigation, terrain_fixes=False)
-    },
+    "no terrain fixes": {"navigation": dataclasses.replace(ALL.navigation, terrain_fixes=False)},
     "no depth filter": {"navigation": dataclasses.replace(ALL.navigation, depth_filter_s=0.0)},
     "fixed clearance": {"risk": None, "clearance_m": ALL.profile.clearance_m},
     "no robust views": {"robust_views": False},
@@ -63,8 +61,6 @@ VARIANTS: dict[str, dict] = {
     },
     "+ registration": {"navigation": NavigationParams.aided(register_survey=True)},
 }
-#: A pass closer than this to the true seabed is a near miss.
-NEAR_PASS_M = 0.1
 
 
 def configs(terrains: Sequence[str], seeds: Sequence[int]) -> list[ExperimentConfig]:
@@ -95,20 +91,15 @@ def table(rows: pd.DataFrame, ceiling: pd.DataFrame | None = None) -> pd.DataFra
     last["calc_total"] = last["run_id"].map(totals["calc_time_s"].sum())
     last["rounds_flown"] = last["run_id"].map(totals.size())
     closest = rows.groupby("run_id")["min_clearance_truth_m"].min()
-    last["near"] = last["run_id"].map(closest < NEAR_PASS_M)
+    last["near"] = last["run_id"].map(closest < analysis.NEAR_PASS_M)
     hit = analysis.collided_runs(rows)
     last["collided_any"] = last["run_id"].isin(hit)
-    if ceiling is not None and len(ceiling):
-        key = ceiling.set_index(["terrain", "seed"])["ceiling"]
-        index = pd.MultiIndex.from_arrays([last["terrain"], last["seed"]])
-        last["share"] = last["coverage_truth"].to_numpy() / key.reindex(index).to_numpy()
     order = {v: k for k, v in enumerate(VARIANTS)}
     out = (
         last.groupby(["terrain", "planner"], sort=False)
         .agg(
             runs=("run_id", "size"),
             truth=("coverage_truth", "mean"),
-            **({"share of ceiling": ("share", "mean")} if "share" in last else {}),
             believed_minus_truth=("believed - truth", "mean"),
             collisions=("collided_any", "sum"),
             near_passes=("near", "sum"),
@@ -120,21 +111,19 @@ def table(rows: pd.DataFrame, ceiling: pd.DataFrame | None = None) -> pd.DataFra
             calc_time_s=("calc_total", "mean"),
         )
         .reset_index()
-        .rename(columns={"planner": "variant", "believed_minus_truth": "believed - truth"})
     )
+    share = compare.share_of_ceiling(rows, ceiling)
+    if len(share):
+        out = out.merge(share[["terrain", "planner", "share_of_ceiling_mean"]], how="left")
+        out.insert(4, "share of ceiling", out.pop("share_of_ceiling_mean"))
+    out = out.rename(columns={"planner": "variant", "believed_minus_truth": "believed - truth"})
     out["_o"] = out["variant"].map(order)
     return out.sort_values(["terrain", "_o"], kind="stable").drop(columns="_o")
 
 
-def _ceiling() -> pd.DataFrame | None:
-    try:
-        from experiments.ceiling import ceiling_by_terrain_seed
-    except ImportError:
-        return None
-    try:
-        return ceiling_by_terrain_seed(Path("results/ceiling"))
-    except (FileNotFoundError, KeyError):
-        return None
+def _ceiling(results: Path) -> pd.DataFrame:
+    """The coverable ceilings committed beside the ablation (empty if none)."""
+    return ceiling.ceiling_by_terrain_seed(results / ceiling.NAME)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -162,7 +151,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"\n{stop}", file=sys.stderr)
         return 130
     rows = pd.concat(parts, ignore_index=True)
-    result = table(rows, _ceiling())
+    result = table(rows, _ceiling(args.out))
     intro = (
         f"`{PLANNER}` in the `sea` profile, survey tracks spaced by criterion [c]'s footprint; "
         "`all`: depth filter, terrain fixes, risk-bounded clearance (1 %), robust views, up to "
@@ -170,7 +159,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "is how the committed comparisons were made; `+ registration` adds the survey's "
         "track-to-track registration to `all`. Means over seeds of "
         "the last round flown; path cost, duration and calculation time summed over rounds; "
-        f"near passes: runs whose hull came within {NEAR_PASS_M} m of the true seabed; "
+        f"near passes: runs whose hull came within {analysis.NEAR_PASS_M} m of the true seabed; "
         "predicted risk: the plan's own collision probability (`replan.risk`)."
     )
     folder = args.out / NAME
@@ -188,4 +177,3 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
-

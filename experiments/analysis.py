@@ -28,6 +28,10 @@ __all__ = [
 DEFAULT_METRICS = ("coverage", "coverage_truth", "cost", "duration_s", "calc_time_s")
 
 
+#: A pass of the hull closer than this to the true seabed is a near miss (metres).
+NEAR_PASS_M = 0.1
+
+
 def timing_columns(columns: Sequence[str]) -> list[str]:
     """The wall-clock and memory columns among ``columns``: they differ between identical
     runs."""

@@ -45,6 +45,7 @@ BENCHES: dict[str, str] = {
     "planning": "experiments.bench_planning:main",
     "plans": "experiments.bench_plans:main",
     "refine": "experiments.bench_refine:main",
+    "registration": "experiments.bench_registration:main",
     "solvers": "experiments.bench_solvers:main",
     "stages": "experiments.bench_stages:main",
     "survey": "experiments.bench_survey:main",

@@ -74,19 +74,27 @@ def consistency(predicted: np.ndarray, collided: np.ndarray) -> dict:
 
 
 def table(rows: pd.DataFrame) -> pd.DataFrame:
+    """Per terrain and in all: :func:`consistency`, the clearance the plans kept, the hull's
+    closest true pass and the passes within :data:`experiments.analysis.NEAR_PASS_M`."""
     last = analysis.final_phase(rows)
     last = last[last["status"] != "failed"]
     hit = analysis.collided_runs(rows)
     last = last.assign(hit=last["run_id"].isin(hit))
-    parts = [
-        {"terrain": t} | consistency(g["predicted_risk"].to_numpy(), g["hit"].to_numpy())
-        for t, g in last.groupby("terrain", sort=False)
-    ]
-    parts.append(
-        {"terrain": "all"}
-        | consistency(last["predicted_risk"].to_numpy(), last["hit"].to_numpy())
+    groups = [*last.groupby("terrain", sort=False), ("all", last)]
+    return pd.DataFrame(
+        [
+            {"terrain": t}
+            | consistency(g["predicted_risk"].to_numpy(), g["hit"].to_numpy())
+            | {
+                "clearance kept (m)": f"{g['clearance_m'].min():.2f}-{g['clearance_m'].max():.2f}",
+                "closest true pass (m)": float(g["min_clearance_truth_m"].min()),
+                f"passes < {analysis.NEAR_PASS_M} m": int(
+                    (g["min_clearance_truth_m"] < analysis.NEAR_PASS_M).sum()
+                ),
+            }
+            for t, g in groups
+        ]
     )
-    return pd.DataFrame(parts)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

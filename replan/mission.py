@@ -31,7 +31,7 @@ from replan.errors import ErrorProfile, NavState
 from replan.errors import profile as error_profile
 from replan.images import Image
 from replan.mesh import Mesh
-from replan.navigation import MapReference, NavFilter, NavigationParams
+from replan.navigation import HeightMap, NavFilter, NavigationParams
 from replan.planning import Plan, Planner, PlanningProblem
 from replan.reconstruct import ReconstructParams, reconstruct_mesh
 from replan.risk import (
@@ -594,7 +594,7 @@ def reobserve(
     truth_field: ClearanceField | None = None,
     believed: Mesh | None = None,
     nav: NavState | None = None,
-    reference: MapReference | None = None,
+    reference: HeightMap | None = None,
     nav_filter: NavFilter | None = None,
 ) -> Reobservation:
     """Fly a plan on the true terrain in the config's error profile, imaging at the image cycle
@@ -678,25 +678,21 @@ def _plan_from_sequence(plan: Plan, seq: np.ndarray, mask: np.ndarray) -> Plan:
     return dataclasses.replace(plan, waypoints=waypoints, legs=legs)
 
 
-def _before_contact(plan: Plan, field_: ClearanceField, vehicle: Vehicle) -> tuple[Plan, bool]:
+def _before_contact(
+    plan: Plan, field_: ClearanceField, vehicle: Vehicle
+) -> tuple[Plan, bool, np.ndarray]:
     """The plan up to its first leg whose hull sweep touches the believed mesh (a vehicle does
-    not fly into what it believes is the seabed), and whether one did."""
+    not fly into what it believes is the seabed), whether one did, and the hull's clearance on
+    the believed mesh over each move of the plan returned (capped at the field's cap)."""
     if plan.is_empty:
-        return plan, False
+        return plan, False, np.zeros(0)
     seq, leg_of_move = leg_sequence(plan.start, plan.legs, plan.poses[:, 3])
-    touching = np.flatnonzero(field_.sweep_clearance(vehicle.hull, seq) <= 0.0)
+    clearances = field_.sweep_clearance(vehicle.hull, seq)
+    touching = np.flatnonzero(clearances <= 0.0)
     if touching.size == 0:
-        return plan, False
-    return _prefix(plan, int(leg_of_move[touching[0]])), True
-
-
-def _believed_clearances(field_: ClearanceField, vehicle: Vehicle, plan: Plan) -> np.ndarray:
-    """The mission's own check of a plan: the clearance of the hull swept along each move of
-    it, on the believed mesh (capped at the field's cap; none for an empty plan)."""
-    if plan.is_empty:
-        return np.zeros(0)
-    seq, _ = leg_sequence(plan.start, plan.legs, plan.poses[:, 3])
-    return field_.sweep_clearance(vehicle.hull, seq)
+        return plan, False, clearances
+    keep = int(leg_of_move[touching[0]])  # the way points before the touching leg
+    return _prefix(plan, keep), True, clearances[leg_of_move < keep]
 
 
 #: The believed mesh's clearance field measures up to this (metres): a move farther from the
@@ -792,7 +788,9 @@ def run_mission(
     report, start, t_now, nav = onsite.report, onsite.start, onsite.time_s, onsite.nav
     truth_field = ClearanceField(terrain.mesh)
     believed_field = ClearanceField(onsite.mesh, cap_m=RISK_CAP_M)
-    reference = MapReference(onsite.mesh) if config.navigation.terrain_fixes else None
+    reference = None
+    if config.navigation.terrain_fixes:
+        reference = HeightMap.of_mesh(onsite.mesh, config.navigation.cell_m)
     nav_filter = onsite.nav_filter
     judging = config.judging
     rounds = []
@@ -820,8 +818,8 @@ def run_mission(
         ):
             stop_reason = "gain per metre below min_gain_per_m"
             break
-        plan, touches = _before_contact(plan, believed_field, vehicle)
         plan, cut = fit_to_budget(plan, problem.W, vehicle, budget_left_s)
+        plan, touches, clearances = _before_contact(plan, believed_field, vehicle)
         if cut and plan.is_empty and k == 0:
             raise ValueError(
                 f"dive_budget_s={config.dive_budget_s} is shorter than the first leg of the "
@@ -846,8 +844,7 @@ def run_mission(
         )
         images += flown.images
         start, t_now, nav = flown.end_pose, flown.end_time_s, flown.nav
-        nav_filter = flown.nav_filter or nav_filter
-        clearances = _believed_clearances(believed_field, vehicle, plan)
+        nav_filter = flown.nav_filter
         report = evaluate(onsite.mesh, images, vehicle, judging, previous=report)
         rounds.append(
             Round(

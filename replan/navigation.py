@@ -38,7 +38,6 @@ from replan.validation import Boolean, Integer, Real, validate
 __all__ = [
     "Fix",
     "HeightMap",
-    "MapReference",
     "NavFilter",
     "NavigationParams",
     "SurveyRegistration",
@@ -399,17 +398,20 @@ class SurveyRegistration:
         The correction applied to each window's returns (horizontal; the depth is the
         pressure sensor's, absolute).
     fixes : tuple of Fix
-    sigma_m : (W,) float64
-        The believed horizontal error's standard deviation after each window.
-    nav : NavFilter
-        The filter after the last window (where the vehicle is when the survey ends).
+        Per window: its correction and that correction's covariance.
     """
 
     window_time_s: np.ndarray
     offsets: np.ndarray
     fixes: tuple[Fix, ...]
-    sigma_m: np.ndarray
-    nav: NavFilter
+
+    @property
+    def sigma_m(self) -> np.ndarray:
+        """(W,) each window's correction's standard deviation (its larger axis)."""
+        cov = np.array([f.covariance for f in self.fixes]).reshape(-1, 2, 2)
+        return (
+            np.sqrt(np.maximum(np.linalg.eigvalsh(cov)[:, -1], 0.0)) if len(cov) else cov[:, 0, 0]
+        )
 
     def offset_at(self, time_s: np.ndarray) -> np.ndarray:
         """(m, 3) the correction at the given times: the windows' offsets, linear between
@@ -478,7 +480,7 @@ def register_survey(
     t = np.asarray(time_s, np.float64)
     dist = np.asarray(distance_m, np.float64)
     if p.shape[0] == 0:
-        return SurveyRegistration(np.zeros(0), np.zeros((0, 3)), (), np.zeros(0), NavFilter.start())
+        return SurveyRegistration(np.zeros(0), np.zeros((0, 3)), ())
     edges = np.arange(t.min(), t.max() + params.window_s, params.window_s)
     window = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, len(edges) - 1)
     _, window = np.unique(window, return_inverse=True)  # the windows with returns, in order
@@ -497,9 +499,7 @@ def register_survey(
             Fix(np.zeros(2), np.zeros((2, 2)), int(m.size), float("nan"), "no prior")
             for m in members
         )
-        return SurveyRegistration(
-            end_t, np.zeros((n_w, 3)), fixes, np.zeros(n_w), NavFilter.start()
-        )
+        return SurveyRegistration(end_t, np.zeros((n_w, 3)), fixes)
     rng = np.random.default_rng(seed)
     tracks = window if track is None else np.asarray(track)
     measured = _pair_measurements(
@@ -527,10 +527,7 @@ def register_survey(
         )
         for w in range(n_w)
     )
-    sigmas = np.sqrt(np.maximum(np.linalg.eigvalsh(cov)[:, -1], 0.0))
-    last_ok = end_d[np.flatnonzero(ok)[-1]] if ok.any() else float(dist.min())
-    nav = NavFilter(cov[-1], float(end_d[-1] - last_ok))
-    return SurveyRegistration(end_t, np.column_stack([x, np.zeros(n_w)]), fixes, sigmas, nav)
+    return SurveyRegistration(end_t, np.column_stack([x, np.zeros(n_w)]), fixes)
 
 
 @dataclass(frozen=True)
@@ -710,21 +707,3 @@ def _solve_graph(
             w, k = divmod(int(c), 2)
             cov[w, :, k] = z[2 * w : 2 * w + 2, i]
     return x, cov
-
-
-class MapReference:
-    """The believed mesh as terrain-relative navigation's map: its heights on a grid, built
-    once per mission."""
-
-    def __init__(self, mesh, cell_m: float = NavigationParams.cell_m) -> None:
-        self.heights = HeightMap.of_mesh(mesh, cell_m)
-
-    def fix(
-        self,
-        returns: np.ndarray,
-        prior: np.ndarray,
-        params: NavigationParams,
-        rng: np.random.Generator,
-    ) -> Fix:
-        """Match logged returns (P, 3) against the map (:func:`terrain_fix`)."""
-        return terrain_fix(returns, self.heights, prior, params, rng)

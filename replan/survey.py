@@ -27,12 +27,13 @@ from replan.images import Image
 from replan.motion import Motion, hover_motion
 from replan.navigation import (
     Fix,
-    MapReference,
+    HeightMap,
     NavFilter,
     NavigationParams,
     SurveyRegistration,
     filter_depth,
     register_survey,
+    terrain_fix,
 )
 from replan.reconstruct import OnlineThin
 from replan.terrain import Terrain
@@ -623,7 +624,7 @@ def fly_waypoints(
     check_limits: bool = True,
     truth_field: ClearanceField | None = None,
     navigation: NavigationParams | None = None,
-    reference: MapReference | None = None,
+    reference: HeightMap | None = None,
     nav_filter: NavFilter | None = None,
     ranging: RangingParams | None = None,
 ) -> Flight:
@@ -667,8 +668,9 @@ def fly_waypoints(
         What the vehicle does to navigate (its depth filter; with ``reference`` and
         ``navigation.terrain_fixes``, terrain-relative fixes: :func:`terrain_fixes`); None:
         dead reckoning on the raw sensors.
-    reference : MapReference, optional
-        The believed mesh the fixes register against.
+    reference : HeightMap, optional
+        The believed mesh's heights the fixes match against (:meth:`~replan.navigation.
+        HeightMap.of_mesh`).
     nav_filter : NavFilter, optional
         The vehicle's belief of its own error at the start (default: none).
     ranging : RangingParams, optional
@@ -877,10 +879,21 @@ class _Fixing:
     believed mesh they register against, the vehicle's parameters and a random stream."""
 
     terrain: Terrain
-    reference: MapReference
+    reference: HeightMap
     params: NavigationParams
     ranging: RangingParams
     rng: np.random.Generator
+
+
+def _measured_ranges(
+    dist: np.ndarray, noise: np.ndarray, outlier: np.ndarray, short: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ranges the light-section system reports for rays whose true hits are ``dist``
+    (inf: nothing hit): the hit plus ``noise``, or, where ``outlier``, backscatter at ``short``
+    (sqrt of a uniform: spread over the lit sheet's area) of it; and which give a return."""
+    with np.errstate(invalid="ignore"):  # inf * 0 where a ray hit nothing
+        r = np.where(outlier, short * dist, dist + noise)
+    return r, np.isfinite(dist) & (r > 0)
 
 
 def _returns(
@@ -899,10 +912,7 @@ def _returns(
     k = len(dist)
     noise = rng.normal(0.0, prof.range_sigma_m, k)
     outlier = rng.random(k) < prof.outlier_fraction
-    short = np.sqrt(rng.random(k))
-    with np.errstate(invalid="ignore"):
-        r = np.where(outlier, short * dist, dist + noise)
-    hit = np.isfinite(dist) & (r > 0)
+    r, hit = _measured_ranges(dist, noise, outlier, np.sqrt(rng.random(k)))
     per_pose = len(vehicle.lasers) * int(rays_per_laser)
     return origins[hit] + r[hit, None] * dirs[hit], np.flatnonzero(hit) // per_pose
 
@@ -965,7 +975,7 @@ def terrain_fixes(
             fixing.rng,
         )
         logged = _log_points(points, pose, true, est[idx])
-        fix = fixing.reference.fix(logged, belief.covariance, params, fixing.rng)
+        fix = terrain_fix(logged, fixing.reference, belief.covariance, params, fixing.rng)
         step, belief = belief.update(fix)
         error[grid > end, :2] += step
         fixes.append(fix)
@@ -1124,9 +1134,7 @@ def simulate_survey(
         rng_noise = rng_range.normal(0.0, prof.range_sigma_m, k)
         is_outlier = rng_flags.random(k) < prof.outlier_fraction
         outlier_range = np.sqrt(rng_spread.random(k))
-        with np.errstate(invalid="ignore"):  # inf * 0 where a ray hit nothing
-            rng_m = np.where(is_outlier, outlier_range * dist, dist + rng_noise)
-        hit = np.isfinite(dist) & (rng_m > 0)
+        rng_m, hit = _measured_ranges(dist, rng_noise, is_outlier, outlier_range)
         points = origins[hit] + rng_m[hit, None] * dirs[hit]
         ray = lo * per_sample + np.flatnonzero(hit)  # each return's ray, in the whole survey
         ray_sample = ray // per_sample
@@ -1191,11 +1199,11 @@ def _registered(flight: Flight, registration: SurveyRegistration) -> Flight:
     shift = registration.offset_at(flight.estimate[:, 0])
     estimate = flight.estimate.copy()
     estimate[:, 1:4] += shift
-    images = []
-    for image in flight.images:
-        pose = image.pose.copy()
-        pose[:3] += registration.offset_at(np.array([image.time_s]))[0]
-        images.append(dataclasses.replace(image, pose=pose))
+    moved = registration.offset_at(np.array([image.time_s for image in flight.images]))
+    images = [
+        dataclasses.replace(image, pose=image.pose + np.r_[offset, 0.0])
+        for image, offset in zip(flight.images, moved, strict=True)
+    ]
     end = shift[-1]
     nav = flight.nav_end
     nav = dataclasses.replace(

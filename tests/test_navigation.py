@@ -161,7 +161,6 @@ def test_robust_criteria_narrow_the_footprint_and_leave_the_ideal_world_alone():
 def test_terrain_fixes_on_a_flight_keep_its_error_smaller(rough_terrain):
     """Flown in the sea's errors over rough ground, with fixes against the true mesh itself as
     the map: the error at the end is smaller than dead reckoning's."""
-    from replan.navigation import MapReference
     from replan.survey import fly_waypoints
     from replan.vehicle import TRI_TON
 
@@ -192,7 +191,7 @@ def test_terrain_fixes_on_a_flight_keep_its_error_smaller(rough_terrain):
             check_limits=False,
             collisions=False,
             navigation=nav,
-            reference=MapReference(terrain.mesh),
+            reference=HeightMap.of_mesh(terrain.mesh, 0.05),
             nav_filter=NavFilter(np.eye(2) * 0.05**2),
         )
         errs[fixes] = float(np.hypot(*flight.nav_end.error[:2]))
