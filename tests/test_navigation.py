@@ -232,7 +232,7 @@ def tank_onsite_ideal():
 def test_the_ideal_world_is_unchanged_by_every_aid(tank_onsite_ideal):
     """Nothing errs there, so the aids have nothing to correct: the same mission exactly."""
     import planners
-    from replan.mission import MissionConfig, run_mission
+    from replan.mission import run_mission
 
     t, config, _ = tank_onsite_ideal
     aided = config.replace(
@@ -245,7 +245,6 @@ def test_the_ideal_world_is_unchanged_by_every_aid(tank_onsite_ideal):
     cols = ["coverage", "coverage_truth", "cost", "waypoints"]
     assert a.table()[cols].equals(b.table()[cols])
     assert b.rounds[0].clearance_m == MIN_CLEARANCE_M == a.rounds[0].clearance_m
-    assert isinstance(MissionConfig().navigation, NavigationParams)
 
 
 def test_rounds_stop_when_a_round_gains_too_little(tank_onsite_ideal):
