@@ -110,8 +110,8 @@ class NavigationParams:
     @classmethod
     def aided(cls, register_survey: bool = False) -> NavigationParams:
         """The depth filter (10 s) and terrain fixes on every flight after the survey; the
-        survey's track-to-track registration if asked (measured: believed coverage up
-        0.004-0.116, truth unchanged; see the README)."""
+        survey's track-to-track registration if asked (``replan bench registration``
+        measures it)."""
         return cls(register_survey=register_survey, terrain_fixes=True, depth_filter_s=10.0)
 
 
