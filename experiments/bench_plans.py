@@ -2,9 +2,9 @@
 which claims "behaviour unchanged" (a redesign, a speed-up) plans exactly what it did.
 
 Each registered planner plans on `tank` (reconstructed) and `vents` (the ground truth), with
-the invariant suite's cheap parameters (tests/test_planner_invariants.py) and a budget of
-:data:`BUDGET_S` (no plan reaches it, so no digest depends on the machine's speed; at the
-suite's 10 s, ``ilp+ortools+ompl+refine`` on ``vents`` did: its OMPL legs got what was left);
+the invariant suite's cheap parameters (tests/test_planner_invariants.py) and the suite's
+budget of :data:`BUDGET_S` (no plan reaches it, so neither a digest nor a check depends on the
+machine's speed or load: at 10 s, ``ilp+ortools+ompl+refine`` on ``vents`` did, on CI);
 a plan's digest is the SHA-256 of its way points (pose, camera, claimed faces) and legs. The
 committed digests are ``results/plans/digests.json``; the default run compares against them
 and exits 1 on any difference, ``--write`` records the current ones with the CPU they were
@@ -112,7 +112,7 @@ def digests_at(rev: str, names: list[str]) -> dict[str, dict[str, str]]:
             )
 
 
-def onsite(scene: str, time_limit_s: float = 10.0):
+def onsite(scene: str, time_limit_s: float = BUDGET_S):
     """(terrain, mission config, what the calculation phase knows) of a scene, seed 0."""
     terrain_name, on_truth = SCENES[scene]
     terrain = load(terrain_name, seed=0)
@@ -120,7 +120,7 @@ def onsite(scene: str, time_limit_s: float = 10.0):
     return terrain, config, observe_initial(terrain, TRI_TON, config, seed=0)
 
 
-def problem(scene: str, time_limit_s: float = 10.0) -> PlanningProblem:
+def problem(scene: str, time_limit_s: float = BUDGET_S) -> PlanningProblem:
     """The scene's planning problem (the invariant suite's, and the stage checks')."""
     terrain, config, known = onsite(scene, time_limit_s)
     return PlanningProblem(

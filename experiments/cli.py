@@ -39,6 +39,7 @@ EXPERIMENTS: dict[str, str] = {
 #: ``replan bench NAME``: name -> ``"module:function"`` of each ``experiments/bench_NAME.py``,
 #: imported only when run; each takes the remaining arguments (``main(argv) -> int``).
 BENCHES: dict[str, str] = {
+    "budget": "experiments.bench_budget:main",
     "contenders": "experiments.bench_contenders:main",
     "coverage": "experiments.bench_coverage:main",
     "field": "experiments.bench_field:main",

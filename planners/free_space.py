@@ -56,7 +56,10 @@ __all__ = [
     "validate_path",
 ]
 
-PLANNERS = ("rrtconnect", "prmstar")
+#: OMPL planners for a blocked leg. PRM* was dropped: its solution thread asks the termination
+#: condition off the Python thread, so the work limit (a Python callable) would deadlock, and an
+#: optimising planner's answer depends on when it is stopped.
+PLANNERS = ("rrtconnect",)
 ALTITUDE_MODES = ("window", "ceiling")
 
 #: Clearances are reported up to this distance (as :func:`planners.transit.legs_clearance` does).
@@ -89,10 +92,13 @@ class TransitParams:
     clearance_m : float
         Smallest distance of the hull (its turning cylinder, see :class:`FreeSpace`) to the
         believed mesh anywhere on a transit, metres, > 0.
-    planner : {"rrtconnect", "prmstar"}
+    planner : {"rrtconnect"}
         OMPL planner for a leg whose straight segment is blocked.
-    time_limit_s : float
-        Planning time per blocked leg, seconds.
+    max_checks : int
+        OMPL's work limit per attempt at a blocked leg: the motions it may check, >= 1. A count,
+        not seconds, so that a leg is the same on any machine at any load (the plan's budget is
+        the one clock). 1,500: about a second of RRT-Connect here; the hardest leg of the
+        invariant suite's scenes took 507.
     check_resolution_m : float
         Spacing of the state checks along a motion while planning, metres. Must be below
         ``2 * clearance_m`` so that no motion can cross the surface between two samples.
@@ -110,7 +116,7 @@ class TransitParams:
 
     clearance_m: float = 0.3
     planner: str = "rrtconnect"
-    time_limit_s: float = 1.0
+    max_checks: int = 1_500
     check_resolution_m: float = 0.05
     strict_resolution_m: float = 0.01
     simplify: bool = True
@@ -123,7 +129,11 @@ class TransitParams:
             raise ValueError(
                 f"altitude_mode={self.altitude_mode!r} is not one of {list(ALTITUDE_MODES)}"
             )
-        for name in ("clearance_m", "time_limit_s", "check_resolution_m", "strict_resolution_m"):
+        if isinstance(self.max_checks, bool) or not (
+            isinstance(self.max_checks, int | np.integer) and self.max_checks >= 1
+        ):
+            raise ValueError(f"max_checks={self.max_checks!r} must be an integer >= 1")
+        for name in ("clearance_m", "check_resolution_m", "strict_resolution_m"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
                 raise ValueError(f"{name}={value!r} must be a positive finite number")

@@ -1,4 +1,4 @@
-"""Single transit legs planned with OMPL (RRT-Connect or PRM*) through the free space of
+"""Single transit legs planned with OMPL's RRT-Connect through the free space of
 :mod:`planners.free_space`, and their strict re-validation.
 
 This is the one module of the project that imports ``ompl`` (the 2.x nanobind bindings).
@@ -12,8 +12,10 @@ generator, ``ompl::RNG::setSeed``. The 2.0.1 bindings do not expose that static 
 is called through ``ctypes`` on the ``libompl.so`` the bindings load (bindings that expose
 ``RNG.setSeed`` are used directly). Seeding before each plan and building every OMPL object after
 it makes RRT-Connect with path simplification give the same path for the same seed whenever it
-solves within its time limit. PRM* is an optimising planner that always uses its whole time
-limit, so what it returns depends on the machine's speed: it is not reproducible.
+solves within its work limit (``TransitParams.max_checks`` motion checks: a count, not seconds,
+so the same seed gives the same leg on any machine at any load). Only the plan's budget
+(:mod:`planners.budget`) stops a search by the clock, and a leg it stops says so
+(``time_limit``).
 
 Speed: OMPL's default motion validator calls the Python state checker once per state; here a
 motion is checked in one vectorised call (:class:`_SegmentMotionValidator`).
@@ -34,6 +36,7 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
+from planners.budget import Budget
 from planners.free_space import (
     FreeSpace,
     TransitParams,
@@ -122,8 +125,10 @@ class _SegmentMotionValidator(ob.MotionValidator):
         super().__init__(si)
         self._space = space
         self._resolution_m = resolution_m
+        self.checks = 0  # motions checked: the planner's work
 
     def checkMotion(self, s1, s2) -> bool:  # noqa: N802 - OMPL's name
+        self.checks += 1
         a = np.array([[s1[0], s1[1], s1[2]]])
         b = np.array([[s2[0], s2[1], s2[2]]])
         return bool(self._space.segments_valid(a, b, self._resolution_m)[0])
@@ -136,9 +141,11 @@ def _ompl_plan(
     params: TransitParams,
     seed: int,
     resolution_m: float,
-) -> tuple[np.ndarray | None, str]:
-    """Plan a -> b with OMPL, checking motions every ``resolution_m``; the path (k, 3) or None,
-    and a note."""
+    budget: Budget | None,
+) -> tuple[np.ndarray | None, str, bool]:
+    """Plan a -> b with OMPL, checking motions every ``resolution_m``, until it has checked
+    ``params.max_checks`` motions or ``budget`` is spent; the path (k, 3) or None, a note, and
+    whether the budget stopped it."""
     with _quiet_ompl():
         _set_ompl_seed(seed)
         state_space = ob.RealVectorStateSpace(3)
@@ -159,18 +166,23 @@ def _ompl_plan(
             start[i] = float(a[i])
             goal[i] = float(b[i])
         setup.setStartAndGoalStates(start, goal)
-        planner = og.RRTConnect(si) if params.planner == "rrtconnect" else og.PRMstar(si)
-        setup.setPlanner(planner)
-        status = setup.solve(params.time_limit_s)
+        setup.setPlanner(og.RRTConnect(si))
+
+        def stop(motions: _SegmentMotionValidator = validator) -> bool:
+            return motions.checks >= params.max_checks or (budget is not None and budget.spent())
+
+        status = setup.solve(ob.PlannerTerminationCondition(stop))
         if not setup.haveExactSolutionPath():
-            return None, f"OMPL {params.planner}: {status.asString()} in {params.time_limit_s} s"
+            stopped = validator.checks < params.max_checks
+            why = "the planning budget ran out" if stopped else f"{params.max_checks} motion checks"
+            return None, f"OMPL {params.planner}: {status.asString()} ({why})", stopped
         if params.simplify:
             # simplifyMax has no time limit, so its result depends only on the seed
             setup.simplifySolution()
         states = setup.getSolutionPath().getStates()
         path = np.array([[s[0], s[1], s[2]] for s in states], np.float64)
         del validator, setup
-    return path, ""
+    return path, "", False
 
 
 # -- legs ---------------------------------------------------------------------------------------
@@ -224,12 +236,18 @@ class LegResult:
 
 
 def plan_leg(
-    space: FreeSpace, a: np.ndarray, b: np.ndarray, params: TransitParams, seed: int = 0
+    space: FreeSpace,
+    a: np.ndarray,
+    b: np.ndarray,
+    params: TransitParams,
+    seed: int = 0,
+    budget: Budget | None = None,
 ) -> LegResult:
     """A collision-free transit from ``a`` to ``b``.
 
     The straight segment is used when it is free at ``params.strict_resolution_m``; otherwise
-    OMPL plans (``params.planner``, ``params.time_limit_s``), the path is simplified, and it is
+    OMPL plans (``params.planner``, at most ``params.max_checks`` motion checks, within
+    ``budget``), the path is simplified, and it is
     re-validated at ``params.strict_resolution_m``. A path that fails that check is never
     returned as usable: the leg is ``failed``.
 
@@ -241,7 +259,10 @@ def plan_leg(
         Start and end positions (a pose's yaw is ignored).
     params : TransitParams
     seed : int
-        Seeds OMPL: the same seed gives the same path (RRT-Connect, solved within the limit).
+        Seeds OMPL: the same seed gives the same path, on any machine, unless ``budget`` stops
+        the search.
+    budget : Budget, optional
+        The plan's budget (:mod:`planners.budget`); None: only the work limit.
 
     Returns
     -------
@@ -291,9 +312,11 @@ def plan_leg(
     # with motions checked at the strict resolution, which costs about 5x per motion.
     failures: list[str] = []
     for resolution_m in dict.fromkeys((params.check_resolution_m, params.strict_resolution_m)):
-        path, note = _ompl_plan(space, a, b, params, _ompl_seed(seed), resolution_m)
+        path, note, stopped = _ompl_plan(
+            space, a, b, params, _ompl_seed(seed), resolution_m, budget
+        )
         if path is None:
-            return failed("time_limit", "; ".join([*failures, note]))
+            return failed("time_limit" if stopped else "failed", "; ".join([*failures, note]))
         check = validate_path(space, path, params.strict_resolution_m, params.check_resolution_m)
         if check.ok:
             return LegResult(
@@ -319,8 +342,10 @@ def plan_legs(
     positions: np.ndarray,
     params: TransitParams,
     seed: int = 0,
+    budget: Budget | None = None,
 ) -> list[LegResult]:
-    """:func:`plan_leg` for start -> positions[0] -> positions[1] -> ...
+    """:func:`plan_leg` for start -> positions[0] -> positions[1] -> ..., all within
+    ``budget``.
 
     Parameters
     ----------
@@ -330,16 +355,21 @@ def plan_legs(
     params : TransitParams
     seed : int
         Leg i is seeded from (seed, i).
+    budget : Budget, optional
 
     Returns
     -------
-    n LegResult, one per leg, failures included.
+    list of LegResult
+        One per leg, failures included; fewer (at least one) once ``budget`` is spent: the
+        plan can be flown only as far as its legs are planned.
     """
     pts = np.asarray(positions, np.float64)
     if pts.ndim != 2 or pts.shape[1] not in (3, 4):
         raise ValueError(f"positions must be (n, 3) or (n, 4); got shape {pts.shape}")
     chain = np.vstack([_as_point(start, "start"), pts[:, :3]])
-    return [
-        plan_leg(space, chain[i], chain[i + 1], params, seed=_ompl_seed(seed, i))
-        for i in range(pts.shape[0])
-    ]
+    legs: list[LegResult] = []
+    for i in range(pts.shape[0]):
+        if legs and budget is not None and budget.spent():
+            break
+        legs.append(plan_leg(space, chain[i], chain[i + 1], params, _ompl_seed(seed, i), budget))
+    return legs

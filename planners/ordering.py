@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planners.budget import Budget
 from replan.geometry import free_headings, wrap_angle
 
 __all__ = [
@@ -106,6 +107,7 @@ def order_views(
     initial: np.ndarray | None = None,
     solution_limit: int | None = None,
     seed: int = 0,
+    budget: Budget | None = None,
 ) -> TourResult:
     """Order nodes to visit them all from ``start`` at low total cost.
 
@@ -146,6 +148,9 @@ def order_views(
         stays as a cap. Status ``heuristic`` when it stops there.
     seed : int
         ``pyvrp`` only: its search's seed.
+    budget : Budget, optional
+        The plan's budget (:mod:`planners.budget`): the search stops when it is spent, whatever
+        ``time_limit_s`` says.
 
     Returns
     -------
@@ -182,21 +187,23 @@ def order_views(
     if n <= 3:
         order = _brute_force(c, start, return_to_start)
         return TourResult(order, tour_cost(c, order, return_to_start), "optimal")
+    clock = _within(time_limit_s, budget)
+    seconds = None if clock is None else clock.remaining_s()
     if method == "ortools":
-        return _order_ortools(c, start, return_to_start, time_limit_s, order, solution_limit)
+        return _order_ortools(c, start, return_to_start, seconds, order, solution_limit)
     if method == "lkh":
         return _order_lkh(c, start, return_to_start, order)
     if method == "pyvrp":
-        return _order_pyvrp(c, start, return_to_start, time_limit_s, order, seed)
+        return _order_pyvrp(c, start, return_to_start, seconds, order, seed)
 
-    deadline = None if time_limit_s is None else time.perf_counter() + time_limit_s
+    stop = None if clock is None else clock.spent
     closed, tour = _as_closed(c, order, return_to_start)
     if method == "3opt":
-        tour, finished = _three_opt(closed, tour, deadline)
+        tour, finished = _three_opt(closed, tour, stop)
     else:
-        tour, finished = _two_opt_or_opt(closed, tour, deadline)
+        tour, finished = _two_opt_or_opt(closed, tour, stop)
         if finished and method == "near3opt":
-            tour, finished = _three_opt(closed, tour, deadline, NEAR_3OPT_NEIGHBOURS)
+            tour, finished = _three_opt(closed, tour, stop, NEAR_3OPT_NEIGHBOURS)
     order = _from_closed(tour, start, n, return_to_start)
     status = "local_optimum" if finished else "time_limit"
     return TourResult(order, tour_cost(c, order, return_to_start), status)
@@ -283,7 +290,16 @@ def _near_pairs(where: np.ndarray, nearest: np.ndarray, i: int, n: int):
     return np.concatenate([j1, j2]), np.concatenate([k1, k2])
 
 
-def _three_opt(c: np.ndarray, tour: np.ndarray, deadline: float | None, near: int | None = None):
+def _within(time_limit_s: float | None, budget: Budget | None) -> Budget | None:
+    """The budget of one search: ``time_limit_s`` within ``budget`` (None: no limit)."""
+    if budget is None:
+        return None if time_limit_s is None else Budget(time_limit_s)
+    return budget.child(limit_s=time_limit_s)
+
+
+def _three_opt(
+    c: np.ndarray, tour: np.ndarray, stop: Callable[[], bool] | None, near: int | None = None
+):
     """3-opt, vectorised over (j, k) for each i; first improving i, best (j, k, case). Over all
     (j, k), or (``near``) over the moves that give t[i] a new successor among its ``near``
     cheapest (candidate lists: the cubic neighbourhood becomes about 3 near n per i)."""
@@ -298,7 +314,7 @@ def _three_opt(c: np.ndarray, tour: np.ndarray, deadline: float | None, near: in
     while improved:
         improved = False
         for i in range(n - 2):
-            if deadline is not None and time.perf_counter() > deadline:
+            if stop is not None and stop():
                 return tour, False
             if near is None:
                 keep = (all_j > i) & (all_j < n - 1)
@@ -347,7 +363,7 @@ def _three_opt(c: np.ndarray, tour: np.ndarray, deadline: float | None, near: in
     return tour, True
 
 
-def _two_opt_or_opt(c: np.ndarray, tour: np.ndarray, deadline: float | None):
+def _two_opt_or_opt(c: np.ndarray, tour: np.ndarray, stop: Callable[[], bool] | None):
     """2-opt (reverse a segment) and Or-opt (move 1-3 consecutive nodes, either direction)."""
     n = tour.size
     eps = _tolerance(c)
@@ -355,7 +371,7 @@ def _two_opt_or_opt(c: np.ndarray, tour: np.ndarray, deadline: float | None):
     while improved:
         improved = False
         for i in range(n - 1):
-            if deadline is not None and time.perf_counter() > deadline:
+            if stop is not None and stop():
                 return tour, False
             fw, rv = _prefix(c, tour)
             t = tour
@@ -409,13 +425,6 @@ def default_ortools_time_limit_s(n_nodes: int, solution_limit: int | None = None
     if solution_limit is not None:
         return SOLUTION_BUDGET_TIME_CAP_S
     return min(30.0, 1.0 + n_nodes / 50.0)
-
-
-def _capped(time_limit_s: float | None, budget_s: float | None) -> float | None:
-    """The smaller of a limit and a budget (None: none)."""
-    if budget_s is None:
-        return time_limit_s
-    return budget_s if time_limit_s is None else min(time_limit_s, budget_s)
 
 
 def _scaled_int_costs(c: np.ndarray) -> np.ndarray:
@@ -619,9 +628,8 @@ def _order_pyvrp(
     from pyvrp.stop import MaxIterations, MaxRuntime, MultipleCriteria
 
     n = c.shape[0]
-    cap = float(time_limit_s) if time_limit_s is not None else SOLUTION_BUDGET_TIME_CAP_S
-    began = time.perf_counter()
-    descent = _order_ortools(c, start, return_to_start, cap, initial, descent=True)
+    clock = Budget(time_limit_s if time_limit_s is not None else SOLUTION_BUDGET_TIME_CAP_S)
+    descent = _order_ortools(c, start, return_to_start, clock.remaining_s(), initial, descent=True)
     # location 0 is the depot, the start; an open path returns to it for free
     node = np.array([start, *(i for i in range(n) if i != start)], np.int64)
     location = np.empty(n, np.int64)
@@ -639,8 +647,7 @@ def _order_pyvrp(
     data = model.data().replace(distance_matrices=[arc], duration_matrices=[np.zeros_like(arc)])
     # a route lists client indices, location - 1
     warm = pyvrp.Solution(data, [[int(location[i]) - 1 for i in descent.order[1:]]])
-    left = max(1e-3, cap - (time.perf_counter() - began))
-    stop = MultipleCriteria([MaxIterations(pyvrp_iterations(n)), MaxRuntime(left)])
+    stop = MultipleCriteria([MaxIterations(pyvrp_iterations(n)), MaxRuntime(clock.remaining_s())])
     result = pyvrp.solve(
         data,
         stop=stop,
@@ -729,7 +736,7 @@ def order_views_with_headings(
     time_limit_s: float | None = None,
     distances_m: np.ndarray | None = None,
     solution_limit: int | None = None,
-    budget_s: float | None = None,
+    budget: Budget | None = None,
     seed: int = 0,
     max_3opt_nodes: int | None = None,
 ) -> HeadingTourResult:
@@ -777,9 +784,9 @@ def order_views_with_headings(
         default straight lines.
     solution_limit : int, optional
         ``ortools``: as for :func:`order_views` (deterministic search budget).
-    budget_s : float, optional
-        At most this long, whatever ``time_limit_s`` or its default say (the planner's
-        remaining budget, :class:`planners.pipeline.Budget`).
+    budget : Budget, optional
+        At most this long, whatever ``time_limit_s`` or its default say (the plan's budget,
+        :mod:`planners.budget`).
     seed : int
         ``pyvrp``: its search's seed.
     max_3opt_nodes : int, optional
@@ -838,30 +845,22 @@ def order_views_with_headings(
     if n == 0:
         return HeadingTourResult(np.empty(0, np.int64), np.empty(0), 0.0, "optimal")
     problem = _HeadingProblem(dist, wrap_angle(yaw_in), float(W), float(wrap_angle(pose0[3])), K)
-    if budget_s is not None and not (np.isfinite(budget_s) and budget_s > 0):
-        raise ValueError(f"budget_s must be positive; got {budget_s}")
-    # the budget is one clock over the 3-opt rounds and the search after them
-    deadline = None if budget_s is None else time.perf_counter() + budget_s
-
-    def left() -> float | None:
-        return None if deadline is None else max(deadline - time.perf_counter(), 1e-3)
-
     if max_3opt_nodes is not None and not (int(max_3opt_nodes) == max_3opt_nodes >= 1):
         raise ValueError(f"max_3opt_nodes must be an integer >= 1; got {max_3opt_nodes!r}")
     large = max_3opt_nodes is not None and n > max_3opt_nodes
     order, yaw = problem.nearest_neighbour()
     order, yaw, status = problem.improve_by_three_opt(
-        order, yaw, return_to_start, time_limit_s, left, "near3opt" if large else "3opt"
+        order, yaw, return_to_start, time_limit_s, budget, "near3opt" if large else "3opt"
     )
     search = None if large else method
     if search == "ortools":
         # from the 3-opt tour, so never worse than it, whatever budget the search gets
         order, yaw, status = problem.solve_ortools(
-            order, yaw, return_to_start, time_limit_s, solution_limit, left()
+            order, yaw, return_to_start, time_limit_s, solution_limit, budget
         )
     elif search == "pyvrp" and n > 1:
         order, yaw, status = problem.solve_pyvrp(
-            order, yaw, return_to_start, _capped(time_limit_s, left()), seed
+            order, yaw, return_to_start, _within(time_limit_s, budget), seed
         )
     return HeadingTourResult(order, yaw, problem.cost(order, yaw, return_to_start), status)
 
@@ -952,23 +951,22 @@ class _HeadingProblem:
         yaw: np.ndarray,
         closed: bool,
         time_limit_s: float | None,
-        budget_left: Callable[[], float | None] = lambda: None,
+        budget: Budget | None = None,
         method: str = "3opt",
     ) -> tuple[np.ndarray, np.ndarray, str]:
         """Up to 20 rounds, each 3-opt run (``method`` "near3opt": with candidate lists) limited to
-        ``time_limit_s`` and to what ``budget_left()`` says is left of the budget (None: no
-        budget); no round starts once the budget is spent."""
+        ``time_limit_s`` within ``budget`` (None: no budget); no round starts once the budget is
+        spent."""
         best = self.cost(order, yaw, closed)
         status = "heuristic"
         # each round: the best order for the current headings, then the headings for it
         for i in range(20):
-            left = budget_left()
-            if i and left is not None and left <= 1e-3:
+            if i and budget is not None and budget.spent():
                 return order, yaw, "time_limit"
             c = self.pairwise(yaw)
             np.fill_diagonal(c, 0.0)
-            limit = _capped(time_limit_s, left)
-            tour = order_views(c, 0, method, closed, limit, np.concatenate([[0], order + 1]))
+            initial = np.concatenate([[0], order + 1])
+            tour = order_views(c, 0, method, closed, time_limit_s, initial, budget=budget)
             new_order = tour.order[1:] - 1
             new_yaw = self.headings_along(new_order)
             new_cost = self.cost(new_order, new_yaw, closed)
@@ -986,7 +984,7 @@ class _HeadingProblem:
         closed: bool,
         time_limit_s: float | None,
         solution_limit: int | None = None,
-        budget_s: float | None = None,
+        budget: Budget | None = None,
     ) -> tuple[np.ndarray, np.ndarray, str]:
         owner_a, yaw_a, groups, arc = self.copies()
         n_nodes = owner_a.size
@@ -999,7 +997,8 @@ class _HeadingProblem:
             int_arc[:n_nodes, :n_nodes] = _scaled_int_costs(arc)
         if time_limit_s is None:
             time_limit_s = default_ortools_time_limit_s(n_nodes, solution_limit)
-        time_limit_s = _capped(time_limit_s, budget_s)
+        if budget is not None:
+            time_limit_s = budget.seconds(time_limit_s)
         warm = self.copies_of(order, yaw, owner_a, yaw_a)
         route, status = _solve_routing(int_arc, 0, end, groups, warm, time_limit_s, solution_limit)
         return self.better(route, owner_a, yaw_a, order, yaw, closed, status)
@@ -1039,11 +1038,11 @@ class _HeadingProblem:
         return new_order, new_yaw, status
 
     def solve_pyvrp(
-        self, order: np.ndarray, yaw: np.ndarray, closed: bool, budget_s: float | None, seed: int
+        self, order: np.ndarray, yaw: np.ndarray, closed: bool, budget: Budget | None, seed: int
     ) -> tuple[np.ndarray, np.ndarray, str]:
         """PyVRP's iterated local search on the copies, a free node's copies one required
         client group (exactly one visited), from the given tour, for
-        :func:`pyvrp_iterations` of the copies; deterministic for ``seed``, ``budget_s`` a
+        :func:`pyvrp_iterations` of the copies; deterministic for ``seed``, ``budget`` a
         cap."""
         import pyvrp
         from pyvrp.stop import MaxIterations, MaxRuntime, MultipleCriteria
@@ -1072,7 +1071,7 @@ class _HeadingProblem:
         )
         warm = [k - 1 for k in self.copies_of(order, yaw, owner_a, yaw_a)]  # client indices
         iterations = pyvrp_iterations(n_nodes)
-        cap = SOLUTION_BUDGET_TIME_CAP_S if budget_s is None else budget_s
+        cap = SOLUTION_BUDGET_TIME_CAP_S if budget is None else budget.remaining_s()
         result = pyvrp.solve(
             data,
             stop=MultipleCriteria([MaxIterations(iterations), MaxRuntime(cap)]),

@@ -13,9 +13,9 @@ one stage) and ``planners.make(name, min_cover=6)`` routes a keyword to the stag
 
 Two things every stage shares:
 
-- :class:`Budget`: the problem's ``time_limit_s``, started when planning starts. A solver stage
-  runs for at most ``budget.cap(its own limit)``: its own limit, or what is left of the budget if
-  that is less.
+- :class:`~planners.budget.Budget`: the problem's ``time_limit_s``, started when planning
+  starts, the one clock of the plan: a solver gets ``budget.seconds(its own limit)``, a loop
+  asks ``budget.spent()``, a sub-task gets ``budget.child(...)``.
 - :class:`Recorder`: times each stage and keeps what it reports (status, bound, gap, counts) as
   structured statistics, ``Plan.stats[stage]``; ``Plan.stage_times_s`` is derived from them.
 """
@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import itertools
 import time
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
@@ -33,6 +32,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from planners.budget import Budget
 from planners.giveup import STATS_PREFIX, Sampling, classify_unobservable
 from planners.grouping import group_faces
 from planners.transit import surely_too_close
@@ -60,46 +60,23 @@ __all__ = [
 ROLES = ("grouping", "candidates", "selection", "ordering", "refinement", "transit")
 
 
-class Budget:
-    """One planning budget: ``time_limit_s`` of wall clock from when it is made.
-
-    A stage with its own limit (a solver's cap, a per-leg limit) runs for ``cap(limit)``: the
-    smaller of that limit and what is left, never less than a millisecond, so a stage that
-    starts after the budget ran out still returns its best (first) answer and says it stopped
-    at the time limit.
-    """
-
-    def __init__(self, time_limit_s: float):
-        if not (np.isfinite(time_limit_s) and time_limit_s > 0):
-            raise ValueError(f"time_limit_s must be positive; got {time_limit_s}")
-        self.time_limit_s = float(time_limit_s)
-        self._deadline = time.perf_counter() + self.time_limit_s
-
-    def remaining_s(self) -> float:
-        """Seconds left, at least 1 ms."""
-        return max(self._deadline - time.perf_counter(), 1e-3)
-
-    def spent(self) -> bool:
-        """Whether the budget is spent: the ``stop`` a long loop asks between steps."""
-        return time.perf_counter() >= self._deadline
-
-    def cap(self, limit_s: float | None) -> float:
-        """A stage's time limit: ``limit_s`` (None: no limit of its own) capped by what is left."""
-        left = self.remaining_s()
-        return left if limit_s is None else min(float(limit_s), left)
-
-    def search_s(self) -> float:
-        """How long an ordering's search (which improves until it is stopped) may run: what
-        is left less :data:`TRANSIT_SHARE` of the budget, kept for the transit after it (at
-        least 1 ms)."""
-        return max(self.remaining_s() - TRANSIT_SHARE * self.time_limit_s, 1e-3)
-
-
 #: The share of the planning budget an ordering's search leaves for the transit: the straight
 #: transit of cost-benefit's 539 way points on field100 measured its legs and lifted those too
 #: close in 6-14 s (of a 50 s budget), and stopped lifting, leaving legs too close, when the
 #: search had taken all that was left.
 TRANSIT_SHARE = 0.2
+
+
+#: The share of the planning budget the candidates may take, the rest kept for the stages
+#: after them: at 1 s they took all of it on `vents` and the transit then had nothing left to
+#: measure its legs with (field100's candidates, the largest measured, take 14 s of 50 s).
+CANDIDATES_SHARE = 0.5
+
+
+def search_budget(budget: Budget) -> Budget:
+    """An ordering search's budget: what is left less :data:`TRANSIT_SHARE` of the whole,
+    kept for the transit after it."""
+    return budget.child(reserve_s=TRANSIT_SHARE * budget.time_limit_s)
 
 
 class Recorder:
@@ -157,13 +134,6 @@ class Recorder:
 #: :mod:`planners.catalog`): e.g. the paper's selection and ordering on the rich candidates, so
 #: that a comparison separates what candidates buy from what selection and ordering buy.
 CANDIDATE_STAGES: dict[str, Any] = {}
-
-#: Rounds of repair the transit gets whatever the budget: after each, the way points it reached
-#: only closer than the clearance are dropped and the transit re-run (the legs to their
-#: successors are new); more rounds while the budget lasts (on vents at sea, seed 3, three left
-#: a leg through the mesh).
-MAX_REPAIRS = 3
-
 
 # -- what flows between stages ------------------------------------------------------------------
 
@@ -274,22 +244,21 @@ class Transit(Protocol):
     elsewhere are left out before selection); ``routes_around`` says whether its legs may leave
     the straight line, and then ``distances`` gives the transit lengths the ordering prices
     (infinite: unreachable); ``legs`` plans the legs of the ordered way points.
-    ``repairs_past_budget`` says whether a repair round (the legs again, less the way points
-    reached only too close) costs little once the budget is spent, keeping the legs it planned
-    before: then the repairs go on past :data:`MAX_REPAIRS` until every leg keeps the
-    clearance (the straight transit's, which only measures its new legs); else they stop
-    there (OMPL's would re-plan every leg with no time left).
     """
 
     routes_around: bool
-    repairs_past_budget: bool
 
     def prepare(self, problem: PlanningProblem) -> Transit: ...
 
     def admissible(self, poses: np.ndarray) -> np.ndarray: ...
 
     def distances(
-        self, problem: PlanningProblem, positions: np.ndarray, seed: int, record: Recorder
+        self,
+        problem: PlanningProblem,
+        positions: np.ndarray,
+        seed: int,
+        budget: Budget,
+        record: Recorder,
     ) -> np.ndarray | None: ...
 
     def legs(
@@ -306,7 +275,12 @@ class Refinement(Protocol):
     """Moves the ordered way points to shorten the path (each keeps its faces)."""
 
     def refine(
-        self, problem: PlanningProblem, plan: Plan, transit: Transit, record: Recorder
+        self,
+        problem: PlanningProblem,
+        plan: Plan,
+        transit: Transit,
+        budget: Budget,
+        record: Recorder,
     ) -> Plan: ...
 
 
@@ -460,17 +434,18 @@ class Pipeline:
         stages = {role: _describe(stage) for role, stage in self.stages().items()}
         return {"stages": stages} | self.param_values()
 
-    def plan(self, problem: PlanningProblem, seed: int = 0) -> Plan:
-        """Run the stages on ``problem``; same seed, same plan (within the budget). With
-        ``tile_m`` set and the uncovered faces in more than one tile, the site is planned in
-        tiles (:func:`planners.tiling.plan_in_tiles`)."""
+    def plan(self, problem: PlanningProblem, seed: int = 0, budget: Budget | None = None) -> Plan:
+        """Run the stages on ``problem`` within ``budget`` (default: ``problem.time_limit_s``
+        from now); same seed, same plan unless the budget stops a stage. With ``tile_m`` set
+        and the uncovered faces in more than one tile, the site is planned in tiles
+        (:func:`planners.tiling.plan_in_tiles`)."""
         tile_m = self.grouping.tile_m
         if tile_m is not None:
             from planners.tiling import plan_in_tiles, spans_tiles
 
             if spans_tiles(problem, tile_m):
                 return plan_in_tiles(self, problem, seed, tile_m, self.grouping.tile_workers)
-        budget = Budget(problem.time_limit_s)
+        budget = budget or Budget(problem.time_limit_s)
         record = Recorder()
         with record.stage("start") as entry:
             trouble = _start_trouble(problem)
@@ -490,7 +465,8 @@ class Pipeline:
 
         left_out = 0
         with record.stage("viewpoints") as entry:
-            cands = self.candidates.candidates(problem, faces, budget, record)
+            share = budget.child(CANDIDATES_SHARE)
+            cands = self.candidates.candidates(problem, faces, share, record)
             if cands.n:
                 free = transit.admissible(cands.poses)
                 if not free.all():
@@ -519,7 +495,7 @@ class Pipeline:
         if transit.routes_around:
             with record.stage("transit_matrix") as entry:
                 nodes = np.vstack([problem.start[None, :3], cands.poses[selection.rows, :3]])
-                distances = transit.distances(problem, nodes, seed, record)
+                distances = transit.distances(problem, nodes, seed, budget, record)
                 reachable = np.isfinite(distances[0, 1:])
                 entry["unreachable"] = int((~reachable).sum())
             if not reachable.all():
@@ -548,27 +524,47 @@ class Pipeline:
 
         if self.refinement is not None:
             with record.stage("refine"):
-                plan = self.refinement.refine(problem, plan, transit, record)
+                plan = self.refinement.refine(problem, plan, transit, budget, record)
         with record.stage("transit") as entry:
-            legs = transit.legs(problem, plan.poses, seed, budget, record)
+            plan, legs, unmeasured = _flown(
+                plan, transit.legs(problem, plan.poses, seed, budget, record)
+            )
             dropped = 0
             left_once: set[bytes] = set()
-            for repair in itertools.count():
+            while True:
                 # a way point the transit reaches only closer than the clearance is dropped,
                 # its faces with it, while others remain: a plan that keeps its clearance and
                 # images less (each round drops at least one, and the legs to their
-                # successors are new); past MAX_REPAIRS rounds, only while the budget lasts
-                # or the transit repairs cheaply past it
+                # successors are new). Once the budget is spent there is no round more: the
+                # plan ends before its first leg too close, which keeps the clearance at once
                 short = surely_too_close(legs.clearance, problem.clearance_m)
-                if not short.any() or short.all():
+                if short.any() and budget.spent():
+                    first = int(np.flatnonzero(short)[0])
+                    dropped += plan.n_waypoints - first
+                    plan = dataclasses.replace(plan, waypoints=plan.waypoints[:first], legs=())
+                    legs, short = Legs(legs.legs[:first], legs.clearance[:first]), short[:first]
+                    entry["status"] = "time_limit"
+                    record.note(
+                        f"transit: the budget ran out; the plan ends before leg {first}, the "
+                        "first too close"
+                    )
                     break
-                if repair >= MAX_REPAIRS and budget.spent() and not transit.repairs_past_budget:
+                if not short.any() or short.all():
                     break
                 drop = repair_drops(plan.waypoints, short, left_once)
                 kept = tuple(w for w, d in zip(plan.waypoints, drop, strict=True) if not d)
                 plan = dataclasses.replace(plan, waypoints=kept, legs=())
                 dropped += int(drop.sum())
-                legs = transit.legs(problem, plan.poses, seed, budget, record)
+                plan, legs, cut = _flown(
+                    plan, transit.legs(problem, plan.poses, seed, budget, record)
+                )
+                unmeasured += cut
+            if unmeasured:
+                entry["status"], entry["unmeasured"] = "time_limit", unmeasured
+                record.note(
+                    f"transit: the budget ran out measuring the legs; {unmeasured} way points "
+                    "after the last leg measured are not flown"
+                )
             if dropped:
                 entry["dropped"] = dropped
                 record.note(
@@ -626,6 +622,17 @@ def _params_class(pipeline: Pipeline, fields: tuple) -> type:
     )
 
 
+def _flown(plan: Plan, legs: Legs) -> tuple[Plan, Legs, int]:
+    """The plan as far as ``legs`` reach, and how many way points that leaves out: a transit
+    stopped by the budget returns legs only as far as it measured them, and a way point with
+    no leg to it is not flown."""
+    n = len(legs.legs)
+    cut = plan.n_waypoints - n
+    if cut:
+        plan = dataclasses.replace(plan, waypoints=plan.waypoints[:n], legs=())
+    return plan, legs, cut
+
+
 def repair_drops(waypoints: tuple, short: np.ndarray, left_once: set[bytes]) -> np.ndarray:
     """(n,) bool: the way points a repair round drops for its legs too close (``short``, leg i
     into way point i): each such leg's way point, unless a leg from the same way point before
@@ -655,16 +662,31 @@ def _give_up(
 ) -> str:
     """Why the faces without a usable view point have none (:func:`planners.giveup.
     classify_unobservable`, over the poses the candidate ``stage`` tries), counted into the
-    viewpoints stage's ``entry`` as ``giveup_<category>``; the note saying so. Once the budget
-    is spent they are not classified: ``giveup_skipped`` counts them."""
-    n = int(unobservable.size)
-    if budget.spent():
-        entry[f"{STATS_PREFIX}skipped"] = n
-        return f"{n} faces have no usable view point (not classified: the budget is spent)"
-    giveup = classify_unobservable(problem, unobservable, Sampling.of(stage))
-    for category, count in giveup.counts.items():
+    viewpoints stage's ``entry`` as ``giveup_<category>``; the note saying so. They are
+    classified in chunks of :data:`GIVEUP_CHUNK` while the budget lasts (each face on its own,
+    so the chunks change no answer); those left when it is spent count as ``giveup_skipped``."""
+    n, done = int(unobservable.size), 0
+    counts: dict[str, int] = {}
+    while done < n and not budget.spent():
+        part = unobservable[done : done + GIVEUP_CHUNK]
+        for category, count in classify_unobservable(
+            problem, part, Sampling.of(stage)
+        ).counts.items():
+            counts[category] = counts.get(category, 0) + count
+        done += part.size
+    for category, count in counts.items():
         entry[f"{STATS_PREFIX}{category}"] = count
-    return f"{n} faces have no usable view point: {giveup.summary()}"
+    if done < n:
+        entry[f"{STATS_PREFIX}skipped"] = n - done
+    if done == 0:
+        return f"{n} faces have no usable view point (not classified: the budget is spent)"
+    shown = ", ".join(f"{c} {k}" for k, c in counts.items() if c) or "none"
+    skipped = f"; {n - done} not classified: the budget is spent" if done < n else ""
+    return f"{n} faces have no usable view point: {shown}{skipped}"
+
+
+#: Faces classified per call of the give-up classification (the budget is asked between calls).
+GIVEUP_CHUNK = 256
 
 
 def _start_trouble(problem: PlanningProblem) -> str:

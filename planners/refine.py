@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 import cvxpy as cp
@@ -34,7 +34,7 @@ __all__ = ["RefineParams", "RefineResult", "refine_views", "refine_plan", "REFIN
 #: succeeded (notes say which), or there was nothing to refine; ``infeasible`` / ``failed``: the
 #: first solve was reported infeasible / raised or stopped, and the way points are returned as
 #: given.
-REFINE_STATUSES = ("optimal", "ok", "infeasible", "failed")
+REFINE_STATUSES = ("optimal", "ok", "infeasible", "failed", "time_limit")
 
 #: Kept margin on c_x > 0 and n . (p - m) > 0, metres; strict inequalities made closed.
 _EPSILON_M = 1e-3
@@ -139,6 +139,7 @@ def refine_views(
     params: RefineParams | None = None,
     start: np.ndarray | None = None,
     fixed: np.ndarray | None = None,
+    stop: Callable[[], bool] | None = None,
 ) -> RefineResult:
     """Move view points (order, yaw and camera fixed) to shorten the path start -> p_1 .. p_n.
 
@@ -181,6 +182,9 @@ def refine_views(
         Where the path starts; ``problem.start`` by default.
     fixed : (n,) bool, optional
         Views not to move (e.g. next to a planned, non-straight transit leg).
+    stop : callable, optional
+        Asked before each solve (the plan's ``budget.spent``); once it says so, refinement keeps
+        what it has, with status ``time_limit``.
 
     Returns
     -------
@@ -221,6 +225,10 @@ def refine_views(
     solver_name = ""
     for _ in range(params.max_iterations):
         if not free.any():
+            break
+        if stop is not None and stop():
+            statuses.append("time_limit")
+            notes.append(f"stopped before solve {len(statuses)}: the planning budget ran out")
             break
         solution, status, seconds, solver_name = _solve(
             problem, wps, covered, current, free, start3, params
@@ -287,7 +295,12 @@ def refine_views(
     )
 
 
-def refine_plan(problem: PlanningProblem, plan: Plan, params: RefineParams | None = None) -> Plan:
+def refine_plan(
+    problem: PlanningProblem,
+    plan: Plan,
+    params: RefineParams | None = None,
+    stop: Callable[[], bool] | None = None,
+) -> Plan:
     """A new plan with the way points moved by :func:`refine_views`.
 
     Legs between two unmoved way points are kept as they are; the others become straight legs.
@@ -321,7 +334,7 @@ def refine_plan(problem: PlanningProblem, plan: Plan, params: RefineParams | Non
         )
     planned = np.array([leg.shape[0] > 2 for leg in plan.legs])
     fixed = planned | np.r_[planned[1:], False]
-    result = refine_views(problem, plan.waypoints, params, start=plan.start, fixed=fixed)
+    result = refine_views(problem, plan.waypoints, params, plan.start, fixed, stop)
     unmoved = ~np.r_[False, result.moved]
     new_legs = straight_legs(plan.start, np.stack([w.position for w in result.waypoints]))
     legs = tuple(
@@ -538,6 +551,8 @@ def _path_length(start: np.ndarray, positions: np.ndarray) -> float:
 def _overall_status(statuses: list[str]) -> str:
     if not statuses:
         return "ok"
+    if statuses[-1] == "time_limit":
+        return "time_limit"
     first = statuses[0]
     if first.startswith("infeasible"):
         return "infeasible"

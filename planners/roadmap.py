@@ -10,6 +10,7 @@ with OMPL in :mod:`planners.ompl_transit`; this module needs no ``ompl``.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,6 +43,9 @@ class TransitMatrix:
     notes : tuple of str
         Invalid positions with the reason, unreachable pairs, a roadmap short of samples.
     time_s : float
+    stopped : bool
+        Whether the budget stopped it before the roadmap (the blocked pairs then have their
+        straight length).
     """
 
     positions: np.ndarray
@@ -51,6 +55,7 @@ class TransitMatrix:
     roadmap_nodes: np.ndarray
     notes: tuple[str, ...]
     time_s: float
+    stopped: bool = False
     _predecessors: dict[int, np.ndarray] = field(repr=False, default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -130,6 +135,7 @@ def transit_cost_matrix(
     seed: int = 0,
     roadmap_samples: int = 1500,
     roadmap_neighbours: int | None = None,
+    stop: Callable[[], bool] | None = None,
 ) -> TransitMatrix:
     """All-pairs transit lengths, with one multi-query roadmap for the blocked pairs.
 
@@ -156,6 +162,10 @@ def transit_cost_matrix(
         Free samples in the roadmap, >= 1.
     roadmap_neighbours : int, optional
         Neighbours each node is joined to.
+    stop : callable, optional
+        Asked before the roadmap is built (the plan's ``budget.spent``): once it says so, no
+        roadmap is built and the blocked pairs are priced at their straight length, a lower
+        bound, with a note (the legs themselves are planned later, within what is left).
 
     Returns
     -------
@@ -197,7 +207,13 @@ def transit_cost_matrix(
     blocked_i, blocked_j = iu[~free], ju[~free]
     roadmap = np.zeros((0, 3))
     predecessors: dict[int, np.ndarray] = {}
-    if blocked_i.size:
+    if blocked_i.size and stop is not None and stop():
+        notes.append(
+            f"no roadmap: the planning budget ran out; {blocked_i.size} blocked pairs priced at "
+            "their straight length (a lower bound)"
+        )
+        length[blocked_i, blocked_j] = length[blocked_j, blocked_i] = dist[~free]
+    elif blocked_i.size:
         rng = np.random.default_rng(seed)
         roadmap = _roadmap_samples(space, int(roadmap_samples), rng)
         if roadmap.shape[0] < roadmap_samples:
@@ -254,5 +270,6 @@ def transit_cost_matrix(
         roadmap_nodes=roadmap,
         notes=tuple(notes),
         time_s=time.perf_counter() - clock,
+        stopped=bool(blocked_i.size) and not roadmap.size and stop is not None,
         _predecessors=predecessors,
     )

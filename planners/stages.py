@@ -31,7 +31,7 @@ from planners.ordering import (
     order_views,
     order_views_with_headings,
 )
-from planners.pipeline import Budget, Legs, Recorder, Selection, Tour
+from planners.pipeline import Budget, Legs, Recorder, Selection, Tour, search_budget
 from planners.selection import max_coverage, screen_views, set_cover
 from planners.transit import avoiding_legs, legs_clearance
 from planners.viewpoints import ViewCandidates, paper_viewpoints, pooled, rich_viewpoints
@@ -328,7 +328,7 @@ class SetCover:
     ) -> Selection:
         faces = np.concatenate(groups)
         S = cands.visibility[:, faces]
-        limit = budget.cap(self.selection_time_limit_s)
+        limit = budget.seconds(self.selection_time_limit_s)
         if self.view_budget is None:
             chosen = set_cover(S, method=self.method, time_limit_s=limit)
         else:
@@ -503,7 +503,7 @@ class PaperOrder:
                 start=0,
                 method=method,
                 initial=np.arange(len(nodes)),
-                time_limit_s=budget.search_s(),
+                budget=search_budget(budget),
             )
             status = tour.status
             if status == "time_limit":
@@ -526,7 +526,7 @@ class HeadingTour:
         Fixed by the planner's definition.
     ordering_time_limit_s : float or None
         The search's limit; None: OR-Tools' default for the instance (capped by the budget
-        less the transit's share, :meth:`planners.pipeline.Budget.search_s`).
+        less the transit's share, :func:`planners.pipeline.search_budget`).
     ordering_solution_limit : int or None
         OR-Tools' guided local search stops after this many solutions: a deterministic budget
         (same seed, same plan on any machine) unless the time limit, a cap, comes first.
@@ -555,8 +555,9 @@ class HeadingTour:
     def __post_init__(self) -> None:
         validate(self)
 
-    def tour(self, problem, cands, rows, distances, budget):
-        """The heading tour over ``rows`` (a :class:`~planners.ordering.HeadingTourResult`)."""
+    def tour(self, problem, cands, rows, distances, search: Budget):
+        """The heading tour over ``rows`` (a :class:`~planners.ordering.HeadingTourResult`)
+        within the ``search`` budget (:func:`planners.pipeline.search_budget`)."""
         return order_views_with_headings(
             cands.poses[rows, :3],
             cands.fixed_yaw(rows),
@@ -567,7 +568,7 @@ class HeadingTour:
             time_limit_s=self.ordering_time_limit_s,
             distances_m=distances,
             solution_limit=self.ordering_solution_limit,
-            budget_s=budget.search_s(),
+            budget=search,
             max_3opt_nodes=int(self.max_3opt_waypoints),
         )
 
@@ -586,7 +587,7 @@ class HeadingTour:
                 f"{rows.size} way points > {self.max_3opt_waypoints}: 3-opt with candidate "
                 "lists, no search after it"
             )
-        tour = self.tour(problem, cands, rows, distances, budget)
+        tour = self.tour(problem, cands, rows, distances, search_budget(budget))
         record.report(**{"status": tour.status, "cost": float(tour.cost)})
         if tour.status == "time_limit":
             record.note("ordering stopped at its time limit (guided local search runs to it)")
@@ -631,23 +632,24 @@ class Resampling(HeadingTour):
             raise ParameterError("Resampling tours on straight legs; its transit must be straight")
         faces = np.flatnonzero(np.diff(cands.visibility.tocsc().indptr))
         rows = selection.rows
-        tour = self.tour(problem, cands, rows, None, budget)
+        search = search_budget(budget)
+        tour = self.tour(problem, cands, rows, None, search)
         rows, yaw, cost = rows[tour.order], tour.yaw[tour.order], float(tour.cost)
         first, moved, dropped, rounds = cost, 0, 0, 0
-        while rounds < self.resample_rounds and not budget.spent():
+        while rounds < self.resample_rounds and not search.spent():
             new_rows, _, n_moved, n_dropped = resample(
-                cands, faces, problem.start, rows, yaw, problem.W, self.drop_below, budget.spent
+                cands, faces, problem.start, rows, yaw, problem.W, self.drop_below, search.spent
             )
             if n_moved + n_dropped == 0:
                 break
-            again = self.tour(problem, cands, new_rows, None, budget)
+            again = self.tour(problem, cands, new_rows, None, search)
             if again.cost >= cost - 1e-9:
                 break
             rows, yaw, cost = new_rows[again.order], again.yaw[again.order], float(again.cost)
             moved, dropped, rounds = moved + n_moved, dropped + n_dropped, rounds + 1
         record.report(
             **{
-                "status": "time_limit" if budget.spent() else tour.status,
+                "status": "time_limit" if search.spent() else tour.status,
                 "cost": cost,
                 "tour_cost_before": first,
                 "moved": moved,
@@ -680,7 +682,6 @@ class StraightTransit:
     leg_check_step_m: float = 0.05
 
     routes_around: ClassVar[bool] = False
-    repairs_past_budget: ClassVar[bool] = True
     _constraints: ClassVar = {"leg_check_step_m": LEG_CHECK_STEP_M}
 
     def __post_init__(self) -> None:
@@ -692,7 +693,7 @@ class StraightTransit:
     def admissible(self, poses: np.ndarray) -> np.ndarray:
         return np.ones(np.asarray(poses).shape[0], bool)
 
-    def distances(self, problem, positions, seed, record) -> None:
+    def distances(self, problem, positions, seed, budget, record) -> None:
         return None
 
     def legs(
@@ -721,21 +722,19 @@ class _PreparedStraight:
     """:class:`StraightTransit` bound to one problem: the hull's placements measured on its
     mesh (:meth:`replan.clearance.ClearanceField.hull_clearance`'s ``known``) and the legs
     lifted (:func:`planners.transit.avoiding_legs`' ``found``) are kept, so a repair round,
-    which re-runs the legs less a few way points, measures and lifts only its new legs, also
-    once the budget is spent."""
+    which re-runs the legs less a few way points, measures and lifts only its new legs."""
 
     stage: StraightTransit
     known: dict
     found: dict
 
     routes_around: ClassVar[bool] = False
-    repairs_past_budget: ClassVar[bool] = True
 
     def admissible(self, poses: np.ndarray) -> np.ndarray:
         return self.stage.admissible(poses)
 
-    def distances(self, problem, positions, seed, record) -> None:
-        return self.stage.distances(problem, positions, seed, record)
+    def distances(self, problem, positions, seed, budget, record) -> None:
+        return self.stage.distances(problem, positions, seed, budget, record)
 
     def legs(self, problem, poses, seed, budget, record) -> Legs:
         return self.stage.legs(
@@ -753,18 +752,19 @@ class OmplTransit:
     ----------
     leg_check_step_m : float
         First spacing of the hull's placements in the legs' clearance record.
-    transit_time_limit_s : float
-        OMPL's limit per leg that must be re-planned (capped by the budget).
+    transit_max_checks : int
+        OMPL's work limit per attempt at a leg that must be re-planned: the motions it may
+        check (:class:`planners.free_space.TransitParams`' ``max_checks``); the budget stops
+        it sooner when it runs out.
     """
 
     leg_check_step_m: float = 0.05
-    transit_time_limit_s: float = 1.0
+    transit_max_checks: int = 1_500
 
     routes_around: ClassVar[bool] = True
-    repairs_past_budget: ClassVar[bool] = False
     _constraints: ClassVar = {
         "leg_check_step_m": LEG_CHECK_STEP_M,
-        "transit_time_limit_s": Real(0.0, 3_600.0, closed="right"),
+        "transit_max_checks": Integer(1, 10_000_000),
     }
 
     def __post_init__(self) -> None:
@@ -773,14 +773,14 @@ class OmplTransit:
     def prepare(self, problem: PlanningProblem) -> _PreparedOmpl:
         from planners.free_space import FreeSpace
 
-        params = self._params(problem, self.transit_time_limit_s)
+        params = self._params(problem)
         space = FreeSpace.for_params(problem.mesh, problem.limits, params, problem.vehicle.hull)
         return _PreparedOmpl(self, space)
 
-    def _params(self, problem: PlanningProblem, time_limit_s: float):
+    def _params(self, problem: PlanningProblem):
         from planners.free_space import TransitParams
 
-        return TransitParams(clearance_m=problem.clearance_m, time_limit_s=time_limit_s)
+        return TransitParams(clearance_m=problem.clearance_m, max_checks=self.transit_max_checks)
 
 
 @dataclass(frozen=True, eq=False)
@@ -791,39 +791,47 @@ class _PreparedOmpl:
     space: object
 
     routes_around: ClassVar[bool] = True
-    repairs_past_budget: ClassVar[bool] = False
 
     def admissible(self, poses: np.ndarray) -> np.ndarray:
         return self.space.valid(np.asarray(poses)[:, :3])
 
-    def distances(self, problem, positions, seed, record) -> np.ndarray:
+    def distances(self, problem, positions, seed, budget, record) -> np.ndarray:
         from planners.roadmap import transit_cost_matrix
 
-        params = self.stage._params(problem, self.stage.transit_time_limit_s)
-        return transit_cost_matrix(self.space, positions, params, seed=seed).length
+        params = self.stage._params(problem)
+        matrix = transit_cost_matrix(self.space, positions, params, seed=seed, stop=budget.spent)
+        if matrix.stopped:
+            record.note(f"transit matrix: {matrix.notes[-1]}")
+            record.report(status="time_limit")
+        return matrix.length
 
     def legs(self, problem, poses, seed, budget, record) -> Legs:
         from planners.ompl_transit import plan_legs
 
         if poses.shape[0] == 0:
             return Legs((), np.zeros(0))
-        params = self.stage._params(problem, budget.cap(self.stage.transit_time_limit_s))
-        results = plan_legs(self.space, problem.start[:3], poses[:, :3], params, seed)
+        params = self.stage._params(problem)
+        results = plan_legs(self.space, problem.start[:3], poses[:, :3], params, seed, budget)
         legs = tuple(r.path for r in results)
         bad = [i for i, r in enumerate(results) if not r.ok]
+        late = [i for i in bad if results[i].status == "time_limit"]
         straight = sum(r.status == "straight" for r in results)
         record.report(
             straight=straight, planned=len(results) - straight - len(bad), failed=len(bad)
         )
-        if bad:
-            record.note(f"transit failed on legs {bad}: flown straight, not collision-free")
+        if late:
+            record.note(f"transit: the budget ran out on legs {late}: flown straight")
+            record.report(status="time_limit")
+        if len(late) < len(bad):
+            failed = [i for i in bad if i not in late]
+            record.note(f"transit failed on legs {failed}: flown straight, not collision-free")
             record.report(status="failed")
         clearance = legs_clearance(
             problem.mesh,
             legs,
             self.stage.leg_check_step_m,
             start=problem.start,
-            yaws=poses[:, 3],
+            yaws=poses[: len(legs), 3],
             hull=problem.vehicle.hull,
             resolve_m=problem.clearance_m,
         )
@@ -852,13 +860,17 @@ class ConvexRefinement:
     def __post_init__(self) -> None:
         validate(self)
 
-    def refine(self, problem: PlanningProblem, plan: Plan, transit, record: Recorder) -> Plan:
+    def refine(
+        self, problem: PlanningProblem, plan: Plan, transit, budget: Budget, record: Recorder
+    ) -> Plan:
         from planners.refine import RefineParams, refine_plan
 
-        refined = refine_plan(
-            problem, plan, RefineParams(trust_region_m=self.refine_trust_region_m)
-        )
-        record.report(**{k: v for k, v in refined.stats.get("refine", {}).items() if k != "time_s"})
+        params = RefineParams(trust_region_m=self.refine_trust_region_m)
+        refined = refine_plan(problem, plan, params, stop=budget.spent)
+        stats = refined.stats.get("refine", {})
+        record.report(**{k: v for k, v in stats.items() if k != "time_s"})
+        if stats.get("solver_status") == "time_limit":
+            record.report(status="time_limit")
         for note in refined.notes[len(plan.notes) :]:
             record.note(note)
         return _put_back_unreachable(refined, plan, transit, record)

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from planners.ordering import order_views
-from planners.pipeline import MAX_REPAIRS, Budget, Pipeline, Recorder, _start_trouble
+from planners.pipeline import Budget, Pipeline, Recorder, _start_trouble
 from planners.transit import (
     HULL_PRECISION_M,
     RECORD_CAP_M,
@@ -440,19 +440,21 @@ def tile_time_limits(tiles: Sequence[Tile], phase_s: float, at_once: int) -> np.
 
 @dataclass(frozen=True, eq=False)
 class _TileTask:
-    """What a worker needs besides the problem: the tile, its budget, the wall-clock deadline
-    (``time.time()``) of the tiles' phase, and its share of the time left when it starts."""
+    """What a worker needs besides the problem: the tile, its budget, the end of the tiles'
+    phase (its :class:`~planners.budget.Budget`'s deadline, a :func:`time.monotonic` instant,
+    one clock for every process of the machine), and its share of the time left when it
+    starts."""
 
     tile: Tile
     time_limit_s: float
-    deadline_s: float
+    phase_end_s: float
     share: float = 0.0
 
     def limit_s(self, now_s: float) -> float:
-        """The tile's budget if it starts at ``now_s`` (``time.time()``): its own
+        """The tile's budget if it starts at ``now_s`` (:func:`time.monotonic`): its own
         (:func:`tile_time_limits`) or, if more, its share of the time left (what the tiles
-        before it did not use), never past the deadline (:data:`MIN_TILE_S` at least)."""
-        left = self.deadline_s - now_s
+        before it did not use), never past the phase's end (:data:`MIN_TILE_S` at least)."""
+        left = self.phase_end_s - now_s
         return min(max(self.time_limit_s, self.share * left), max(left, MIN_TILE_S))
 
 
@@ -472,9 +474,9 @@ def tile_shares(tiles: Sequence[Tile], at_once: int) -> np.ndarray:
 def _plan_tile(pipeline: Pipeline, problem: PlanningProblem, task: _TileTask) -> TileOutcome:
     """Plan one tile with ``pipeline`` (whose ``tile_m`` is None) and measure its legs (the
     measure's time is the plan's stage ``tile_legs``)."""
-    limit = task.limit_s(time.time())
-    sub, keep = tile_problem(problem, task.tile, limit)
-    plan = pipeline.plan(sub, seed=task.tile.seed)
+    budget = Budget(task.limit_s(time.monotonic()))
+    sub, keep = tile_problem(problem, task.tile, budget.time_limit_s)
+    plan = pipeline.plan(sub, seed=task.tile.seed, budget=budget)
     clock = time.perf_counter()
     clearance = np.zeros(0)
     if plan.legs:
@@ -683,8 +685,7 @@ def _join(
     first leg of each tile (from its entry) replaced by a leg of the pipeline's transit from the
     last way point before it (the start for the first; :func:`_connection`), its first way
     points dropped while that leg reaches them only closer than the clearance (as the pipeline
-    repairs its own legs: :data:`planners.pipeline.MAX_REPAIRS` of them, more while the budget
-    lasts)."""
+    repairs its own legs; one leg per try, so a spent budget makes each try quick)."""
     transit = pipeline.transit.prepare(problem)
     waypoints: list = []
     legs: list[np.ndarray] = []
@@ -706,9 +707,7 @@ def _join(
                     leg, leg_clearance, via = _connection(
                         transit, problem, end, tile, plan, first, budget, record
                     )
-                    last = first + 1 >= plan.n_waypoints or (
-                        first >= MAX_REPAIRS and budget.spent() and not transit.repairs_past_budget
-                    )
+                    last = first + 1 >= plan.n_waypoints
                     if not surely_too_close(leg_clearance, problem.clearance_m) or last:
                         break
                     first += 1
@@ -822,8 +821,8 @@ def plan_tiles(
     faces = np.concatenate(groups) if groups else np.zeros(0, np.int64)
     with record.stage("tile") as entry:
         tiles = make_tiles(problem, faces, tile_m, seed)
-        phase_s = budget.remaining_s() * (1.0 - JOIN_SHARE)
-        limits_s = tile_time_limits(tiles, phase_s, concurrency)
+        phase = budget.child(share=1.0 - JOIN_SHARE)
+        limits_s = tile_time_limits(tiles, phase.time_limit_s, concurrency)
         entry |= {"tiles": len(tiles), "workers": min(concurrency, max(len(tiles), 1))}
     if not tiles:
         return TiledPlan((), (), pipeline._empty(problem, record), limits_s, concurrency)
@@ -836,9 +835,8 @@ def plan_tiles(
         f"once, {limits_s.min():.2f}-{limits_s.max():.2f} s each (by their faces)"
     )
     tile_pipeline = pipeline.with_params({"tile_m": None, "min_group_area_m2": 0.0})
-    deadline_s = time.time() + phase_s
     tasks = [
-        _TileTask(t, float(s), deadline_s, float(f))
+        _TileTask(t, float(s), phase.deadline, float(f))
         for t, s, f in zip(tiles, limits_s, tile_shares(tiles, concurrency), strict=True)
     ]
     clock = time.perf_counter()

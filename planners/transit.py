@@ -240,6 +240,40 @@ def legs_clearance(
     return out
 
 
+#: Legs measured per call when there is a ``stop`` (asked between calls).
+LEG_CHUNK = 8
+
+
+def _clearance_until(
+    problem: PlanningProblem,
+    legs: list[np.ndarray],
+    step_m: float,
+    poses: np.ndarray,
+    measure: dict,
+    stop: Callable[[], bool] | None,
+) -> tuple[np.ndarray, int]:
+    """:func:`legs_clearance` of a plan's legs (way points ``poses``), in chunks of
+    :data:`LEG_CHUNK` until ``stop()`` (the first chunk always): the clearances measured, and
+    how many legs they are."""
+    n = len(legs)
+    starts = np.vstack([problem.start[None], poses[:-1]]) if n else poses
+    parts, done = [], 0
+    while done < n and not (done and stop is not None and stop()):
+        end = n if stop is None else min(done + LEG_CHUNK, n)
+        parts.append(
+            legs_clearance(
+                problem.mesh,
+                tuple(legs[done:end]),
+                step_m,
+                start=starts[done],
+                yaws=poses[done:end, 3],
+                **measure,
+            )
+        )
+        done = end
+    return (np.concatenate(parts) if parts else np.zeros(0)), done
+
+
 def avoiding_legs(
     problem: PlanningProblem,
     poses: np.ndarray,
@@ -267,9 +301,10 @@ def avoiding_legs(
     step_m : float
         First spacing of the hull's placements (:func:`legs_clearance`).
     stop : callable, optional
-        Asked before each leg that would need lifting: True (the planning budget is spent)
-        leaves that leg and the rest straight, their clearance as measured (but for the legs
-        in ``found``).
+        Asked between chunks of :data:`LEG_CHUNK` legs measured (the first always) and before
+        each leg that would need lifting: True (the planning budget is spent) ends the legs at
+        the last chunk measured, and leaves the legs that need lifting straight, their
+        clearance as measured (but for the legs in ``found``).
     known : dict, optional
         The hull's placements measured before on ``problem.mesh``, and where this call adds
         its own (:func:`legs_clearance`): the same answer, fewer measurements.
@@ -281,11 +316,13 @@ def avoiding_legs(
 
     Returns
     -------
-    legs : n arrays (k_i, 3)
-    clearance : (n,) float64
+    legs : m <= n arrays (k_i, 3)
+        Fewer than the way points (m < n) when ``stop`` said so before every leg was
+        measured: the plan can be flown only as far as its legs are known.
+    clearance : (m,) float64
         Each leg's swept hull clearance (:func:`legs_clearance`).
     stopped : bool
-        Whether ``stop`` left legs that needed lifting straight.
+        Whether ``stop`` ended the legs early or left legs that needed lifting straight.
     """
     p = np.asarray(poses, np.float64).reshape(-1, 4)
     hull, c = problem.vehicle.hull, problem.clearance_m
@@ -298,13 +335,12 @@ def avoiding_legs(
         "resolve_m": c,
         "known": {} if known is None else known,
     }
-    clearance = legs_clearance(
-        problem.mesh, tuple(legs), step_m, start=problem.start, yaws=p[:, 3], **measure
-    )
+    clearance, measured = _clearance_until(problem, legs, step_m, p, measure, stop)
+    stopped = measured < len(legs)
+    legs, p = legs[:measured], p[:measured]
     yaws_before = np.r_[problem.start[3], p[:-1, 3]]
     ceiling = problem.limits.altitude_max_m
     found = {} if found is None else found
-    stopped = False
     for i in np.flatnonzero(clearance < c):
         a, b = legs[i][0], legs[i][-1]
         key = (a.tobytes(), b.tobytes(), float(yaws_before[i]), float(p[i, 3]))

@@ -197,6 +197,25 @@ def hull_keeps_clearance(problem: PlanningProblem, poses: np.ndarray) -> np.ndar
 STOP_CHUNK = 256
 
 
+def _feasible_until(
+    problem: PlanningProblem,
+    poses: np.ndarray,
+    stop: Callable[[], bool] | None,
+    test: Callable[[PlanningProblem, np.ndarray], np.ndarray] = feasible_poses,
+) -> tuple[np.ndarray, int]:
+    """``test`` (:func:`feasible_poses`) on ``poses`` in chunks of :data:`STOP_CHUNK` until
+    ``stop()`` says the budget is spent (the first chunk always): (n,) bool, False past the
+    poses judged, and how many were judged."""
+    n = poses.shape[0]
+    if stop is None:
+        return test(problem, poses), n
+    ok, done = np.zeros(n, bool), 0
+    while done < n and not (done and stop()):
+        ok[done : done + STOP_CHUNK] = test(problem, poses[done : done + STOP_CHUNK])
+        done = min(done + STOP_CHUNK, n)
+    return ok, done
+
+
 def _visibility_until(
     mesh, cand, camera, criteria, faces, stop: Callable[[], bool] | None, headings=None
 ) -> tuple[sp.csr_matrix, int]:
@@ -309,7 +328,9 @@ def paper_viewpoints(
         found, done = _own_face_seen_until(judge, cand, todo, stop)
         stopped = done < todo.size
         if enforce_limits and found.any():
-            found[found] = feasible_poses(problem, cand[found])
+            judged = cand[found]
+            found[found], done = _feasible_until(problem, judged, stop)
+            stopped |= done < judged.shape[0]
         kept = np.flatnonzero(found)
         parts, done = _row_parts(judge, cand[kept], stop)
         if done < kept.size:  # the budget ran out: views whose rows are not known are dropped
@@ -431,14 +452,16 @@ def rich_viewpoints(
                 cand.append(np.column_stack([m[:, :2] - back, base[:, 2], yaw]))
                 tgt.append(seeds)
         cand, tgt = np.vstack(cand), np.concatenate(tgt)
-        ok = feasible_poses(problem, cand)
+        ok, done = _feasible_until(problem, cand, stop)
+        stopped |= done < cand.shape[0]
         if camera.looks_down:
             # the ordering may give the view any of the K headings: the hull must keep the
             # clearance at each
             for heading in headings[1:]:
                 turned = cand[ok].copy()
                 turned[:, 3] = heading
-                ok[ok] = hull_keeps_clearance(problem, turned)
+                ok[ok], done = _feasible_until(problem, turned, stop, hull_keeps_clearance)
+                stopped |= done < turned.shape[0]
         cand, tgt = cand[ok], tgt[ok]
         vis, done = _visibility_until(
             mesh,

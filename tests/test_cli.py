@@ -44,7 +44,8 @@ def test_replan_bench_help_names_every_benchmark(capsys):
 
 
 def test_an_unknown_benchmark_is_an_error_naming_the_known_ones(capsys):
-    with pytest.raises(KeyError, match="unknown benchmark 'nope'; known benchmarks: contenders"):
+    known = "unknown benchmark 'nope'; known benchmarks: budget, contenders"
+    with pytest.raises(KeyError, match=known):
         cli.bench_main("nope")
     assert cli.main(["bench", "nope"]) == 2
     err = capsys.readouterr().err

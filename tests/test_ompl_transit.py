@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from planners.budget import Budget
 from planners.free_space import FreeSpace, TransitParams, validate_path
 from planners.ompl_transit import plan_leg, plan_legs
 from planners.roadmap import transit_cost_matrix
@@ -22,7 +23,7 @@ from replan.vehicle import TRI_TON, TRI_TON_HULL, Hull, Limits
 
 SPACING_M = 0.1
 LIMITS = Limits(0.0, 10.0, -3.0, 3.0, altitude_min_m=0.5, altitude_max_m=3.0)
-PARAMS = TransitParams(time_limit_s=1.0)
+PARAMS = TransitParams()
 A = np.array([2.0, -1.5, 1.0])
 B = np.array([8.0, -1.5, 1.0])
 #: How far below the truth the shared clearance field's hull sweep may answer.
@@ -117,13 +118,6 @@ def test_plan_legs_chains_the_legs_and_is_reproducible(space):
     np.testing.assert_array_equal(legs[0].path, again[0].path)
 
 
-def test_prmstar_plans_a_valid_leg(space):
-    params = TransitParams(planner="prmstar", time_limit_s=0.5)
-    leg = plan_leg(space, A, B, params, seed=0)
-    assert leg.status == "planned", leg.note
-    assert validate_path(space, leg.path, params.strict_resolution_m).ok
-
-
 def test_validate_path_rejects_a_path_through_the_wall(space):
     check = validate_path(space, np.stack([A, B]), PARAMS.strict_resolution_m)
     assert not check.ok
@@ -180,18 +174,24 @@ def test_invalid_endpoints_fail_clearly(space):
         m.path(0, 2)
 
 
-def test_unreachable_goal_is_time_limit_and_inf_in_the_matrix():
+def test_unreachable_goal_fails_at_the_work_limit_stops_at_the_budget_and_is_inf():
     # a wall across the whole tank, too tall to pass over inside the altitude window
     mesh = _wall_mesh(3.0, 3.0)
-    params = TransitParams(time_limit_s=0.3)
+    params = TransitParams(max_checks=300)
     space = FreeSpace.for_params(mesh, LIMITS, params)
     leg = plan_leg(space, A, B, params)
-    assert leg.status == "time_limit" and not leg.ok
-    assert "OMPL rrtconnect" in leg.note
+    assert leg.status == "failed" and not leg.ok
+    assert "OMPL rrtconnect" in leg.note and "300 motion checks" in leg.note
+    # the plan's budget, spent, stops the search at once: the leg says the clock stopped it
+    late = plan_leg(space, A, B, params, budget=Budget(1e-9))
+    assert late.status == "time_limit" and "budget ran out" in late.note
     m = transit_cost_matrix(space, np.array([A, B, [2.0, 1.0, 1.0]]), params, roadmap_samples=300)
     assert np.isinf(m.length[0, 1]) and np.isfinite(m.length[0, 2])
     assert m.n_unreachable == 2
     assert any("not connected" in note for note in m.notes)
+    stopped = transit_cost_matrix(space, np.array([A, B]), params, stop=lambda: True)
+    assert stopped.stopped and "budget" in stopped.notes[-1]
+    assert stopped.length[0, 1] == pytest.approx(np.linalg.norm(B - A))  # a lower bound
 
 
 def test_ceiling_mode_allows_flying_below_the_altitude_window(wall):
@@ -224,9 +224,11 @@ def test_a_point_inside_a_closed_object_is_not_free():
     ("kwargs", "match"),
     [
         ({"planner": "rrt"}, "planner='rrt' is not one of"),
+        ({"planner": "prmstar"}, r"planner='prmstar' is not one of \['rrtconnect'\]"),
         ({"altitude_mode": "free"}, "altitude_mode"),
         ({"clearance_m": 0.0}, "clearance_m"),
-        ({"time_limit_s": float("nan")}, "time_limit_s"),
+        ({"max_checks": 0}, "max_checks=0 must be an integer >= 1"),
+        ({"max_checks": 1.5}, "max_checks=1.5 must be an integer >= 1"),
         ({"strict_resolution_m": 0.1}, "must not exceed check_resolution_m"),
         ({"check_resolution_m": 0.6, "strict_resolution_m": 0.01}, "below 2 \\* clearance_m"),
     ],

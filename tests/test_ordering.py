@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from planners.budget import Budget
 from planners.ordering import order_views, tour_cost
 
 TSPLIB = Path(__file__).resolve().parents[2] / "shared" / "benchmarks" / "tsplib"
@@ -144,14 +145,15 @@ def test_three_opt_rounds_stop_once_the_budget_is_spent():
     dist = np.linalg.norm(pos[:, None] - pos[None], axis=2)
     problem = _HeadingProblem(dist, np.full(40, np.nan), 1.0, 0.0, 4)
     order, yaw = problem.nearest_neighbour()
-    calls = []
-
-    def spent():
-        calls.append(1)
-        return 1e-3
-
+    spent = Budget(1e-9)
     _, _, status = problem.improve_by_three_opt(order, yaw, False, None, spent)
-    # the first round runs (with 1 ms: it stops there), and no round after it
-    assert status == "time_limit" and len(calls) <= 2
+    # the first round runs (a spent budget still gives it its first answer), none after it
+    assert status == "time_limit"
+    rounds = []
+    real = problem.pairwise
+    problem.pairwise = lambda yaw: rounds.append(1) or real(yaw)
+    problem.improve_by_three_opt(order, yaw, False, None, spent)
+    assert len(rounds) == 1
+    problem.pairwise = real
     _, _, free = problem.improve_by_three_opt(order, yaw, False, None)
     assert free == "heuristic"

@@ -211,13 +211,23 @@ def test_make_routes_each_parameter_to_the_stage_that_owns_it():
         planners.make("ilp+ortools", view_budget=0)
 
 
-def test_budget_caps_every_stage_limit():
+def test_budget_caps_every_stage_limit_and_a_child_never_outlives_its_parent():
     budget = Budget(0.5)
-    assert budget.cap(10.0) <= 0.5
-    assert budget.cap(0.1) == pytest.approx(0.1)
-    assert 0 < budget.cap(None) <= 0.5
+    assert budget.seconds(10.0) <= 0.5
+    assert budget.seconds(0.1) == pytest.approx(0.1)
+    assert 0 < budget.seconds(None) <= 0.5
+    half = budget.child(0.5)
+    assert half.deadline <= budget.deadline and half.time_limit_s <= 0.25
+    assert budget.child(limit_s=0.1).time_limit_s == pytest.approx(0.1)
+    kept = budget.child(reserve_s=0.2)
+    assert kept.deadline <= budget.deadline - 0.2 + 1e-9
+    # a child of a spent budget still gives a library its first answer, and is spent at once
+    spent = Budget(1e-9)
+    assert spent.child().time_limit_s == pytest.approx(1e-3) and spent.seconds() == 1e-3
     with pytest.raises(ValueError, match="time_limit_s must be positive"):
         Budget(0.0)
+    with pytest.raises(ValueError, match=r"share must be in \(0, 1\]; got 1.5"):
+        budget.child(1.5)
 
 
 def test_a_seed_budget_widens_the_spacing_until_it_holds():

@@ -153,24 +153,27 @@ class _OneAtATime(StraightTransit):
         return Legs(legs.legs, np.where(first, -0.1, legs.clearance))
 
 
-@pytest.mark.parametrize("past_budget", [True, False])
-def test_the_straight_transit_repairs_past_the_budget_until_every_leg_keeps_the_clearance(
-    past_budget, monkeypatch
+@pytest.mark.parametrize("spent", [False, True])
+def test_repairs_go_on_while_the_budget_lasts_and_then_the_plan_ends_before_a_leg_too_close(
+    spent, monkeypatch
 ):
-    """Once the budget is spent, repair rounds go on past MAX_REPAIRS for a transit whose
-    rounds cost little (the straight one keeps the legs it found); a transit whose rounds
-    would re-plan every leg stops at MAX_REPAIRS with a leg through the mesh."""
-    from planners import pipeline, stages
+    """While the budget lasts, repair rounds drop the way points reached too close, one round
+    each here, until every leg keeps the clearance; once it is spent, the plan ends before its
+    first leg too close, at once: no leg too close is ever left, and the status says why."""
+    from planners import pipeline
 
     _CHAIN.clear()
-    monkeypatch.setattr(pipeline.Budget, "spent", lambda self: bool(_CHAIN))
-    monkeypatch.setattr(stages._PreparedStraight, "repairs_past_budget", past_budget)
+    if spent:  # from the transit's first call on
+        monkeypatch.setattr(pipeline.Budget, "spent", lambda self: bool(_CHAIN))
     paper = planners.make("paper", min_cover=6)
+    given = paper.plan(_problem())
+    _CHAIN.clear()
     plan = dataclasses.replace(paper, transit=_OneAtATime()).plan(_problem())
-    assert len(_CHAIN) == 6 > pipeline.MAX_REPAIRS
-    if past_budget:
-        assert plan.stats["transit"]["dropped"] == 6 and plan.status != "infeasible"
-        assert plan.min_clearance_m >= _problem().clearance_m - HULL_PRECISION_M
+    assert plan.stats["transit"]["legs_too_close"] == 0
+    if spent:  # the chain starts at the first way point: nothing is left to fly
+        assert plan.is_empty and plan.status == "time_limit"
+        assert plan.stats["transit"]["dropped"] == given.n_waypoints
     else:
-        assert plan.stats["transit"]["dropped"] == pipeline.MAX_REPAIRS
-        assert plan.status == "infeasible"
+        assert plan.stats["transit"]["dropped"] == len(_CHAIN) == 6
+        assert plan.n_waypoints == given.n_waypoints - 6 and plan.status == given.status
+        assert plan.min_clearance_m >= _problem().clearance_m - HULL_PRECISION_M
