@@ -104,11 +104,15 @@ def test_a_leg_within_the_measurement_precision_of_the_clearance_is_kept():
     assert plan.stats["transit"]["legs_too_close"] == 0
 
 
-@pytest.mark.parametrize("name", ["cost-benefit+resample", "paper"])
-def test_a_planner_stopped_by_a_tiny_budget_reports_time_limit(name):
+@pytest.mark.parametrize("name", planners.available())
+def test_a_planner_stopped_by_a_tiny_budget_reports_time_limit_and_keeps_the_clearance(name):
+    """Every stage of every planner obeys the one budget: spent at once, each returns what it
+    has (the plan may be empty), says time_limit, and leaves no leg too close."""
     problem = dataclasses.replace(_problem(), time_limit_s=0.001)
     plan = planners.make(name).plan(problem)
-    assert plan.status == "time_limit"
+    assert plan.status == "time_limit", plan.summary()
+    assert plan.stats.get("transit", {}).get("legs_too_close", 0) == 0
+    assert plan.is_empty or plan.min_clearance_m >= problem.clearance_m - HULL_PRECISION_M
 
 
 def test_straight_transit_stops_lifting_when_the_budget_is_spent():
