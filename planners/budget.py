@@ -15,6 +15,7 @@ budget pickled to a worker process (a tile) keeps its deadline.
 from __future__ import annotations
 
 import math
+import numbers
 import time
 
 #: The least time a stage that starts after the budget ran out is given: enough for a
@@ -35,8 +36,10 @@ class Budget:
     __slots__ = ("time_limit_s", "deadline")
 
     def __init__(self, time_limit_s: float, *, deadline: float | None = None):
-        if not (isinstance(time_limit_s, int | float) and math.isfinite(time_limit_s)) or (
-            time_limit_s <= 0
+        if (
+            isinstance(time_limit_s, bool)
+            or not isinstance(time_limit_s, numbers.Real)
+            or not (math.isfinite(time_limit_s) and time_limit_s > 0)
         ):
             raise ValueError(f"time_limit_s must be positive and finite; got {time_limit_s!r}")
         self.time_limit_s = float(time_limit_s)

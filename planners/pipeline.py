@@ -321,7 +321,14 @@ class Grouping:
 class Pipeline:
     """A planner: a name and its stages (see the module docstring).
 
-    ``transit`` is given unprepared; :meth:`plan` prepares it for each problem.
+    ``transit`` is given unprepared; :meth:`plan` prepares it for each problem. The stages'
+    composition is checked when the pipeline is made: an ordering that tours on straight legs
+    (``straight_only``) needs a transit that does not route around (``routes_around``).
+
+    Raises
+    ------
+    ValueError
+        For stages that do not compose, naming both.
     """
 
     name: str
@@ -331,6 +338,13 @@ class Pipeline:
     transit: Any
     refinement: Any = None
     grouping: Grouping = field(default_factory=Grouping)
+
+    def __post_init__(self) -> None:
+        if getattr(self.ordering, "straight_only", False) and self.transit.routes_around:
+            raise ValueError(
+                f"pipeline {self.name!r}: {type(self.ordering).__name__} tours on straight legs, "
+                f"but {type(self.transit).__name__} routes around obstacles; use StraightTransit"
+            )
 
     def stages(self) -> dict[str, Any]:
         """The stages by role, in running order (None roles left out)."""

@@ -614,6 +614,9 @@ class Resampling(HeadingTour):
     drop_below: int = 15
     resample_rounds: int = 8
 
+    #: It prices the tour on straight legs (the pipeline checks its transit: no detours).
+    straight_only: ClassVar[bool] = True
+
     _constraints: ClassVar = HeadingTour._constraints | {
         "drop_below": Integer(0, 100_000),
         "resample_rounds": Integer(0, 1_000),
@@ -628,8 +631,6 @@ class Resampling(HeadingTour):
         budget: Budget,
         record: Recorder,
     ) -> Tour:
-        if distances is not None:
-            raise ParameterError("Resampling tours on straight legs; its transit must be straight")
         faces = np.flatnonzero(np.diff(cands.visibility.tocsc().indptr))
         rows = selection.rows
         search = search_budget(budget)

@@ -290,3 +290,15 @@ def test_a_way_point_two_legs_in_turn_cannot_leave_is_dropped_itself():
     np.testing.assert_array_equal(
         repair_drops(kept[1:], np.array([True, False]), left_once), [True, False]
     )
+
+
+def test_a_pipeline_whose_stages_do_not_compose_is_refused_when_it_is_made():
+    from planners.stages import CostBenefit, OmplTransit, PooledCandidates, Resampling
+
+    with pytest.raises(
+        ValueError,
+        match=r"pipeline 'bad': Resampling tours on straight legs, but OmplTransit routes around",
+    ):
+        Pipeline("bad", PooledCandidates(), CostBenefit(), Resampling(), OmplTransit())
+    good = planners.make("cost-benefit+resample")
+    assert good.transit.routes_around is False  # the registered one composes
