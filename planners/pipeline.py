@@ -67,9 +67,10 @@ ROLES = ("grouping", "candidates", "selection", "ordering", "refinement", "trans
 TRANSIT_SHARE = 0.2
 
 
-#: The share of the planning budget the candidates may take, the rest kept for the stages
-#: after them: at 1 s they took all of it on `vents` and the transit then had nothing left to
-#: measure its legs with (field100's candidates, the largest measured, take 14 s of 50 s).
+#: The share of the planning budget the candidates (and the classification of the faces they
+#: leave without a view point) may take, the rest kept for the stages after them: at 1 s they
+#: took all of it on `vents` and the transit then had nothing left to measure its legs with
+#: (field100's candidates, the largest measured, take 14 s of 50 s).
 CANDIDATES_SHARE = 0.5
 
 
@@ -494,7 +495,7 @@ class Pipeline:
             entry["unobservable_faces"] = int(cands.unobservable.size)
         if cands.unobservable.size:
             with record.stage("viewpoints") as entry:
-                record.note(_give_up(problem, self.candidates, cands.unobservable, budget, entry))
+                record.note(_give_up(problem, self.candidates, cands.unobservable, share, entry))
         if cands.n == 0:
             # candidates there were, but the transit reaches none: faces remain, no plan
             return self._empty(problem, record, "infeasible" if left_out else "empty")
