@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import numbers
 import time
+from collections.abc import Callable, Iterator
 
 #: The least time a stage that starts after the budget ran out is given: enough for a
 #: library to return its first (best so far) answer and say it stopped at its limit.
@@ -78,3 +79,14 @@ class Budget:
         if limit_s is not None:
             part = min(part, float(limit_s))
         return Budget(part, deadline=now + part)
+
+
+def chunks(n: int, size: int, stop: Callable[[], bool] | None = None) -> Iterator[slice]:
+    """Slices of ``size`` items over ``range(n)`` in order: the first always, each next one
+    only while ``stop()`` (a budget's ``spent``; None: never) says go on. The loops that work
+    through a stage's items until the budget is spent walk these; the last slice's ``stop``
+    is how many items were done."""
+    for start in range(0, n, size):
+        if start and stop is not None and stop():
+            return
+        yield slice(start, min(start + size, n))

@@ -41,6 +41,7 @@ from scipy.ndimage import maximum_filter1d
 
 from planners.transit import RECORD_CAP_M
 from replan.mesh import Mesh
+from replan.planning import CLEARANCE_M
 from replan.vehicle import TRI_TON_HULL, Hull, Limits
 
 __all__ = [
@@ -114,7 +115,7 @@ class TransitParams:
         allows (e.g. between tall obstacles).
     """
 
-    clearance_m: float = 0.3
+    clearance_m: float = CLEARANCE_M
     planner: str = "rrtconnect"
     max_checks: int = 1_500
     check_resolution_m: float = 0.05
@@ -208,7 +209,7 @@ class FreeSpace:
         self,
         mesh: Mesh,
         limits: Limits,
-        clearance_m: float = 0.3,
+        clearance_m: float = CLEARANCE_M,
         altitude_mode: str = "window",
         hull: Hull = TRI_TON_HULL,
     ):

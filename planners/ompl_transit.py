@@ -173,7 +173,7 @@ def _ompl_plan(
 
         status = setup.solve(ob.PlannerTerminationCondition(stop))
         if not setup.haveExactSolutionPath():
-            stopped = validator.checks < params.max_checks
+            stopped = budget is not None and budget.spent()
             why = "the planning budget ran out" if stopped else f"{params.max_checks} motion checks"
             return None, f"OMPL {params.planner}: {status.asString()} ({why})", stopped
         if params.simplify:

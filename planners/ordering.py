@@ -194,7 +194,7 @@ def order_views(
     if method == "lkh":
         return _order_lkh(c, start, return_to_start, order)
     if method == "pyvrp":
-        return _order_pyvrp(c, start, return_to_start, seconds, order, seed)
+        return _order_pyvrp(c, start, return_to_start, clock, order, seed)
 
     stop = None if clock is None else clock.spent
     closed, tour = _as_closed(c, order, return_to_start)
@@ -617,18 +617,19 @@ def _order_pyvrp(
     c: np.ndarray,
     start: int,
     return_to_start: bool,
-    time_limit_s: float | None,
+    budget: Budget | None,
     initial: np.ndarray,
     seed: int,
 ) -> TourResult:
     """OR-Tools' local search to its optimum from ``initial``, then PyVRP's iterated local
     search (large perturbations, restarts after 2,000 iterations without improvement) for
-    :func:`pyvrp_iterations` iterations: deterministic for a seed; the time limit is a cap."""
+    :func:`pyvrp_iterations` iterations: deterministic for a seed; ``budget`` (None:
+    :data:`SOLUTION_BUDGET_TIME_CAP_S`) is a cap."""
     import pyvrp
     from pyvrp.stop import MaxIterations, MaxRuntime, MultipleCriteria
 
     n = c.shape[0]
-    clock = Budget(time_limit_s if time_limit_s is not None else SOLUTION_BUDGET_TIME_CAP_S)
+    clock = Budget(SOLUTION_BUDGET_TIME_CAP_S) if budget is None else budget
     descent = _order_ortools(c, start, return_to_start, clock.remaining_s(), initial, descent=True)
     # location 0 is the depot, the start; an open path returns to it for free
     node = np.array([start, *(i for i in range(n) if i != start)], np.int64)

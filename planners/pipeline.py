@@ -32,7 +32,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from planners.budget import Budget
+from planners.budget import Budget, chunks
 from planners.giveup import STATS_PREFIX, Sampling, classify_unobservable
 from planners.grouping import group_faces
 from planners.transit import surely_too_close
@@ -460,7 +460,7 @@ class Pipeline:
 
             if spans_tiles(problem, tile_m):
                 return plan_in_tiles(self, problem, seed, tile_m, self.grouping.tile_workers)
-        budget = budget or Budget(problem.time_limit_s)
+        budget = Budget(problem.time_limit_s) if budget is None else budget
         record = Recorder()
         with record.stage("start") as entry:
             trouble = _start_trouble(problem)
@@ -682,13 +682,12 @@ def _give_up(
     so the chunks change no answer); those left when it is spent count as ``giveup_skipped``."""
     n, done = int(unobservable.size), 0
     counts: dict[str, int] = {}
-    while done < n and not budget.spent():
-        part = unobservable[done : done + GIVEUP_CHUNK]
-        for category, count in classify_unobservable(
-            problem, part, Sampling.of(stage)
-        ).counts.items():
-            counts[category] = counts.get(category, 0) + count
-        done += part.size
+    if not budget.spent():  # the first chunk is taken whatever the budget: not here
+        for part in chunks(n, GIVEUP_CHUNK, budget.spent):
+            giveup = classify_unobservable(problem, unobservable[part], Sampling.of(stage))
+            for category, count in giveup.counts.items():
+                counts[category] = counts.get(category, 0) + count
+            done = part.stop
     for category, count in counts.items():
         entry[f"{STATS_PREFIX}{category}"] = count
     if done < n:

@@ -207,7 +207,8 @@ def transit_cost_matrix(
     blocked_i, blocked_j = iu[~free], ju[~free]
     roadmap = np.zeros((0, 3))
     predecessors: dict[int, np.ndarray] = {}
-    if blocked_i.size and stop is not None and stop():
+    stopped = bool(blocked_i.size) and stop is not None and stop()
+    if stopped:
         notes.append(
             f"no roadmap: the planning budget ran out; {blocked_i.size} blocked pairs priced at "
             "their straight length (a lower bound)"
@@ -270,6 +271,6 @@ def transit_cost_matrix(
         roadmap_nodes=roadmap,
         notes=tuple(notes),
         time_s=time.perf_counter() - clock,
-        stopped=bool(blocked_i.size) and not roadmap.size and stop is not None,
+        stopped=stopped,
         _predecessors=predecessors,
     )

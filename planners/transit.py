@@ -19,6 +19,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from planners.budget import chunks
 from replan.clearance import ClearanceField, leg_sequence
 from replan.mesh import Mesh
 from replan.planning import PlanningProblem
@@ -255,22 +256,20 @@ def _clearance_until(
     """:func:`legs_clearance` of a plan's legs (way points ``poses``), in chunks of
     :data:`LEG_CHUNK` until ``stop()`` (the first chunk always): the clearances measured, and
     how many legs they are."""
-    n = len(legs)
-    starts = np.vstack([problem.start[None], poses[:-1]]) if n else poses
+    starts = np.vstack([problem.start[None], poses[:-1]])
     parts, done = [], 0
-    while done < n and not (done and stop is not None and stop()):
-        end = n if stop is None else min(done + LEG_CHUNK, n)
+    for part in chunks(len(legs), LEG_CHUNK, stop):
         parts.append(
             legs_clearance(
                 problem.mesh,
-                tuple(legs[done:end]),
+                tuple(legs[part]),
                 step_m,
-                start=starts[done],
-                yaws=poses[done:end, 3],
+                start=starts[part.start],
+                yaws=poses[part, 3],
                 **measure,
             )
         )
-        done = end
+        done = part.stop
     return (np.concatenate(parts) if parts else np.zeros(0)), done
 
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from planners.budget import chunks
 from replan.clearance import ClearanceField
 from replan.coverage import VisibilityJudge
 from replan.geometry import free_headings
@@ -206,13 +207,9 @@ def _feasible_until(
     """``test`` (:func:`feasible_poses`) on ``poses`` in chunks of :data:`STOP_CHUNK` until
     ``stop()`` says the budget is spent (the first chunk always): (n,) bool, False past the
     poses judged, and how many were judged."""
-    n = poses.shape[0]
-    if stop is None:
-        return test(problem, poses), n
-    ok, done = np.zeros(n, bool), 0
-    while done < n and not (done and stop()):
-        ok[done : done + STOP_CHUNK] = test(problem, poses[done : done + STOP_CHUNK])
-        done = min(done + STOP_CHUNK, n)
+    ok, done = np.zeros(poses.shape[0], bool), 0
+    for part in chunks(poses.shape[0], STOP_CHUNK, stop):
+        ok[part], done = test(problem, poses[part]), part.stop
     return ok, done
 
 
@@ -236,13 +233,10 @@ def _visibility_until(
             vis = v if vis is None else vis.multiply(v)
         return sp.csr_matrix(vis, dtype=bool)
 
-    if stop is None:
-        return judge(cand), cand.shape[0]
     parts, done = [], 0
-    while done < cand.shape[0] and not (parts and stop()):
-        chunk = cand[done : done + STOP_CHUNK]
-        parts.append(judge(chunk))
-        done += chunk.shape[0]
+    for part in chunks(cand.shape[0], STOP_CHUNK, stop):
+        parts.append(judge(cand[part]))
+        done = part.stop
     if not parts:
         return sp.csr_matrix((0, mesh.n_faces), dtype=bool), 0
     return sp.csr_matrix(sp.vstack(parts, format="csr"), dtype=bool), done
@@ -254,14 +248,9 @@ def _own_face_seen_until(
     """Whether each candidate sees its target face (:meth:`replan.coverage.VisibilityJudge.
     sees`), in chunks of :data:`STOP_CHUNK` until ``stop()`` says the budget is spent (the
     first chunk always): ((n,) bool, False for the candidates not judged; the number judged)."""
-    if stop is None:
-        return judge.sees(cand, targets), cand.shape[0]
-    seen = np.zeros(cand.shape[0], bool)
-    done = 0
-    while done < cand.shape[0] and not (done and stop()):
-        chunk = slice(done, done + STOP_CHUNK)
-        seen[chunk] = judge.sees(cand[chunk], targets[chunk])
-        done = min(done + STOP_CHUNK, cand.shape[0])
+    seen, done = np.zeros(cand.shape[0], bool), 0
+    for part in chunks(cand.shape[0], STOP_CHUNK, stop):
+        seen[part], done = judge.sees(cand[part], targets[part]), part.stop
     return seen, done
 
 
@@ -274,9 +263,9 @@ def _row_parts(
     they hold)."""
     parts: list[sp.csr_matrix] = []
     done = 0
-    while done < poses.shape[0] and not (done and stop is not None and stop()):
-        parts.append(judge(poses[done : done + STOP_CHUNK]))
-        done = min(done + STOP_CHUNK, poses.shape[0])
+    for part in chunks(poses.shape[0], STOP_CHUNK, stop):
+        parts.append(judge(poses[part]))
+        done = part.stop
     return parts, done
 
 

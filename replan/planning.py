@@ -24,6 +24,11 @@ __all__ = ["PlanningProblem", "Waypoint", "Plan", "Planner", "PLAN_STATUSES"]
 PLAN_STATUSES = ("ok", "optimal", "time_limit", "empty", "infeasible", "failed")
 
 
+#: The hull's least clearance to the believed mesh, metres: the default of every plan and of
+#: the transit, and the floor of a risk budget's clearance.
+CLEARANCE_M = 0.3
+
+
 @dataclass(frozen=True, eq=False)
 class PlanningProblem:
     """Everything the calculation phase knows when it plans the re-observation.
@@ -65,7 +70,7 @@ class PlanningProblem:
     criteria: Criteria
     turn_weight_m_per_rad: float | None = None
     limits: Limits | None = None
-    clearance_m: float = 0.3
+    clearance_m: float = CLEARANCE_M
     time_limit_s: float = 50.0
 
     #: The declarations of the parameters (:mod:`replan.validation`).

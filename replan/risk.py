@@ -25,6 +25,7 @@ from scipy.stats import norm
 
 from replan.errors import ErrorProfile
 from replan.navigation import NavFilter, NavigationParams
+from replan.planning import CLEARANCE_M
 
 if TYPE_CHECKING:
     from replan.coverage import Criteria
@@ -42,7 +43,7 @@ __all__ = [
 
 #: The least clearance kept whatever the model says: the believed mesh's own error between
 #: its vertices and what the model leaves out (the ideal world keeps this, as it always has).
-MIN_CLEARANCE_M = 0.3
+MIN_CLEARANCE_M = CLEARANCE_M
 #: The legs a plan is taken to have when its clearance is chosen, before it exists: k is set
 #: so that this many legs at the clearance together stay within the risk budget (the plans of
 #: the benchmark comparison have 5-150 way points; the plan's own probability, over its own

@@ -302,3 +302,16 @@ def test_a_pipeline_whose_stages_do_not_compose_is_refused_when_it_is_made():
         Pipeline("bad", PooledCandidates(), CostBenefit(), Resampling(), OmplTransit())
     good = planners.make("cost-benefit+resample")
     assert good.transit.routes_around is False  # the registered one composes
+
+
+def test_chunks_take_the_first_slice_always_and_the_next_while_the_budget_lasts():
+    from planners.budget import chunks
+
+    assert list(chunks(10, 4)) == [slice(0, 4), slice(4, 8), slice(8, 10)]
+    asked = []
+    assert list(chunks(10, 4, lambda: asked.append(1) or len(asked) > 1)) == [
+        slice(0, 4),
+        slice(4, 8),
+    ]
+    assert list(chunks(10, 4, lambda: True)) == [slice(0, 4)]
+    assert list(chunks(0, 4, lambda: True)) == []
