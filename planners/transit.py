@@ -241,8 +241,9 @@ def legs_clearance(
     return out
 
 
-#: Legs measured per call when there is a ``stop`` (asked between calls).
-LEG_CHUNK = 8
+#: Legs measured per call (``stop`` is asked between calls): a leg's hull sweep takes 40-80 ms
+#: on `vents`, and the first call runs whatever the budget, so a spent budget costs two legs.
+LEG_CHUNK = 2
 
 
 def _clearance_until(
