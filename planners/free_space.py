@@ -98,8 +98,7 @@ class TransitParams:
     max_checks : int
         OMPL's work limit per attempt at a blocked leg: the motions it may check, >= 1. A count,
         not seconds, so that a leg is the same on any machine at any load (the plan's budget is
-        the one clock). 1,500: about a second of RRT-Connect here; the hardest leg of the
-        invariant suite's scenes took 507.
+        the one clock). 1,500: about a second of RRT-Connect on these machines' cores.
     check_resolution_m : float
         Spacing of the state checks along a motion while planning, metres. Must be below
         ``2 * clearance_m`` so that no motion can cross the surface between two samples.
