@@ -1,12 +1,12 @@
 """The `ablation` experiment: what each part of closing the loop at sea buys.
 
-Every part on (`all`: the depth filter, terrain-relative fixes on every flight, the risk-bounded
-clearance at a 1 % budget, robust views, up to two rounds while a round gains at least 0.002 of
-the believed mesh), then each switched off in turn, the survey's track-to-track registration
-added (`+ registration`: opt-in, measured after the rest),
-and nothing (`none`: dead reckoning on the raw sensors, the profile's fixed clearance, one
-round, as every committed comparison was made), on the benchmark terrains in the `sea` profile
-with `ilp+ortools`. Writes ``results/ablation/``: ``runs.csv`` and ``table.md`` (per terrain
+Every part on (`all`: :class:`replan.mission.MissionConfig`'s defaults, the mission flown at
+sea: the survey's track-to-track registration, the depth filter, terrain-relative fixes on
+every flight, the risk-bounded clearance at a 1 % budget, robust views, up to two rounds while
+a round gains at least 0.002 of the believed mesh), then each switched off in turn, and nothing
+(`none`: dead reckoning on the raw sensors, the profile's fixed clearance, one round, as the
+comparisons before these parts were made), on the benchmark terrains in the `sea` profile with
+`ilp+ortools`. Writes ``results/ablation/``: ``runs.csv`` and ``table.md`` (per terrain
 and variant: truth coverage and its share of the coverable ceiling where
 ``results/ceiling`` has it, believed − truth, collisions, passes within 0.1 m of the true
 seabed, the predicted collision probability, path cost, duration, calculation time).
@@ -33,20 +33,12 @@ from replan.navigation import NavigationParams
 NAME = "ablation"
 PLANNER = "ilp+ortools"
 QUICK_TERRAINS = ("tank", "vents")
-#: Everything on.
-ALL = MissionConfig(
-    profile="sea",
-    survey_pattern="credited",
-    survey_overlap=0.2,
-    navigation=NavigationParams.aided(),
-    risk=0.01,
-    robust_views=True,
-    rounds=2,
-    min_round_gain=0.002,
-)
+#: Everything on: the mission's defaults.
+ALL = MissionConfig()
 #: variant -> the changes to :data:`ALL` that switch one part off.
 VARIANTS: dict[str, dict] = {
     "all": {},
+    "no registration": {"navigation": dataclasses.replace(ALL.navigation, register_survey=False)},
     "no terrain fixes": {"navigation": dataclasses.replace(ALL.navigation, terrain_fixes=False)},
     "no depth filter": {"navigation": dataclasses.replace(ALL.navigation, depth_filter_s=0.0)},
     "fixed clearance": {"risk": None, "clearance_m": ALL.profile.clearance_m},
@@ -59,7 +51,6 @@ VARIANTS: dict[str, dict] = {
         "robust_views": False,
         "rounds": 1,
     },
-    "+ registration": {"navigation": NavigationParams.aided(register_survey=True)},
 }
 
 

@@ -22,7 +22,7 @@ from replan.vehicle import TRI_TON
 
 def bench(terrain_names: list[str], planner_names: list[str], seed: int = 0) -> pd.DataFrame:
     rows = []
-    config = MissionConfig()
+    config = MissionConfig.paper()
     for terrain_name in terrain_names:
         terrain = terrains.load(terrain_name, seed=seed)
         clock = time.perf_counter()

@@ -41,6 +41,7 @@ from experiments.bench_plans import digest
 from planners.costaware import MIN_PRICE_M, Nodes, leg_costs, without_covered
 from replan import terrain as terrains
 from replan.cost import cross_cost
+from replan.errors import DEFAULT_PROFILE
 from replan.mission import (
     MissionConfig,
     field_survey,
@@ -304,7 +305,9 @@ PARTS = ("survey", "thinning", "heights", "plans")
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--terrain", default="field50", help="a field site (field50)")
-    parser.add_argument("--profile", default="sea", help="error profile (sea)")
+    parser.add_argument(
+        "--profile", default=DEFAULT_PROFILE, help=f"error profile ({DEFAULT_PROFILE})"
+    )
     parser.add_argument("--survey-altitude", type=float, default=2.0, help="m (2)")
     parser.add_argument("--profile-out", type=Path, help="write a cProfile of the survey here")
     parser.add_argument("--repeats", type=int, default=2, help="plans per variant (2)")

@@ -30,7 +30,7 @@ from replan.vehicle import TRI_TON
 def calculation_phase(seed: int = 0, repeats: int = 3) -> pd.DataFrame:
     """Stage times of the calculation phase on tank (best of ``repeats``)."""
     tank = terrains.load("tank")
-    config = MissionConfig()
+    config = MissionConfig.paper()
     rows = []
     for _ in range(repeats):
         onsite = observe_initial(tank, TRI_TON, config, seed=seed)

@@ -116,7 +116,7 @@ def onsite(scene: str, time_limit_s: float = BUDGET_S):
     """(terrain, mission config, what the calculation phase knows) of a scene, seed 0."""
     terrain_name, on_truth = SCENES[scene]
     terrain = load(terrain_name, seed=0)
-    config = MissionConfig(plan_on_truth=on_truth, planner_time_limit_s=time_limit_s)
+    config = MissionConfig.paper(plan_on_truth=on_truth, planner_time_limit_s=time_limit_s)
     return terrain, config, observe_initial(terrain, TRI_TON, config, seed=0)
 
 

@@ -49,7 +49,7 @@ def bench(seed: int = 0) -> pd.DataFrame:
     rows = []
     for name, on_truth in SCENES.items():
         try:
-            config = MissionConfig(plan_on_truth=on_truth)
+            config = MissionConfig.paper(plan_on_truth=on_truth)
             terrain = terrains.load(name)
             onsite = observe_initial(terrain, TRI_TON, config, seed=seed)
             problem = PlanningProblem(

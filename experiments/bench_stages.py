@@ -386,7 +386,7 @@ def _run_with(before: bool, planner: Any, problem: PlanningProblem) -> Plan:
 def _problem(site_name: str, time_limit_s: float) -> tuple[Any, Any, PlanningProblem, float]:
     """(site, onsite, problem, survey + calculation seconds) of the site, seed 0."""
     site = terrains.load(site_name)
-    config = MissionConfig(
+    config = MissionConfig.paper(
         profile="sea",
         survey_pattern="credited",
         survey_overlap=0.2,

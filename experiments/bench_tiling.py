@@ -36,7 +36,7 @@ from planners.tiling import TILE_M, TILING_CONSTRAINTS, plan_tiles
 from replan import terrain as terrains
 from replan.cost import plan_cost
 from replan.coverage import evaluate
-from replan.errors import PROFILES
+from replan.errors import DEFAULT_PROFILE, PROFILES
 from replan.images import Image
 from replan.mesh import Mesh
 from replan.mission import MissionConfig, observe_initial, planning_problem
@@ -52,7 +52,7 @@ def site_problem(terrain: str, profile: str, time_limit_s: float) -> PlanningPro
     """The calculation phase's problem on ``terrain`` after the survey (seed 0), as
     :func:`replan.mission.run_mission` builds it."""
     site = terrains.load(terrain, seed=0)
-    config = MissionConfig(profile=profile, planner_time_limit_s=time_limit_s)
+    config = MissionConfig.paper(profile=profile, planner_time_limit_s=time_limit_s)
     return planning_problem(site, TRI_TON, config, observe_initial(site, TRI_TON, config, seed=0))
 
 
@@ -118,7 +118,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     dask.add_argument("--scheduler", metavar="URL", help="also plan the tiles on this Dask cluster")
     parser.add_argument("--planner", default="paper", help="a registered planner (paper)")
-    parser.add_argument("--profile", default="sea", choices=sorted(PROFILES), help="(sea)")
+    parser.add_argument(
+        "--profile", default=DEFAULT_PROFILE, choices=sorted(PROFILES), help=f"({DEFAULT_PROFILE})"
+    )
     parser.add_argument(
         "--time-limit-s",
         type=arg_type(Real(0.0, 86_400.0, closed="right"), "time_limit_s"),

@@ -98,7 +98,7 @@ def mission_config():
     rounds until one gains under :data:`MIN_ROUND_GAIN`."""
     from replan.mission import MissionConfig
 
-    return MissionConfig(
+    return MissionConfig.paper(
         profile=PROFILE,
         plan_on_truth=True,
         rounds=ROUNDS_MAX,

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from experiments.cli_plan import add_plan_command
+from experiments.cli_plan import add_plan_command, given_options, risk_arg
 from experiments.cli_vehicle import (
     add_vehicle_commands,
     add_vehicle_option,
@@ -167,25 +167,42 @@ def cmd_survey(args: argparse.Namespace) -> int:
     return 0
 
 
+#: ``replan mission --navigation``: what the vehicle navigates by, as the options of
+#: ``NavigationParams.aided`` (None: ``NavigationParams()``, dead reckoning).
+NAVIGATION = {
+    "registered": {"register_survey": True},
+    "aided": {"register_survey": False},
+    "dead-reckoning": None,
+}
+
+
 def cmd_mission(args: argparse.Namespace) -> int:
     import planners
     from replan import terrain as terrains
+    from replan.errors import DEFAULT_PROFILE
     from replan.mission import MissionConfig, run_mission
+    from replan.navigation import NavigationParams
 
     planner = planners.make(args.planner, **_params(args.param, args.planner))
     vf = vehicle_from_args(args)
-    from replan.navigation import NavigationParams
-
+    given = {
+        "rounds": args.rounds,
+        "survey_pattern": args.survey,
+        "risk": args.risk,
+        "robust_views": args.robust_views,
+        "min_round_gain": args.min_round_gain,
+    }
+    if args.navigation is not None:
+        options = NAVIGATION[args.navigation]
+        given["navigation"] = (
+            NavigationParams() if options is None else NavigationParams.aided(**options)
+        )
+    # options not given keep MissionConfig's defaults: the mission flown at sea
     config = MissionConfig(
-        rounds=args.rounds,
+        **given_options(given),
         waypoint_handling=args.waypoints,
-        profile=resolve_profile(args.profile, vf, "sea"),
-        survey_pattern=args.survey,
+        profile=resolve_profile(args.profile, vf, DEFAULT_PROFILE),
         survey_altitude_m=args.survey_altitude,
-        risk=args.risk,
-        navigation=NavigationParams.aided(args.register) if args.aided else NavigationParams(),
-        robust_views=args.robust_views,
-        min_round_gain=args.min_round_gain,
         dive_budget_s=args.dive_budget,
     )
     t = terrains.load(args.terrain, seed=args.seed)
@@ -296,10 +313,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
     import planners
     from experiments import analysis, compare, paper_tank, runner
     from experiments.config import ExperimentConfig, PlannerSpec
+    from replan.errors import DEFAULT_PROFILE
     from replan.mission import MissionConfig
 
     vf = vehicle_from_args(args)  # a bad file is said now, not after the paper's part
-    profile = resolve_profile(args.profile, vf, "sea")
+    profile = resolve_profile(args.profile, vf, DEFAULT_PROFILE)
     root = Path(args.out)
     print(f"Reproducing the paper's tank experiment (Table VI), computed now into {root}/ ...")
     table, missions = paper_tank.run(seed=args.seed)
@@ -452,33 +470,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--terrain", default="tank")
     p.add_argument("--planner", default="paper")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--rounds", type=int, default=1, help="at most this many rounds (default 1)")
+    # the mission's options default to None: MissionConfig's defaults (the mission flown at
+    # sea) hold for what is not given
+    p.add_argument(
+        "--rounds", type=int, help="at most this many rounds (default 2, MissionConfig's)"
+    )
     p.add_argument(
         "--risk",
-        type=float,
+        type=risk_arg,
         metavar="P",
-        help="per-mission collision risk budget in (0, 0.5), e.g. 0.01: the clearance is k sigma "
-        "of the hull's predicted error (default: the profile's fixed clearance)",
+        help="per-mission collision risk budget in (0, 0.5): the clearance is k sigma of the "
+        "hull's predicted error (default 0.01); 'none': the profile's fixed clearance",
     )
     p.add_argument(
-        "--aided",
-        action="store_true",
-        help="the depth filter and terrain-relative fixes on every flight after the survey",
+        "--navigation",
+        choices=list(NAVIGATION),
+        help="registered (default): the survey's tracks registered to each other before "
+        "meshing, and aided; aided: the depth filter and terrain-relative fixes on every flight "
+        "after the survey; dead-reckoning: the raw sensors",
     )
     p.add_argument(
-        "--register",
-        action="store_true",
-        help="with --aided: register the survey's tracks to each other before meshing",
-    )
-    p.add_argument(
-        "--robust-views", action="store_true", help="plan views robust to the predicted pose error"
+        "--robust-views",
+        action=argparse.BooleanOptionalAction,
+        help="plan views robust to the predicted pose error (default on)",
     )
     p.add_argument(
         "--min-round-gain",
         type=float,
-        default=0.0,
         metavar="G",
-        help="no round after one whose believed coverage gain was below G",
+        help="no round after one whose believed coverage gain was below G (default 0.002)",
     )
     p.add_argument(
         "--dive-budget",
@@ -493,7 +513,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="error profile: ideal | tank | sea (default: the vehicle file's, else sea)",
     )
     add_vehicle_option(p)
-    p.add_argument("--survey", default="credited", help="survey pattern: paper | credited")
+    p.add_argument("--survey", help="survey pattern: paper | credited (default credited)")
     p.add_argument(
         "--survey-altitude",
         type=float,

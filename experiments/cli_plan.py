@@ -16,6 +16,21 @@ from pathlib import Path
 __all__ = ["add_plan_command", "cmd_plan", "reconstruct_params", "parse_origin"]
 
 
+def risk_arg(text: str) -> float | str:
+    """``--risk``: a probability (checked by MissionConfig), or ``none``: the profile's fixed
+    clearance."""
+    return "none" if text.strip().lower() == "none" else float(text)
+
+
+def given_options(given: dict) -> dict:
+    """The mission options a command line gave (None: not given, MissionConfig's default
+    holds; ``risk`` ``none``: no risk budget, the profile's fixed clearance)."""
+    out = {k: v for k, v in given.items() if v is not None}
+    if out.get("risk") == "none":
+        out["risk"] = None
+    return out
+
+
 def add_plan_command(sub) -> argparse.ArgumentParser:
     """Add the ``plan`` subcommand to ``sub`` (the parser's ``add_subparsers()``)."""
     p = sub.add_parser(
@@ -85,7 +100,14 @@ def add_plan_command(sub) -> argparse.ArgumentParser:
         metavar="DEG",
         help="roll and pitch taken as level up to this (default: replan.logs.LEVEL_TOLERANCE_DEG)",
     )
-    p.add_argument("--time-limit", type=float, default=50.0, metavar="S", help="planner budget")
+    p.add_argument("--time-limit", type=float, metavar="S", help="planner budget, s (default 50)")
+    p.add_argument(
+        "--risk",
+        type=risk_arg,
+        metavar="P",
+        help="collision risk budget in (0, 0.5): the clearance is k sigma of the hull's "
+        "predicted error (default 0.01); 'none': the profile's fixed clearance",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--out", required=True, metavar="DIR", help="folder to write into")
@@ -236,6 +258,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     import planners
     from experiments.cli import _params
     from replan.autopilot import LocalFrame
+    from replan.errors import DEFAULT_PROFILE
     from replan.logs import read_points, read_poses
     from replan.mission import MissionConfig
     from replan.onsite import plan_from_logs, write_outputs
@@ -250,11 +273,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
         )
     vehicle, vehicle_profile = _vehicle(args.vehicle)
     planner = planners.make(args.planner, **_params(args.param, args.planner))
-    profile = args.profile or vehicle_profile or "sea"
-    config = MissionConfig(
+    profile = args.profile or vehicle_profile or DEFAULT_PROFILE
+    given = {"planner_time_limit_s": args.time_limit, "risk": args.risk}
+    config = MissionConfig(  # what is not given keeps MissionConfig's default
         profile=profile,
         reconstruct=reconstruct_params(args.reconstruct),
-        planner_time_limit_s=args.time_limit,
+        **given_options(given),
     )
     points = read_points(args.points, units=args.units)
     level = {} if args.level_tolerance is None else {"level_tolerance_deg": args.level_tolerance}

@@ -24,6 +24,7 @@ import pandas as pd
 from experiments import analysis, runner
 from experiments.config import ExperimentConfig, PlannerSpec
 from experiments.store import quick_name, save_figure, write_text
+from replan.errors import DEFAULT_PROFILE
 
 NAME = "compare"
 SEEDS = (0, 1, 2, 3, 4)
@@ -84,7 +85,7 @@ def planner_specs() -> tuple[PlannerSpec, ...]:
     return tuple(specs[:at] + [BASELINE_RICH] + specs[at:])
 
 
-def config(quick: bool = False, profile: str = "sea") -> ExperimentConfig:
+def config(quick: bool = False, profile: str = DEFAULT_PROFILE) -> ExperimentConfig:
     """Every planner × every terrain × :data:`SEEDS` (quick: 2 terrains × 2 seeds), in the
     error profile ``profile`` with the survey :data:`SURVEY`."""
     from replan import terrain as terrains

@@ -60,7 +60,9 @@ def config(quick: bool = False) -> ExperimentConfig:
         terrains=("tank",) if quick else TERRAINS,
         planners=tuple(PlannerSpec(p) for p in PLANNERS),
         seeds=(0,) if quick else SEEDS,
-        mission=MissionConfig(survey_pattern="credited"),
+        # the mission before the loop-closing parts, until these results are regenerated
+        # with MissionConfig's defaults (compare's)
+        mission=MissionConfig.paper(survey_pattern="credited"),
         mission_grid={"profile": source_profiles()},
     )
 

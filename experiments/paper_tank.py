@@ -137,7 +137,7 @@ def run(seed: int = 0) -> tuple[pd.DataFrame, dict[str, MissionResult]]:
     tank = terrains.load("tank", seed=seed)
     rows, missions, surveys = [], {}, {}
     for method, min_cover, noise, phases in VARIANTS:
-        base = MissionConfig(
+        base = MissionConfig.paper(
             reconstruct=ReconstructParams(noise=noise, **PAPER_MESH),
             profile=PROFILE,
             survey_pattern="paper",
@@ -329,7 +329,7 @@ def counterfactuals(seed: int) -> dict[str, float]:
     tank = terrains.load("tank", seed=seed)
     out: dict[str, float] = {}
     for label, pattern, changes, mesh_params in COUNTERFACTUALS:
-        config = MissionConfig(
+        config = MissionConfig.paper(
             reconstruct=ReconstructParams(noise=TIGHT_NOISE, **mesh_params),
             profile=error_profile(PROFILE).replace(**changes),
             survey_pattern=pattern,

@@ -30,7 +30,7 @@ from replan.navigation import NavigationParams
 NAME = "risk_check"
 PLANNER = "paper"
 RISK = 0.01
-MISSION = MissionConfig(
+MISSION = MissionConfig.paper(
     profile="sea",
     survey_pattern="credited",
     survey_overlap=0.2,

@@ -40,6 +40,7 @@ from experiments.config import ExperimentConfig, vehicle_digest
 from experiments.executors import execute, interrupt_once_then_stop
 from experiments.store import commit_runs, git_revision, load_runs, prune_runs
 from experiments.worker import lost_worker_rows
+from replan.errors import DEFAULT_PROFILE
 from replan.validation import Integer, arg_type
 from replan.vehicle import TRI_TON, Vehicle
 
@@ -310,7 +311,7 @@ def failed_runs(rows: pd.DataFrame) -> pd.DataFrame:
 # ----------------------------------------------------------------------------- command line
 
 
-def add_profile_argument(parser: argparse.ArgumentParser, default: str = "sea") -> None:
+def add_profile_argument(parser: argparse.ArgumentParser, default: str = DEFAULT_PROFILE) -> None:
     """Add ``--profile``: the error profile the experiment's missions run in. Not given, it is
     None: :func:`experiments.cli_vehicle.resolve_profile` then takes the vehicle file's
     profile, else ``default``."""
@@ -457,7 +458,7 @@ def experiment_command(
     config: Callable[[argparse.Namespace], ExperimentConfig],
     report: Callable[[pd.DataFrame, Path, bool, float], Sequence[str]],
     seeds: Sequence[int] | None = None,
-    profile: str = "sea",
+    profile: str = DEFAULT_PROFILE,
     failed_columns: Sequence[str] = (),
 ) -> int:
     """The ``main(argv)`` of an experiment on the runner: parse the options, run, report.

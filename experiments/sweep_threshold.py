@@ -31,6 +31,7 @@ import pandas as pd
 from experiments import analysis, runner
 from experiments.config import ExperimentConfig, PlannerSpec
 from experiments.store import quick_name, save_figure, write_text
+from replan.errors import DEFAULT_PROFILE
 from replan.mission import MissionConfig
 
 NAME = "sweep_threshold"
@@ -52,7 +53,7 @@ SWEPT = {
 }
 #: The missions' survey and world: as the comparison's (criterion [c]'s footprint, the sea).
 SURVEY = {"survey_pattern": "credited", "survey_overlap": 0.2}
-PROFILE = "sea"
+PROFILE = DEFAULT_PROFILE
 
 #: Columns of the table, and the decimals each is shown with.
 METRICS = {
@@ -90,7 +91,9 @@ def config(
             ),
         ),
         seeds=tuple(seeds) if seeds else QUICK_SEEDS if quick else SEEDS,
-        mission=MissionConfig(profile=profile, **SURVEY),
+        # the mission before the loop-closing parts, until these results are regenerated
+        # with MissionConfig's defaults (compare's)
+        mission=MissionConfig.paper(profile=profile, **SURVEY),
     )
 
 

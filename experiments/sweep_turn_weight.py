@@ -27,6 +27,7 @@ import pandas as pd
 from experiments import analysis, runner
 from experiments.config import ExperimentConfig, PlannerSpec
 from experiments.store import quick_name, save_figure, write_text
+from replan.errors import DEFAULT_PROFILE
 from replan.mission import MissionConfig
 from replan.vehicle import TRI_TON
 
@@ -45,7 +46,7 @@ QUICK_TURN_WEIGHTS = (0.0, W_DEFAULT, 8.0)
 #: The runner's default mission, as in ``compare``.
 #: The missions' survey and world: as the comparison's (criterion [c]'s footprint, the sea).
 SURVEY = {"survey_pattern": "credited", "survey_overlap": 0.2}
-PROFILE = "sea"
+PROFILE = DEFAULT_PROFILE
 
 #: Columns of the table, and the decimals each is shown with.
 METRICS = {
@@ -75,7 +76,9 @@ def config(
         terrains=QUICK_TERRAINS if quick else TERRAINS,
         planners=tuple(PlannerSpec(p) for p in PLANNERS),
         seeds=tuple(seeds) if seeds else QUICK_SEEDS if quick else SEEDS,
-        mission=MissionConfig(profile=profile, **SURVEY),
+        # the mission before the loop-closing parts, until these results are regenerated
+        # with MissionConfig's defaults (compare's)
+        mission=MissionConfig.paper(profile=profile, **SURVEY),
         mission_grid={
             "turn_weight_m_per_rad": QUICK_TURN_WEIGHTS if quick else TURN_WEIGHTS,
         },

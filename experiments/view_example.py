@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
 
     tank = terrains.load("tank", seed=args.seed)
-    config = MissionConfig(profile="tank", survey_pattern="paper")
+    config = MissionConfig.paper(profile="tank")
     result = run_mission(tank, planners.make("paper"), TRI_TON, config, seed=args.seed)
     scene = scene_from_mission(result, tank, TRI_TON)
     with tempfile.TemporaryDirectory() as scratch:

@@ -35,7 +35,7 @@ import numpy as np
 from replan.geometry import wrap_angle, yaw_rotation
 from replan.imaging import CLEAR_TANK, DEEP_SEA, Imaging
 
-__all__ = ["ErrorProfile", "PROFILES", "profile", "NavState", "control_error"]
+__all__ = ["DEFAULT_PROFILE", "ErrorProfile", "PROFILES", "profile", "NavState", "control_error"]
 
 
 @dataclass(frozen=True)
@@ -256,6 +256,9 @@ SEA = ErrorProfile(
 
 #: The named profiles.
 PROFILES: dict[str, ErrorProfile] = {p.name: p for p in (IDEAL, TANK, SEA)}
+#: The world a mission runs in unless it names one: what :class:`replan.mission.MissionConfig`,
+#: the command line and the experiments default to.
+DEFAULT_PROFILE = SEA.name
 
 
 def profile(name: str | ErrorProfile) -> ErrorProfile:

@@ -27,7 +27,7 @@ from replan.coverage import (
     evaluate,
     ground_truth_coverage,
 )
-from replan.errors import ErrorProfile, NavState
+from replan.errors import DEFAULT_PROFILE, ErrorProfile, NavState
 from replan.errors import profile as error_profile
 from replan.images import Image
 from replan.mesh import Mesh
@@ -75,7 +75,13 @@ WAYPOINT_HANDLING = ("check", "clip", "ignore_limits")
 
 @dataclass(frozen=True)
 class MissionConfig:
-    """Options of a mission.
+    """Options of a mission. The defaults are the mission an AUV team would fly at sea, and
+    what the command line flies: the ``sea`` world, survey tracks spaced by criterion [c]'s
+    footprint, the survey's tracks registered to each other, the depth filter and terrain
+    fixes on every flight after it, a 1 % collision risk budget, robust views and up to two
+    rounds (``experiments/ablation.py`` measures each part). :meth:`paper` is the mission
+    as the paper flew it (the ideal world, its three tracks, dead reckoning, a fixed
+    clearance, one round), which the laboratory checks use.
 
     Attributes
     ----------
@@ -101,16 +107,17 @@ class MissionConfig:
         predicted error relative to the map), or the profile's
         (:attr:`replan.errors.ErrorProfile.clearance_m`) if ``risk`` is None, stored resolved.
     risk : float or None
-        The mission's collision risk budget, a probability in (0, 0.5) (``--risk``; 0.01 is
-        the ablation's): unless ``clearance_m`` is given, the clearance is set so that
+        The mission's collision risk budget, a probability in (0, 0.5) (``--risk``; default
+        0.01, 1 % per mission): unless ``clearance_m`` is given, the clearance is set so that
         :data:`replan.risk.RISK_TRIALS` legs at it stay within it. None: the profile's fixed
         clearance. Every plan records its own predicted collision probability
         (``Round.predicted_risk``) either way.
     navigation : NavigationParams
         What the vehicle does to navigate: track-to-track registration of the survey,
         terrain-relative fixes on every flight after it, the depth filter
-        (:mod:`replan.navigation`); the default is dead reckoning on the raw sensors,
-        ``NavigationParams.aided()`` the depth filter and terrain fixes.
+        (:mod:`replan.navigation`); the default is all three
+        (``NavigationParams.aided(register_survey=True)``), ``NavigationParams()`` dead
+        reckoning on the raw sensors.
     robust_views : bool
         Plan with criteria tightened by the predicted pose error at a view
         (:func:`replan.risk.robust_criteria`), so that a face a view is meant for stays covered
@@ -121,10 +128,12 @@ class MissionConfig:
         (the paper's whole calculation phase took 50 s).
     rounds : int
         At most how many times ②-③ run (at most 100); fewer when a rule below stops the
-        mission first. The first round is always flown.
+        mission first. The first round is always flown. Default 2 (the ablation's ``one
+        round`` variant measures what the second adds).
     min_round_gain : float
         No round follows one whose believed coverage gain (share of the believed mesh's area)
         was below this: the vehicle judges a round by its own evaluation, never by the truth.
+        Default 0.002 of the believed mesh.
     min_gain_per_m : float
         A round after the first is flown only if its plan's predicted gain (the area of the
         faces its way points are meant for, as a share of the believed mesh's) per metre of
@@ -141,19 +150,21 @@ class MissionConfig:
     """
 
     survey_altitude_m: float = 2.0
-    survey_pattern: str = "paper"
+    survey_pattern: str = "credited"
     survey_overlap: float = 0.2
-    profile: str | ErrorProfile = "ideal"
+    profile: str | ErrorProfile = DEFAULT_PROFILE
     reconstruct: ReconstructParams = field(default_factory=ReconstructParams)
     criteria: Criteria = field(default_factory=Criteria)
     turn_weight_m_per_rad: float | None = None
     clearance_m: float | None = None
-    risk: float | None = None
-    navigation: NavigationParams = field(default_factory=NavigationParams)
-    robust_views: bool = False
+    risk: float | None = 0.01
+    navigation: NavigationParams = field(
+        default_factory=lambda: NavigationParams.aided(register_survey=True)
+    )
+    robust_views: bool = True
     planner_time_limit_s: float = 50.0
-    rounds: int = 1
-    min_round_gain: float = 0.0
+    rounds: int = 2
+    min_round_gain: float = 0.002
     min_gain_per_m: float = 0.0
     dive_budget_s: float | None = None
     waypoint_handling: str = "check"
@@ -186,6 +197,23 @@ class MissionConfig:
         object.__setattr__(self, "profile", error_profile(self.profile))
         if self.clearance_m is None and self.risk is None:
             object.__setattr__(self, "clearance_m", self.profile.clearance_m)
+
+    @classmethod
+    def paper(cls, **changes) -> MissionConfig:
+        """The mission as the paper flew it, with ``changes``: the ideal world, the paper's
+        three survey tracks, dead reckoning on the raw sensors, the profile's fixed clearance,
+        views judged by the criteria alone, one round (what every check of the ideal world
+        and the paper's reproduction fly)."""
+        paper = {
+            "profile": "ideal",
+            "survey_pattern": "paper",
+            "risk": None,
+            "navigation": NavigationParams(),
+            "robust_views": False,
+            "rounds": 1,
+            "min_round_gain": 0.0,
+        }
+        return cls(**{**paper, **changes})
 
     def replace(self, **changes) -> MissionConfig:
         """A copy with some options changed. A new ``profile`` brings its clearance unless
@@ -707,7 +735,8 @@ def _check_navigation(vehicle: Vehicle, config: MissionConfig) -> None:
         asked = [n for n in ("register_survey", "terrain_fixes") if getattr(nav, n)]
         raise ValueError(
             f"navigation {' and '.join(asked)} need laser returns, and vehicle "
-            f"{vehicle.name!r} has no lasers"
+            f"{vehicle.name!r} has no lasers (navigation=NavigationParams(), replan mission "
+            "--navigation dead-reckoning, flies on the raw sensors)"
         )
 
 

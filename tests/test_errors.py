@@ -148,12 +148,12 @@ def test_control_error_is_zero_without_magnitudes():
 def test_a_mission_keeps_its_profiles_clearance_unless_it_names_one():
     from replan.mission import MissionConfig
 
-    assert MissionConfig(profile="sea").clearance_m == PROFILES["sea"].clearance_m == 0.9
-    assert MissionConfig(profile="ideal").clearance_m == 0.3
-    assert MissionConfig(profile="sea", clearance_m=0.5).clearance_m == 0.5
+    assert MissionConfig.paper(profile="sea").clearance_m == PROFILES["sea"].clearance_m == 0.9
+    assert MissionConfig.paper().clearance_m == 0.3
+    assert MissionConfig(clearance_m=0.5).clearance_m == 0.5
     # a new profile brings its clearance, unless one was set
-    assert MissionConfig().replace(profile="sea").clearance_m == 0.9
-    assert MissionConfig(clearance_m=0.5).replace(profile="sea").clearance_m == 0.5
-    assert MissionConfig(profile="sea").replace(profile="ideal").clearance_m == 0.3
+    assert MissionConfig.paper().replace(profile="sea").clearance_m == 0.9
+    assert MissionConfig.paper(clearance_m=0.5).replace(profile="sea").clearance_m == 0.5
+    assert MissionConfig.paper(profile="sea").replace(profile="ideal").clearance_m == 0.3
     with pytest.raises(ValueError, match="clearance_m=-0.1 must be finite and >= 0"):
         PROFILES["sea"].replace(clearance_m=-0.1)

@@ -36,7 +36,7 @@ from replan.vehicle import TRI_TON, Limits
 
 ROOT = Path(__file__).resolve().parents[1]
 HERKULES = ROOT.parent / "shared" / "benchmarks" / "terrains" / "herkules_seabed.obj"
-CONFIG = MissionConfig(profile="ideal")
+CONFIG = MissionConfig.paper()
 #: For a cloud of a mesh's vertices, a few metres apart (the defaults are for a light-section
 #: cloud a few mm apart): wide noise filters, long triangle edges, no decimation.
 SPARSE = ReconstructParams(
@@ -237,7 +237,7 @@ def test_real_seabed_cloud_plans_and_writes_a_mission(herkules, tmp_path):
     assert len(points) == 171
     with pytest.raises(ValueError, match=r"median point spacing is 2\.\d+ m"):
         plan_from_logs(points, images, TRI_TON, planners.make("paper"), CONFIG)
-    config = MissionConfig(profile="sea", reconstruct=SPARSE, planner_time_limit_s=20.0)
+    config = MissionConfig.paper(profile="sea", reconstruct=SPARSE, planner_time_limit_s=20.0)
     result = plan_from_logs(points, images, TRI_TON, planners.make("paper"), config)
     assert result.plan.status == "ok" and result.plan.n_waypoints > 10
     assert result.predicted.ratio > result.report.ratio + 0.2

@@ -38,7 +38,9 @@ def _tank() -> Terrain:
 
 @cache
 def _mission(profile: str, handling: str, seed: int = 0) -> MissionResult:
-    config = MissionConfig(profile=profile, waypoint_handling=handling, planner_time_limit_s=10.0)
+    config = MissionConfig.paper(
+        profile=profile, waypoint_handling=handling, planner_time_limit_s=10.0
+    )
     return run_mission(_tank(), planners.make("paper"), TRI_TON, config, seed=seed)
 
 
@@ -68,7 +70,7 @@ def test_every_profile_and_handling_runs(profile, handling):
 
 def test_same_seed_same_table():
     result = _mission("sea", "clip")
-    config = MissionConfig(profile="sea", waypoint_handling="clip", planner_time_limit_s=10.0)
+    config = MissionConfig.paper(profile="sea", waypoint_handling="clip", planner_time_limit_s=10.0)
     again = run_mission(_tank(), planners.make("paper"), TRI_TON, config, seed=0)
     pd.testing.assert_frame_equal(_table(again), _table(result))
     other = run_mission(_tank(), planners.make("paper"), TRI_TON, config, seed=1)
@@ -171,7 +173,7 @@ def test_judging_adds_the_profiles_imaging_physics():
 def test_a_site_past_max_cells_is_thinned_as_its_survey_logs(monkeypatch):
     import replan.reconstruct as reconstruct
 
-    site, config = _tank(), MissionConfig(profile="tank")
+    site, config = _tank(), MissionConfig.paper(profile="tank")
     whole = observe_initial(site, TRI_TON, config, seed=2)
     assert whole.survey.thin_voxel_m == 0.0  # the tank: 33 k cells, every return logged
     monkeypatch.setattr(reconstruct, "MAX_CELLS", 10_000)
@@ -189,3 +191,83 @@ def test_a_site_past_max_cells_is_thinned_as_its_survey_logs(monkeypatch):
     assert online.mesh.n_faces == pytest.approx(batch.n_faces, rel=0.2)
     assert err_online.terrain_to_mesh_p95_m < 1.15 * err_batch.terrain_to_mesh_p95_m
     assert err_online.p95_m < 1.25 * err_batch.p95_m
+
+
+# -- the defaults: the mission flown at sea, and the paper's ------------------------------------
+
+
+def test_the_default_mission_is_the_one_flown_at_sea_and_paper_is_the_papers():
+    from replan.navigation import NavigationParams
+
+    sea = MissionConfig()
+    assert (sea.profile.name, sea.survey_pattern, sea.risk, sea.rounds) == (
+        "sea",
+        "credited",
+        0.01,
+        2,
+    )
+    assert sea.navigation == NavigationParams.aided(register_survey=True)
+    assert sea.robust_views and sea.min_round_gain == 0.002
+    assert sea.clearance_m is None  # set each round from the risk budget
+    paper = MissionConfig.paper()
+    assert paper == MissionConfig(
+        profile="ideal",
+        survey_pattern="paper",
+        risk=None,
+        navigation=NavigationParams(),
+        robust_views=False,
+        rounds=1,
+        min_round_gain=0.0,
+    )
+    assert paper.clearance_m == PROFILES["ideal"].clearance_m
+    assert MissionConfig.paper(profile="sea").clearance_m == PROFILES["sea"].clearance_m
+    assert MissionConfig.paper(rounds=3).rounds == 3  # changes win over the paper's
+
+
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        ([], {}),
+        (["--risk", "none"], {"risk": None}),
+        (["--risk", "0.05", "--rounds", "3"], {"risk": 0.05, "rounds": 3}),
+        (["--navigation", "dead-reckoning", "--no-robust-views"], {"robust_views": False}),
+        (["--navigation", "aided", "--survey", "paper"], {"survey_pattern": "paper"}),
+    ],
+)
+def test_replan_mission_flies_the_default_mission_but_for_the_options_given(
+    argv, expected, monkeypatch
+):
+    import replan.mission as mission
+    from experiments import cli
+    from replan.navigation import NavigationParams
+
+    flown = {}
+
+    def fake_run_mission(terrain, planner, vehicle, config, seed):
+        flown["config"] = config
+        raise SystemExit(0)
+
+    monkeypatch.setattr(mission, "run_mission", fake_run_mission)
+    with pytest.raises(SystemExit):
+        cli.main(["mission", "--terrain", "tank", *argv])
+    navigation = {
+        "dead-reckoning": NavigationParams(),
+        "aided": NavigationParams.aided(),
+    }.get(argv[argv.index("--navigation") + 1] if "--navigation" in argv else None)
+    want = MissionConfig(**expected, **({} if navigation is None else {"navigation": navigation}))
+    assert flown["config"] == want
+    if "risk" in expected and expected["risk"] is None:
+        assert flown["config"].clearance_m == PROFILES["sea"].clearance_m
+
+
+def test_replan_mission_help_states_the_default_missions_values(capsys):
+    from experiments import cli
+
+    with pytest.raises(SystemExit):
+        cli.main(["mission", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    sea = MissionConfig()
+    assert f"(default {sea.rounds}, MissionConfig's)" in text
+    assert f"(default {sea.risk})" in text
+    assert f"(default {sea.min_round_gain})" in text
+    assert f"(default {sea.survey_pattern})" in text

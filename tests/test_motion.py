@@ -67,7 +67,7 @@ def _leg_of_moves(plan: Plan) -> np.ndarray:
 
 
 def test_reobserve_flies_for_the_plans_duration(flat, plan):
-    config = MissionConfig(profile="ideal", waypoint_handling="ignore_limits")
+    config = MissionConfig.paper(waypoint_handling="ignore_limits")
     flown = reobserve(flat, TRI_TON, plan, config, seed=0, t0_s=100.0)
     expected = plan_cost(plan, _w(), TRI_TON).duration_s
     assert flown.duration_s == pytest.approx(expected, rel=0.01)

@@ -225,7 +225,7 @@ def tank_onsite_ideal():
     from replan.vehicle import TRI_TON
 
     t = terrain.load("tank", 0)
-    config = MissionConfig(survey_pattern="credited")
+    config = MissionConfig.paper(survey_pattern="credited")
     return t, config, observe_initial(t, TRI_TON, config, 0)
 
 
@@ -315,7 +315,7 @@ def test_navigation_on_laser_returns_needs_a_laser():
     from replan.vehicle import TRI_TON
 
     blind = dataclasses.replace(TRI_TON, name="Blind", lasers=())
-    config = MissionConfig(navigation=NavigationParams.aided())
+    config = MissionConfig.paper(navigation=NavigationParams.aided())
     with pytest.raises(ValueError, match=r"terrain_fixes need laser returns.*'Blind' has no"):
         observe_initial(terrain.load("tank", 0), blind, config, 0)
 
@@ -328,7 +328,7 @@ def test_options_added_later_enter_a_run_id_only_when_they_leave_their_old_value
         cfg = ExperimentConfig("t", ("tank",), (PlannerSpec("paper"),), (0,), mission)
         return cfg.runs()[0].run_id
 
-    base = MissionConfig(profile="sea")
+    base = MissionConfig.paper(profile="sea")
     assert ids(base) == ids(base.replace(navigation=NavigationParams(), risk=None))
     assert ids(base) != ids(base.replace(navigation=NavigationParams.aided()))
     assert ids(base) != ids(base.replace(risk=0.01))

@@ -124,7 +124,7 @@ def test_fixed_views_and_views_without_faces_stay():
 @cache
 def _tank():
     terrain = load("tank", seed=0)
-    config = MissionConfig()
+    config = MissionConfig.paper()
     onsite = observe_initial(terrain, TRI_TON, config, seed=0)
     problem = PlanningProblem(
         onsite.mesh,

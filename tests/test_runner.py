@@ -22,6 +22,7 @@ TINY = ExperimentConfig(
     terrains=("tank",),
     planners=(PlannerSpec("paper", grid={"min_cover": [6, 15]}),),
     seeds=(0,),
+    mission=MissionConfig.paper(),
 )
 
 
@@ -218,7 +219,7 @@ def test_a_failing_run_is_a_row_with_its_error(tmp_path, monkeypatch):
         "fails",
         terrains=("tank",),
         planners=(PlannerSpec("failing", grid={"message": ["boom"]}), PlannerSpec("paper")),
-        mission=MissionConfig(),
+        mission=MissionConfig.paper(),
     )
     rows = runner.run(config, executor="serial", out_dir=tmp_path, progress=False)
     failed = rows[rows["status"] == "failed"]
@@ -353,7 +354,7 @@ def tank_mission_stages() -> tuple[list[str], str]:
     from replan.mission import run_mission
 
     seen: list[str] = []
-    config = MissionConfig(rounds=2, planner_time_limit_s=5.0)
+    config = MissionConfig.paper(rounds=2, planner_time_limit_s=5.0)
     done = run_mission(
         terrain.load("tank"), planners.make("paper"), config=config, on_stage=seen.append
     )

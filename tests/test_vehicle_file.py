@@ -438,7 +438,7 @@ def _config(vehicle: Vehicle | None = None) -> ExperimentConfig:
         terrains=("tank", "rough"),
         planners=(PlannerSpec("paper", grid={"min_cover": [6, 15]}),),
         seeds=(0, 1),
-        mission=MissionConfig(profile="sea", survey_pattern="credited"),
+        mission=MissionConfig.paper(profile="sea", survey_pattern="credited"),
         vehicle=vehicle,
     )
 

@@ -258,7 +258,7 @@ def tank_mission(load_terrain):
     import planners
 
     tank = load_terrain("tank")
-    config = MissionConfig(profile="ideal", survey_pattern="credited")
+    config = MissionConfig.paper(survey_pattern="credited")
     return tank, run_mission(tank, planners.make("paper"), TRI_TON, config, seed=0)
 
 
