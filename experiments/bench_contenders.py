@@ -17,6 +17,7 @@ import pandas as pd
 import planners
 from replan import terrain as terrains
 from replan.mission import MissionConfig, observe_initial, run_mission
+from replan.validation import seed_arg
 from replan.vehicle import TRI_TON
 
 
@@ -62,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--terrains", nargs="+", default=["tank", "vents"])
     parser.add_argument("--planners", nargs="+", default=planners.available())
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_arg(), default=0)
     args = parser.parse_args(argv)
     print(f"host: {platform.node()} {platform.machine()}, python {platform.python_version()}")
     table = bench(args.terrains, args.planners, args.seed)

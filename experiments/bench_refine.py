@@ -28,6 +28,7 @@ from replan.cost import plan_cost
 from replan.coverage import visibility
 from replan.mission import MissionConfig, observe_initial
 from replan.planning import Plan, PlanningProblem
+from replan.validation import seed_arg
 from replan.vehicle import TRI_TON
 
 #: terrain -> plan on the ground truth (vents' reconstruction leaves too little to plan for).
@@ -95,7 +96,7 @@ def bench(seed: int = 0) -> pd.DataFrame:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_arg(), default=0)
     args = parser.parse_args(argv)
     print(
         f"host: {platform.node()} {platform.processor() or platform.machine()}, "

@@ -21,6 +21,8 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
+from replan.validation import seed_arg
+
 
 def measure(terrain_name: str, seed: int) -> dict:
     from replan import terrain as terrains
@@ -68,7 +70,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         prog="replan bench registration", description=__doc__.splitlines()[0]
     )
     parser.add_argument("--terrains", nargs="+", default=["tank", "rough", "vents"])
-    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
+    parser.add_argument("--seeds", nargs="+", type=seed_arg("seeds"), default=[0, 1])
     args = parser.parse_args(argv)
     rows = [measure(t, s) for t in args.terrains for s in args.seeds]
     with pd.option_context("display.width", 220, "display.max_columns", 20):

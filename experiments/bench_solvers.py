@@ -35,7 +35,18 @@ TSP_OPTIMA = {
     "berlin52": 7542,
     "st70": 675,
     "kroA100": 21282,
+    "kroC100": 20749,
+    "kroD100": 21294,
+    "kroE100": 22068,
+    "pr107": 44303,
+    "bier127": 118282,
+    "pr136": 96772,
+    "pr144": 58537,
     "ch150": 6528,
+    "kroB150": 26130,
+    "pr152": 73682,
+    "d198": 15780,
+    "pr264": 49135,
     "a280": 2579,
 }
 TSP_METHODS = ("nn", "2opt", "near3opt", "3opt", "ortools", "pyvrp")
@@ -134,8 +145,13 @@ def bench_setcover(folder: Path, names: list[str], time_limit_s: float):
     return pd.DataFrame(rows)
 
 
-def bench_tsp(folder: Path, names: list[str], ortools_time_limit_s: float | None):
-    """One row per instance x method; closed tours from node 0."""
+def bench_tsp(
+    folder: Path,
+    names: list[str],
+    ortools_time_limit_s: float | None,
+    methods: tuple[str, ...] = TSP_METHODS,
+):
+    """One row per instance x method (x seed for pyvrp); closed tours from node 0."""
     import pandas as pd
 
     from planners.ordering import order_views
@@ -143,7 +159,7 @@ def bench_tsp(folder: Path, names: list[str], ortools_time_limit_s: float | None
     rows = []
     for name in names:
         c = tsplib_distances(read_tsplib(folder / f"{name}.tsp"))
-        for method in TSP_METHODS:
+        for method in methods:
             limit = ortools_time_limit_s if method == "ortools" else None
             for seed in TSP_SEEDS if method == "pyvrp" else (None,):
                 began = time.perf_counter()
@@ -190,6 +206,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--benchmarks", type=Path, default=BENCHMARKS, help="data folder")
     parser.add_argument("--out", type=Path, default=None, help="also write CSVs here")
     parser.add_argument(
+        "--parts", nargs="+", choices=("setcover", "tsp"), default=["setcover", "tsp"]
+    )
+    parser.add_argument(
+        "--methods",
+        nargs="+",
+        choices=TSP_METHODS,
+        default=list(TSP_METHODS),
+        help="the tour methods to run (default all)",
+    )
+    parser.add_argument(
         "--setcover-time-limit-s", type=float, default=None, help="HiGHS limit (10 s; quick 1 s)"
     )
     parser.add_argument(
@@ -206,9 +232,11 @@ def main(argv: list[str] | None = None) -> int:
     sc_limit = args.setcover_time_limit_s or (1.0 if args.quick else 10.0)
     or_limit = args.ortools_time_limit_s or (1.0 if args.quick else ORTOOLS_TIME_LIMIT_S)
     sc_names = ["scp41", "scp42"] if args.quick else list(SETCOVER_OPTIMA)
+    sc_names = sc_names if "setcover" in args.parts else []
     tsp_names = ["eil51", "berlin52", "st70"] if args.quick else list(TSP_OPTIMA)
     sc_names = [n for n in sc_names if (folder / "setcover" / f"{n}.txt").is_file()]
     tsp_names = [n for n in tsp_names if (folder / "tsplib" / f"{n}.tsp").is_file()]
+    tsp_names = tsp_names if "tsp" in args.parts else []
 
     from importlib.metadata import version
 
@@ -226,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print("no set cover instances found")
     if tsp_names:
-        tables["tsp"] = bench_tsp(folder / "tsplib", tsp_names, or_limit)
+        tables["tsp"] = bench_tsp(folder / "tsplib", tsp_names, or_limit, tuple(args.methods))
         print("\n## TSP (TSPLIB EUC_2D, closed tours): cost vs optimum\n")
         print(tables["tsp"].to_string(index=False))
         lo, hi = SUMMARY_NODES

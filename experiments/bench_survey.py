@@ -27,6 +27,7 @@ from replan.reconstruct import (
 )
 from replan.survey import RangingParams, fly_waypoints, laser_rays, lawnmower, simulate_survey
 from replan.terrain import load
+from replan.validation import seed_arg
 from replan.vehicle import TRI_TON
 
 TARGET_S = 3.0
@@ -85,7 +86,7 @@ def ray_casting_ratio(terrain, repeat: int) -> tuple[float, float, int]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--terrain", default="tank")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_arg(), default=0)
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args(argv)
 

@@ -26,6 +26,7 @@ from planners.free_space import FreeSpace, TransitParams, validate_path
 from planners.ompl_transit import plan_leg
 from planners.roadmap import transit_cost_matrix
 from replan import terrain as terrains
+from replan.validation import seed_arg
 from replan.vehicle import TANK_LIMITS
 
 TERRAINS = ("tank", "vents")
@@ -112,7 +113,7 @@ def bench_terrain(name: str, n_views: int, n_legs: int, params: TransitParams, s
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer planned legs")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_arg(), default=0)
     parser.add_argument("--out", type=Path, default=None, help="write transit.csv here")
     args = parser.parse_args(argv)
     params = TransitParams()

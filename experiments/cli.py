@@ -17,6 +17,7 @@ from experiments.cli_vehicle import (
     resolve_profile,
     vehicle_from_args,
 )
+from replan.validation import seed_arg
 
 RESULTS = Path("results")
 #: The demo's outputs: computed on this machine, outside the tracked tree (.gitignore).
@@ -450,7 +451,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("show", help="write a PNG of a terrain")
     p.add_argument("terrain")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_arg(), default=0)
     p.add_argument("--out", help="PNG path (default results/terrains/TERRAIN.png)")
     p.set_defaults(func=cmd_show)
 
@@ -462,14 +463,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="format of the written laser points: ply (lossless) | laz | las | xyz | csv",
     )
     add_vehicle_option(p)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_arg(), default=0)
     p.add_argument("--out", help="folder (default results/survey/TERRAIN)")
     p.set_defaults(func=cmd_survey)
 
     p = sub.add_parser("mission", help="run a whole mission with one planner")
     p.add_argument("--terrain", default="tank")
     p.add_argument("--planner", default="paper")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_arg(), default=0)
     # the mission's options default to None: MissionConfig's defaults (the mission flown at
     # sea) hold for what is not given
     p.add_argument(
@@ -560,7 +561,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("demo", help="the main job: reproduce the paper's tank experiment")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_arg(), default=0)
     p.add_argument(
         "--profile",
         help="error profile of the short comparison (default: the vehicle file's, else sea)",

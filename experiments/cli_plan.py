@@ -13,6 +13,8 @@ import errno
 import os
 from pathlib import Path
 
+from replan.validation import seed_arg
+
 __all__ = ["add_plan_command", "cmd_plan", "reconstruct_params", "parse_origin"]
 
 
@@ -108,7 +110,7 @@ def add_plan_command(sub) -> argparse.ArgumentParser:
         help="collision risk budget in (0, 0.5): the clearance is k sigma of the hull's "
         "predicted error (default 0.01); 'none': the profile's fixed clearance",
     )
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_arg(), default=0)
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--out", required=True, metavar="DIR", help="folder to write into")
     p.set_defaults(func=cmd_plan)

@@ -262,6 +262,32 @@ def submit_all(
             future.cancel()
 
 
+def cores() -> int:
+    """The cores this process may run on (its CPU affinity, else the machine's count)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return os.cpu_count() or 1
+
+
+#: How many local worker processes a core may carry: a run keeps a core busy and holds about
+#: 0.4 GB, so more only queue for the cores and spend memory.
+WORKERS_PER_CORE = 2
+
+
+def check_workers(workers: int, option: str = "workers") -> int:
+    """``workers`` if it is at most :data:`WORKERS_PER_CORE` per core of this machine, else a
+    ``ValueError`` naming ``option`` (checked before any process starts)."""
+    limit = WORKERS_PER_CORE * cores()
+    if workers > limit:
+        raise ValueError(
+            f"{option}={workers}: this machine has {cores()} cores; ask for at most {limit} "
+            f"local workers ({WORKERS_PER_CORE} per core: each run keeps a core busy and holds "
+            "about 0.4 GB)"
+        )
+    return workers
+
+
 def execute(
     executor: Any, specs: list[RunSpec], context: Mapping[str, Any], retries: int = 2
 ) -> Iterator[tuple[RunSpec, Any]]:
@@ -273,7 +299,7 @@ def execute(
     Close the generator (or let it raise) to stop: nothing is waited for.
     """
     if executor is None or (isinstance(executor, int) and not isinstance(executor, bool)):
-        workers = max(1, min(executor or os.cpu_count() or 1, len(specs)))
+        workers = max(1, min(check_workers(executor or cores()), len(specs)))
         if workers > 1:
             yield from _pooled(workers, specs, context, retries)
             return

@@ -57,6 +57,7 @@ from replan.reconstruct import (
     tank_tables,
     voxel_thin,
 )
+from replan.validation import seed_arg
 from replan.vehicle import TRI_TON
 
 #: Table VI of the paper: (method, phase) -> (coverage, coverage of the forward camera).
@@ -745,8 +746,10 @@ def _differences(table: pd.DataFrame, tanks: pd.DataFrame, diags: pd.DataFrame) 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
-    parser.add_argument("--seed", type=int, default=None, help="one seed (overrides --seeds)")
+    parser.add_argument("--seeds", type=seed_arg("seeds"), nargs="+", default=list(SEEDS))
+    parser.add_argument(
+        "--seed", type=seed_arg(), default=None, help="one seed (overrides --seeds)"
+    )
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args(argv)
     seeds = (args.seed,) if args.seed is not None else tuple(args.seeds)

@@ -37,11 +37,11 @@ import pandas as pd
 
 from experiments.cli_vehicle import add_vehicle_option, resolve_profile, vehicle_from_args
 from experiments.config import ExperimentConfig, vehicle_digest
-from experiments.executors import execute, interrupt_once_then_stop
+from experiments.executors import check_workers, execute, interrupt_once_then_stop
 from experiments.store import commit_runs, git_revision, load_runs, prune_runs
 from experiments.worker import lost_worker_rows
 from replan.errors import DEFAULT_PROFILE
-from replan.validation import Integer, arg_type
+from replan.validation import Integer, arg_type, seed_arg
 from replan.vehicle import TRI_TON, Vehicle
 
 __all__ = [
@@ -410,6 +410,7 @@ def executor_from_args(args: argparse.Namespace) -> Iterator[Any]:
         else:
             if args.dask_local < 1:
                 raise ValueError(f"--dask-local needs at least 1 worker; got {args.dask_local}")
+            check_workers(args.dask_local, "--dask-local")
             with (
                 LocalCluster(n_workers=args.dask_local, threads_per_worker=1) as cluster,
                 Client(cluster) as client,
@@ -500,7 +501,9 @@ def experiment_command(
         "and tables go to NAME-surveyMm/",
     )
     if seeds is not None:
-        parser.add_argument("--seeds", type=int, nargs="+", help=f"seeds (default {seeds})")
+        parser.add_argument(
+            "--seeds", type=seed_arg("seeds"), nargs="+", help=f"seeds (default {seeds})"
+        )
     add_profile_argument(parser, profile)
     add_vehicle_option(parser)
     add_executor_arguments(parser)

@@ -64,7 +64,7 @@ from replan.reconstruct import (
 )
 from replan.survey import lawnmower, simulate_survey
 from replan.terrain import Terrain, heightmap_mesh
-from replan.validation import Integer, Real, arg_type
+from replan.validation import Integer, Real, arg_type, seed_arg
 from replan.vehicle import TRI_TON
 
 OUT = Path("results") / "scaling"
@@ -624,7 +624,7 @@ def main(argv: list[str] | None = None) -> int:
         help=f"the field sites ({', '.join(f'{s:g}' for s in FIELD_SIDES)} m) through the "
         "mission's calculation phase, into OUT/field/",
     )
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_arg(), default=0)
     parser.add_argument(
         "--planner-budget-s",
         type=arg_type(BUDGET_RANGE_S, "planner_budget_s"),

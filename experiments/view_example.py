@@ -18,6 +18,8 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from replan.validation import seed_arg
+
 OUT = Path("results") / "view"
 NAME = "tank_paper"
 WINDOW_PX = (1600, 800)
@@ -32,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     from replan.view import scene_from_mission, screenshot, write_html
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_arg(), default=0)
     parser.add_argument("--out", default=str(OUT), help=f"folder (default {OUT})")
     parser.add_argument("--page", action="store_true", help="keep the page beside its screenshot")
     args = parser.parse_args(argv)

@@ -1,7 +1,9 @@
 """Files written whole or not at all: a temporary file beside the target, renamed over it.
 
 A reader never sees a half-written file, and a write that fails or is killed midway leaves the
-previous file as it was. The temporary name is unique (process id and a random token) and keeps
+previous file as it was. Only a regular file or a new path is written: a device, a FIFO, a
+folder or a symbolic link at the target is refused (a rename over ``/dev/null`` would replace the
+system's device with a file). The temporary name is unique (process id and a random token) and keeps
 the target's suffix, so that writers that infer the format from it (``savefig``, ``to_csv``'s
 compression) still do; it starts with a dot, so a stray one (from a SIGKILL) is a hidden file.
 """
@@ -11,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import os
 import secrets
+import stat
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -21,6 +24,30 @@ __all__ = ["atomic_write", "save_figure", "write_text"]
 def _temporary_name(path: Path) -> Path:
     token = f"{os.getpid()}.{secrets.token_hex(4)}"
     return path.with_name(f".{path.name}.{token}.tmp{path.suffix}")
+
+
+def _check_target(path: Path) -> None:
+    """``ValueError`` if something other than a regular file is at ``path``."""
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return
+    if not stat.S_ISREG(mode):
+        kind = (
+            "a folder"
+            if stat.S_ISDIR(mode)
+            else "a symbolic link"
+            if stat.S_ISLNK(mode)
+            else "a FIFO"
+            if stat.S_ISFIFO(mode)
+            else "a device"
+            if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
+            else "not a regular file"
+        )
+        raise ValueError(
+            f"will not write {path}: it is {kind}, not a regular file (give a new path or a "
+            "regular file's)"
+        )
 
 
 def _fsync(path: Path) -> None:
@@ -36,6 +63,7 @@ def _fsync(path: Path) -> None:
 def atomic_write(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path to write ``path``'s new content to; on success it replaces
     ``path`` (``os.replace``), on any exception (``KeyboardInterrupt`` too) it is removed.
+    ``ValueError`` if ``path`` is there and not a regular file (before anything is written).
 
     The parent folder is created. Example::
 
@@ -43,12 +71,14 @@ def atomic_write(path: str | Path) -> Iterator[Path]:
             frame.to_csv(tmp, index=False)
     """
     path = Path(path)
+    _check_target(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = _temporary_name(path)
     try:
         yield tmp
         if not tmp.exists():
             raise FileNotFoundError(f"nothing was written to {tmp} for {path}")
+        _check_target(path)  # what is there now, not what was there when the write began
         _fsync(tmp)
         os.replace(tmp, path)
     except BaseException:

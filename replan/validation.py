@@ -55,6 +55,8 @@ __all__ = [
     "parse",
     "declared",
     "arg_type",
+    "seed_arg",
+    "SEED",
     "read_mesh_file",
     "FLOAT32_RESOLUTION_FRACTION",
 ]
@@ -469,6 +471,15 @@ def arg_type(constraint: Constraint, name: str) -> Callable[[str], Any]:
 
     convert.__name__ = name  # argparse names the type in its message
     return convert
+
+
+#: A random seed: what numpy's generators take.
+SEED = Integer(0, 2**32 - 1)
+
+
+def seed_arg(name: str = "seed") -> Callable[[str], Any]:
+    """An argparse ``type=`` for a seed option called ``name`` (:data:`SEED`)."""
+    return arg_type(SEED, name)
 
 
 # -- mesh files ----------------------------------------------------------------------------------

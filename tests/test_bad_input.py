@@ -136,6 +136,25 @@ def test_scaling_options_have_bounds(capsys, argv, message):
 
 
 @pytest.mark.parametrize(
+    "argv",
+    [
+        ["mission", "--seed", "-1"],
+        ["survey", "tank", "--seed", "-1"],
+        ["experiment", "paper_tank", "--seeds", "0", "-1"],
+        ["mission", "--seed", "1.5"],
+    ],
+)
+def test_a_seed_out_of_range_is_named_at_once(capsys, argv):
+    """Before, a negative seed ran until numpy said 'expected non-negative integer'."""
+    with pytest.raises(SystemExit) as stop:
+        cli.main(argv)
+    assert stop.value.code == 2
+    assert re_search(
+        r"seeds?='[^']*' must be an integer in \[0, 4294967295\]", capsys.readouterr().err
+    )
+
+
+@pytest.mark.parametrize(
     ("argv", "message"),
     [
         (["--workers", "0"], r"workers='0' must be an integer in \[1, 4096\]"),

@@ -157,3 +157,31 @@ def test_three_opt_rounds_stop_once_the_budget_is_spent():
     problem.pairwise = real
     _, _, free = problem.improve_by_three_opt(order, yaw, False, None)
     assert free == "heuristic"
+
+
+def test_the_default_tour_is_the_same_beside_a_cpu_hog():
+    """PyVRP stops on its iteration budget, not the clock: two processes keeping both cores
+    busy slow it but change neither its tour nor its status (the clock is only a safety net
+    that would say ``time_limit``)."""
+    import subprocess
+    import sys
+
+    c = _euclidean(np.random.default_rng(11), 120)
+    quiet = order_views(c, 0, "pyvrp", return_to_start=True, seed=3)
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    try:
+        loaded = order_views(c, 0, "pyvrp", return_to_start=True, seed=3)
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+    assert quiet.status == loaded.status == "heuristic"  # its iteration budget stopped it
+    np.testing.assert_array_equal(quiet.order, loaded.order)
+    assert quiet.cost == loaded.cost
+
+
+def test_the_default_tours_safety_net_says_time_limit():
+    c = _euclidean(np.random.default_rng(12), 300)
+    stopped = order_views(c, 0, "pyvrp", return_to_start=True, budget=Budget(0.05))
+    assert stopped.status == "time_limit"
+    assert sorted(stopped.order.tolist()) == list(range(300))

@@ -373,3 +373,16 @@ def test_a_survey_at_another_altitude_runs_into_a_folder_of_its_own():
     assert high.name == "tiny-survey3m" and high.mission.survey_altitude_m == 3.0
     assert runner.with_survey_altitude(TINY, None) is TINY
     assert runner.with_survey_altitude(TINY, 2.0) is TINY
+
+
+def test_more_local_workers_than_the_cores_carry_are_refused_before_any_starts(tmp_path):
+    from experiments.executors import WORKERS_PER_CORE, cores
+
+    limit = WORKERS_PER_CORE * cores()
+    with pytest.raises(
+        ValueError,
+        match=rf"workers=4096: this machine has {cores()} cores; ask "
+        rf"for at most {limit} local workers",
+    ):
+        runner.run(TINY, executor=4096, out_dir=tmp_path, progress=False)
+    assert not (tmp_path / "tiny" / "runs.csv").exists()  # nothing ran

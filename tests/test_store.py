@@ -335,6 +335,40 @@ def test_a_killed_figure_write_leaves_the_old_file_and_no_partial_one(tmp_path, 
     assert sorted(p.name for p in tmp_path.iterdir()) == ["figure.png", "table.md"]
 
 
+@pytest.mark.parametrize("kind", ["fifo", "folder", "symlink"])
+def test_a_write_refuses_a_target_that_is_not_a_regular_file(kind, tmp_path):
+    """A rename over a device, a FIFO, a folder or a link would destroy what was there (run as
+    root, ``--html /dev/null`` replaced the system's /dev/null with a file)."""
+    target = tmp_path / "out.html"
+    if kind == "fifo":
+        os.mkfifo(target)
+    elif kind == "folder":
+        target.mkdir()
+    else:
+        (tmp_path / "real.html").write_text("kept\n")
+        target.symlink_to(tmp_path / "real.html")
+    names = {"fifo": "a FIFO", "folder": "a folder", "symlink": "a symbolic link"}
+    with pytest.raises(ValueError, match=f"will not write {target}: it is {names[kind]}"):
+        write_text(target, "new\n")
+    assert os.path.lexists(target)
+    if kind == "symlink":
+        assert target.is_symlink() and (tmp_path / "real.html").read_text() == "kept\n"
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp.html")]
+    write_text(tmp_path / "new.html", "new\n")  # a new path is written
+    write_text(tmp_path / "new.html", "newer\n")  # and a regular file replaced
+    assert (tmp_path / "new.html").read_text() == "newer\n"
+
+
+def test_replan_show_refuses_to_write_over_a_fifo(tmp_path, capsys):
+    from experiments import cli
+
+    fifo = tmp_path / "tank.png"
+    os.mkfifo(fifo)
+    assert cli.main(["show", "tank", "--out", str(fifo)]) == 2
+    assert f"will not write {fifo}: it is a FIFO" in capsys.readouterr().err
+    assert fifo.exists() and not fifo.is_file()
+
+
 def test_replan_plot_saves_its_figures_atomically(tmp_path, monkeypatch, load_terrain):
     from replan import plot
 
