@@ -1,7 +1,9 @@
 """The `error_sources` experiment: what each error of the world does to coverage.
 
 Each source of the ``sea`` profile (:mod:`replan.errors`) is switched on alone over the
-``ideal`` world at 0, its ``sea`` magnitude and twice that, and the mission is run with
+``ideal`` world at 0, its ``sea`` magnitude and twice that, and the mission
+(:class:`replan.mission.MissionConfig`'s default: what the vehicle does to correct them, the
+survey's registration, terrain fixes, the risk budget, two rounds, included) is run with
 ``paper`` and ``cost-benefit`` on ``tank`` and ``vents``. Writes ``results/error_sources/``:
 ``runs.csv`` and ``table.md`` (source × magnitude → believed and truth coverage, collisions,
 per planner, mean over seeds).
@@ -60,9 +62,7 @@ def config(quick: bool = False) -> ExperimentConfig:
         terrains=("tank",) if quick else TERRAINS,
         planners=tuple(PlannerSpec(p) for p in PLANNERS),
         seeds=(0,) if quick else SEEDS,
-        # the mission before the loop-closing parts, until these results are regenerated
-        # with MissionConfig's defaults (compare's)
-        mission=MissionConfig.paper(survey_pattern="credited"),
+        mission=MissionConfig(),
         mission_grid={"profile": source_profiles()},
     )
 

@@ -91,9 +91,7 @@ def config(
             ),
         ),
         seeds=tuple(seeds) if seeds else QUICK_SEEDS if quick else SEEDS,
-        # the mission before the loop-closing parts, until these results are regenerated
-        # with MissionConfig's defaults (compare's)
-        mission=MissionConfig.paper(profile=profile, **SURVEY),
+        mission=MissionConfig(profile=profile, **SURVEY),
     )
 
 

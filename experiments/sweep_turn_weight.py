@@ -76,9 +76,7 @@ def config(
         terrains=QUICK_TERRAINS if quick else TERRAINS,
         planners=tuple(PlannerSpec(p) for p in PLANNERS),
         seeds=tuple(seeds) if seeds else QUICK_SEEDS if quick else SEEDS,
-        # the mission before the loop-closing parts, until these results are regenerated
-        # with MissionConfig's defaults (compare's)
-        mission=MissionConfig.paper(profile=profile, **SURVEY),
+        mission=MissionConfig(profile=profile, **SURVEY),
         mission_grid={
             "turn_weight_m_per_rad": QUICK_TURN_WEIGHTS if quick else TURN_WEIGHTS,
         },
