@@ -15,7 +15,12 @@ from pathlib import Path
 
 from replan.validation import seed_arg
 
-__all__ = ["add_plan_command", "cmd_plan", "reconstruct_params", "parse_origin"]
+__all__ = ["add_plan_command", "cmd_plan", "reconstruct_params", "parse_origin", "MISSION_FORMATS"]
+
+#: ``--mission-format``'s choices: :data:`replan.autopilot.MISSION_FORMATS`, spelled out here so
+#: that building the parser imports nothing heavy (a test checks that they agree).
+MISSION_FORMATS = ("wpl", "plan", "cola2")
+_MISSION_FILES = {"wpl": "mission.waypoints", "plan": "mission.plan", "cola2": "mission_cola2.xml"}
 
 
 def risk_arg(text: str) -> float | str:
@@ -40,9 +45,11 @@ def add_plan_command(sub) -> argparse.ArgumentParser:
         help="plan the re-observation from a survey's logs (point cloud + image poses)",
         description=(
             "Build the mesh from a point cloud (PLY, LAS/LAZ, XYZ/CSV), evaluate which faces "
-            "the logged images cover, plan the re-observation and write waypoints.csv, "
-            "mission.waypoints (QGroundControl WPL 110 for ArduSub), coverage.json, figures "
-            "and scene.npz (for `replan view DIR`). Frames: replan.logs and replan.autopilot."
+            "the logged images cover, plan the re-observation and write waypoints.csv, the "
+            "mission (--mission-format: mission.waypoints, QGroundControl WPL 110 for ArduSub; "
+            "mission.plan, QGroundControl's Plan file; mission_cola2.xml, a COLA2 mission), "
+            "coverage.json, figures and scene.npz (for `replan view DIR`). Frames: replan.logs "
+            "and replan.autopilot."
         ),
     )
     p.add_argument("--points", required=True, metavar="CLOUD", help="the laser point cloud")
@@ -95,6 +102,16 @@ def add_plan_command(sub) -> argparse.ArgumentParser:
         help="z of the water surface in the cloud's frame (default 0)",
     )
     p.add_argument("--hold", type=float, default=2.0, metavar="S", help="hold at a way point")
+    p.add_argument(
+        "--mission-format",
+        nargs="+",
+        action="extend",
+        choices=MISSION_FORMATS,
+        metavar="FORMAT",
+        help="mission file(s) to write, one or more, repeatable: "
+        + ", ".join(f"{name} ({_MISSION_FILES[name]})" for name in MISSION_FORMATS)
+        + " (default wpl)",
+    )
     p.add_argument(
         "--level-tolerance",
         type=float,
@@ -305,6 +322,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         surface_z_m=args.surface_z,
         hold_s=args.hold,
         figures=not args.no_figures,
+        mission_formats=tuple(args.mission_format or ["wpl"]),
     )
     names = ", ".join(path.name for path in written.values())
     view = " (`replan view {out}` draws scene.npz)" if "scene" in written else ""

@@ -21,7 +21,16 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from replan.atomic import write_text
-from replan.autopilot import LocalFrame, mission_items, write_qgc_wpl, write_waypoints_csv
+from replan.autopilot import (
+    LocalFrame,
+    cola2_steps,
+    mission_items,
+    write_cola2_mission,
+    write_qgc_plan,
+    write_qgc_wpl,
+    write_waypoints_csv,
+)
+from replan.autopilot import mission_formats as mission_formats_checked
 from replan.cost import PlanCost, plan_cost
 from replan.coverage import CoverageReport, evaluate
 from replan.images import Image
@@ -365,10 +374,14 @@ def write_outputs(
     surface_z_m: float = 0.0,
     hold_s: float = 2.0,
     figures: bool = True,
+    mission_formats: tuple[str, ...] = ("wpl",),
 ) -> dict[str, Path]:
     """Write what the calculation phase made: ``waypoints.csv``
-    (:func:`replan.autopilot.write_waypoints_csv`), ``mission.waypoints`` (QGroundControl WPL
-    110, :func:`replan.autopilot.write_qgc_wpl`), ``coverage.json``
+    (:func:`replan.autopilot.write_waypoints_csv`), the mission in each of ``mission_formats``
+    (``wpl``: ``mission.waypoints``, QGroundControl WPL 110, :func:`replan.autopilot.write_qgc_wpl`;
+    ``plan``: ``mission.plan``, QGroundControl's Plan file, :func:`replan.autopilot.write_qgc_plan`;
+    ``cola2``: ``mission_cola2.xml``, COLA2's mission in depth mode,
+    :func:`replan.autopilot.write_cola2_mission`), ``coverage.json``
     (:meth:`OnsiteResult.coverage_record`) and, with ``figures``, ``coverage_before.png``,
     ``coverage_after.png`` (predicted) and ``plan.png``; and, if :mod:`replan.view` provides a
     ``Scene``, ``scene.npz`` (:func:`scene_of`), which ``replan view FOLDER`` draws.
@@ -383,6 +396,9 @@ def write_outputs(
     hold_s : float
         Seconds held at each way point for the images.
     figures : bool
+    mission_formats : sequence of str
+        Of :data:`replan.autopilot.MISSION_FORMATS`; written under the names ``mission``,
+        ``mission_plan`` and ``mission_cola2``.
 
     Returns
     -------
@@ -392,7 +408,8 @@ def write_outputs(
     Raises
     ------
     ValueError
-        For an origin out of range or a way point above the surface (nothing is written then).
+        For an origin out of range, a way point above the surface or a mission format that is
+        not one of :data:`replan.autopilot.MISSION_FORMATS` (nothing is written then).
     """
     folder = Path(folder)
     lat_lon = tuple(origin_lat_lon)
@@ -400,21 +417,26 @@ def write_outputs(
         raise ValueError(f"origin_lat_lon must be (latitude, longitude); got {origin_lat_lon!r}")
     frame = LocalFrame(lat_lon[0], lat_lon[1], heading_of_x_deg, surface_z_m)
     plan, vehicle = result.plan, result.problem.vehicle
+    formats = mission_formats_checked(mission_formats)
     # the mission first: a plan it cannot express stops everything before any file is written
     mission_items(plan, frame, hold_s=hold_s, yaw_rate_dps=vehicle.yaw_rate_dps)
+    motion = {"hold_s": hold_s, "yaw_rate_dps": vehicle.yaw_rate_dps}
+    if "cola2" in formats:
+        cola2_steps(plan, frame, speed_mps=vehicle.speed_mps, **motion)
     folder.mkdir(parents=True, exist_ok=True)
-    out = {
-        "waypoints": write_waypoints_csv(folder / "waypoints.csv", plan, frame),
-        "mission": write_qgc_wpl(
-            folder / "mission.waypoints",
-            plan,
-            lat_lon,
-            heading_of_x_deg=heading_of_x_deg,
-            surface_z_m=surface_z_m,
-            hold_s=hold_s,
-            yaw_rate_dps=vehicle.yaw_rate_dps,
-        ),
-    }
+    out = {"waypoints": write_waypoints_csv(folder / "waypoints.csv", plan, frame)}
+    where = {"heading_of_x_deg": heading_of_x_deg, "surface_z_m": surface_z_m, **motion}
+    for name in formats:
+        if name == "wpl":
+            out["mission"] = write_qgc_wpl(folder / "mission.waypoints", plan, lat_lon, **where)
+        elif name == "plan":
+            out["mission_plan"] = write_qgc_plan(
+                folder / "mission.plan", plan, lat_lon, speed_mps=vehicle.speed_mps, **where
+            )
+        else:
+            out["mission_cola2"] = write_cola2_mission(
+                folder / "mission_cola2.xml", plan, lat_lon, speed_mps=vehicle.speed_mps, **where
+            )
     record = result.coverage_record() | {
         "frame": {
             "origin_lat_deg": frame.origin_lat_deg,
