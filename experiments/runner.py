@@ -1,11 +1,12 @@
 """The experiment runner: a frozen config of terrains × planner grids × mission grids × seeds,
-run on a process pool or a Dask cluster, into tidy rows in ``results/NAME/runs.csv``.
+run on a process pool or a Dask cluster, into tidy rows in ``results/NAME/runs.sqlite``
+(exported to ``runs.csv`` when it ends).
 
 One run is one mission (:func:`replan.mission.run_mission`) of one planner with one parameter
 combination on one terrain with one seed; it gives one row per phase. A run that fails gives one
 row with ``status == "failed"`` and the error, never no row. Re-running an experiment skips the
-runs whose ``run_id`` is in ``runs.csv`` already, complete (resume), unless ``force``. Rows are
-merged into the file under a lock and written atomically, so that concurrent runs into one
+runs whose ``run_id`` is stored already, complete (resume), unless ``force``. Each run's rows
+go into the database in one transaction as it finishes, so that concurrent runs into one
 folder, a Ctrl-C, a killed worker or a crash lose no finished run (:mod:`experiments.store`);
 a run whose worker died is retried on a new pool (:mod:`experiments.executors`).
 
@@ -14,7 +15,7 @@ entry point with ``if __name__ == "__main__":``.
 
 This module holds the driver (:func:`run`) and the command-line helpers of the experiments
 built on it; the rest lives beside it: :mod:`experiments.config` (what to run),
-:mod:`experiments.worker` (one run), :mod:`experiments.store` (``runs.csv``),
+:mod:`experiments.worker` (one run), :mod:`experiments.store` (``runs.sqlite``),
 :mod:`experiments.executors` (where runs execute) and :mod:`experiments.analysis` (tables of
 the rows).
 """
@@ -38,7 +39,7 @@ import pandas as pd
 from experiments.cli_vehicle import add_vehicle_option, resolve_profile, vehicle_from_args
 from experiments.config import ExperimentConfig, vehicle_digest
 from experiments.executors import check_workers, execute, interrupt_once_then_stop
-from experiments.store import commit_runs, git_revision, load_runs, prune_runs
+from experiments.store import commit_runs, export_runs, git_revision, load_runs, prune_runs
 from experiments.worker import lost_worker_rows
 from replan.errors import DEFAULT_PROFILE
 from replan.validation import Integer, arg_type, seed_arg
@@ -75,7 +76,7 @@ def _warn_if_other_revision(existing: pd.DataFrame, reused: set[str], revision: 
     else:
         return
     warnings.warn(
-        f"{n_runs} runs are reused from runs.csv, {why}; run with force=True (--force) if "
+        f"{n_runs} runs are reused from the results store, {why}; run with force=True (--force) if "
         "the planners or the mission changed since",
         stacklevel=3,
     )
@@ -97,7 +98,7 @@ class Interrupted(KeyboardInterrupt):
     def __init__(self, folder: Path, saved: int, remaining: int):
         self.folder, self.saved, self.remaining = folder, saved, remaining
         done = (
-            f"the {saved} runs finished before it are saved in {folder}/runs.csv"
+            f"the {saved} runs finished before it are saved in {folder}"
             if saved
             else "no run had finished"
         )
@@ -108,28 +109,19 @@ class Interrupted(KeyboardInterrupt):
 
 
 class _Saver:
-    """Rows waiting to go into the store: merged in as each run finishes (so that even a
-    SIGKILL of this process loses no finished run), unless merging takes long (over half a
-    second: a big file), then for at most a tenth of the time; and at the end."""
+    """Rows waiting to go into the store: each run's are committed (one transaction, whose
+    cost does not grow with the store) as soon as it finishes, so that even a SIGKILL of this
+    process loses no run reported finished."""
 
     def __init__(self, folder: Path):
         self.folder = folder
         self.rows: list[dict] = []
         self.lost: list[dict] = []
-        self.last = -np.inf
-        self.took_s = 0.0
-
-    def maybe_flush(self) -> None:
-        if self.took_s < 0.5 or time.monotonic() - self.last >= 10.0 * self.took_s:
-            self.flush()
 
     def flush(self) -> None:
-        clock = time.monotonic()
         if self.rows or self.lost:
             commit_runs(self.folder, self.rows, if_absent=self.lost)
             self.rows, self.lost = [], []  # only once they are in
-            self.took_s = time.monotonic() - clock
-        self.last = time.monotonic()
 
 
 def run(
@@ -143,10 +135,11 @@ def run(
 ) -> pd.DataFrame:
     """Run an experiment (the runs not done yet) and return all its rows.
 
-    Rows are merged into ``out_dir/NAME/runs.csv`` as runs finish (every few seconds, and at
-    the end), under the folder's lock: runs of other processes into the same folder are kept
-    (:func:`experiments.store.commit_runs`). A run's old rows are replaced only once its new
-    ones are in, so an interrupted ``force`` loses nothing.
+    Each run's rows go into ``out_dir/NAME/runs.sqlite`` in one transaction as it finishes:
+    runs of other processes into the same folder are kept
+    (:func:`experiments.store.commit_runs`); ``runs.csv`` is exported when it ends. A run's
+    old rows are replaced only once its new ones are in, so an interrupted ``force`` loses
+    nothing.
 
     Parameters
     ----------
@@ -158,7 +151,8 @@ def run(
     force : bool
         Run every run again (their old rows are replaced).
     out_dir : Path
-        Rows go to ``out_dir/NAME/runs.csv`` (and ``runs.parquet`` if pyarrow imports).
+        Rows go to ``out_dir/NAME/runs.sqlite`` (exported to ``runs.csv``, and ``runs.parquet``
+        if pyarrow imports).
     progress : bool
         Show a progress bar over runs.
     retry_failed : bool
@@ -173,8 +167,8 @@ def run(
     -------
     DataFrame
         The experiment's rows, in the order of :meth:`ExperimentConfig.runs` and then phase,
-        read back from ``runs.csv`` (so fresh and resumed rows have the same types). Rows of
-        other runs in the file are kept in it but not returned; nor are incomplete runs'.
+        read back from the store (so fresh and resumed rows have the same types). Rows of
+        other runs in the folder are kept but not returned; nor are incomplete runs'.
 
     Raises
     ------
@@ -231,14 +225,16 @@ def run(
                             lost.append(spec.run_id)
                         else:
                             saver.rows.extend(result)
+                        saver.flush()  # on disk before it is reported
                         finished.add(spec.run_id)
                         bar.update(1)
-                        saver.maybe_flush()
         except KeyboardInterrupt:
             interrupted = True
         finally:
             bar.close()
             saver.flush()
+            if finished:
+                export_runs(folder)
     if interrupted:
         raise Interrupted(folder, len(finished), len(todo) - len(finished))
     frame = load_runs(folder, warn=False)
@@ -525,7 +521,7 @@ def experiment_command(
     folder = args.out / (name if cfg is base else cfg.name)
     if args.prune:
         dropped = prune_runs(folder, {r.run_id for r in cfg.runs()})
-        print(f"pruned {dropped} runs of other configurations from {folder}/runs.csv")
+        print(f"pruned {dropped} runs of other configurations from {folder}")
     written = report(rows, folder, args.quick, wall_s)
     n_failed = report_failures(rows, failed_columns)
     print(

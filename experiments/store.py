@@ -1,18 +1,25 @@
-"""The storage of an experiment's rows: ``results/NAME/runs.csv`` (and ``runs.parquet`` when
-pyarrow imports), its column order and format version, and the git revision rows record.
+"""The storage of an experiment's rows: ``results/NAME/runs.sqlite``, an SQLite database (the
+standard library's ``sqlite3``, write-ahead log), the source every reader reads; ``runs.csv``
+(and ``runs.parquet`` when pyarrow imports) exported from it for reading and diffs; the column
+order and format version, and the git revision rows record.
 
-The store never loses a finished run:
+The store never loses a finished run, and its cost does not grow with its size:
 
-* every file is written whole or not at all (:func:`atomic_write`: a uniquely named temporary
-  file renamed over the target), tables and figures too (:func:`write_text`,
-  :func:`save_figure`);
-* writers of one folder take turns (:func:`locked`: an ``fcntl`` lock on ``.runs.lock``) and
-  each merges its rows into the file as it is then (:func:`commit_runs`), so that concurrent
-  runs into one folder keep each other's rows, and a run's old rows go only when its new ones
-  come in;
-* a row cut off midway (a file truncated by a crash or a full disk) is dropped with a warning,
-  and a run missing some of its rows (``run_rows`` says how many it wrote) is *incomplete*:
-  :func:`load_runs` leaves it out, so the runner runs it again.
+* a run's rows go in with one transaction (:func:`commit_runs`: its old rows deleted, its new
+  ones inserted, committed at once), so a run is in the database whole or not at all, and a
+  run the runner reports finished is on disk (``synchronous=FULL``) before the next one is
+  reported, whatever kills the process after;
+* writers of one folder take turns by SQLite's own lock; one that has to wait says so and gives
+  up after :data:`LOCK_WAIT_S` with an error naming the file;
+* a file that is not one of these databases (another program's SQLite file, or none at all), or
+  one written by a newer schema, is refused, never written;
+* the files the store writes besides the database are written whole or not at all
+  (:func:`atomic_write`), tables and figures too (:func:`write_text`, :func:`save_figure`).
+
+A folder that holds only a ``runs.csv`` (written before the database, or by hand) is read as
+it was (a row cut off midway is dropped with a warning, a run missing some of its rows is
+*incomplete* and left out), and is migrated into ``runs.sqlite`` (its complete runs, none
+rerun) by the first commit into it or by :func:`migrate`.
 """
 
 from __future__ import annotations
@@ -20,7 +27,10 @@ from __future__ import annotations
 import contextlib
 import csv
 import io
+import sqlite3
 import subprocess
+import sys
+import time
 import warnings
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -34,10 +44,12 @@ __all__ = [
     "VERSIONED",
     "atomic_write",
     "commit_runs",
+    "export_runs",
     "git_revision",
     "incomplete_runs",
     "load_runs",
     "locked",
+    "migrate",
     "ordered_columns",
     "quick_folder",
     "quick_name",
@@ -72,8 +84,22 @@ _TEXT_COLUMNS = (
     "started_at",
 ) + tuple(f"version_{p}" for p in VERSIONED)
 
-#: The lock file writers of a results folder hold while they merge their rows in.
+#: The lock file :func:`locked` holds (for writers of a folder's other files).
 LOCK_NAME = ".runs.lock"
+
+#: The database of a results folder, and the CSV exported from it.
+DB_NAME = "runs.sqlite"
+CSV_NAME = "runs.csv"
+#: SQLite's ``application_id`` of these databases ("rpln"): what tells one from any other
+#: SQLite file.
+APPLICATION_ID = 0x72706C6E
+#: The database's schema (SQLite's ``user_version``); a database of a newer one is refused.
+SCHEMA_VERSION = 1
+#: How long a writer waits for another writer's transaction before it gives up, seconds.
+LOCK_WAIT_S = 120.0
+#: After this long waiting, the writer says that it waits (on stderr).
+LOCK_SAY_S = 2.0
+_SQLITE_MAGIC = b"SQLite format 3\x00"
 
 
 def quick_name(name: str, quick: bool = True) -> str:
@@ -209,19 +235,261 @@ def incomplete_runs(frame: pd.DataFrame) -> set[str]:
     return set(index[~complete.to_numpy(dtype=bool)])
 
 
-def load_runs(folder: Path, complete: bool = True, warn: bool = True) -> pd.DataFrame:
-    """The rows in ``folder/runs.csv`` (an empty frame if there is none).
+# ----------------------------------------------------------------------------- the database
 
-    A row cut off midway is dropped (with a warning). With ``complete``, the rows of
-    incomplete runs (:func:`incomplete_runs`) are left out too (with a warning): they are not
-    done, and the runner runs them again.
+
+def _check_database_file(path: Path) -> None:
+    """``ValueError`` if ``path`` is there and is not an SQLite file."""
+    if not path.exists():
+        return
+    with open(path, "rb") as handle:
+        head = handle.read(len(_SQLITE_MAGIC))
+    if head and head != _SQLITE_MAGIC:
+        raise ValueError(
+            f"{path} is not a results database of this runner (not an SQLite file); it is "
+            "left as it is: move it away or run with another experiment name"
+        )
+
+
+def _check_schema(con: sqlite3.Connection, path: Path, create: bool) -> bool:
+    """Whether the database holds our table; a new (empty) one is made ours if ``create``.
+    Another program's database or a newer schema's is refused."""
+    app = con.execute("PRAGMA application_id").fetchone()[0]
+    version = con.execute("PRAGMA user_version").fetchone()[0]
+    tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    if app == 0 and version == 0 and not tables:
+        if not create:  # a writer has just made the file: nothing in it yet
+            return False
+        con.execute(f"PRAGMA application_id = {APPLICATION_ID}")
+        con.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+        con.execute(
+            "CREATE TABLE rows (run_id TEXT NOT NULL, seq INTEGER NOT NULL, "
+            "PRIMARY KEY (run_id, seq)) WITHOUT ROWID"
+        )
+        con.execute("CREATE TABLE columns (name TEXT PRIMARY KEY, kind TEXT NOT NULL)")
+        return True
+    if app != APPLICATION_ID:
+        raise ValueError(
+            f"{path} is an SQLite file of another program (application_id {app:#x}, not "
+            f"replan's {APPLICATION_ID:#x}); it is left as it is: move it away or run with "
+            "another experiment name"
+        )
+    if version > SCHEMA_VERSION:
+        raise ValueError(
+            f"{path} was written by a newer replan (results schema {version}; this one reads "
+            f"up to {SCHEMA_VERSION}): update replan to read it"
+        )
+    return "rows" in tables
+
+
+@contextlib.contextmanager
+def _database(folder: Path, write: bool) -> Iterator[sqlite3.Connection | None]:
+    """A connection to ``folder``'s database (None when reading a folder that has none): a
+    checked file, the write-ahead log, and for ``write`` an immediate transaction (the
+    database's write lock, waited for as :data:`LOCK_WAIT_S` says) committed when the block
+    ends, rolled back on any exception."""
+    path = Path(folder) / DB_NAME
+    _check_database_file(path)
+    if not write and not path.exists():
+        yield None
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    con = sqlite3.connect(path, timeout=LOCK_SAY_S if write else LOCK_WAIT_S, isolation_level=None)
+    try:
+        if write:
+            _begin(con, path)
+            _check_schema(con, path, create=True)
+        else:
+            con.execute("BEGIN")  # one snapshot for the whole read
+            if not _check_schema(con, path, create=False):
+                con.execute("ROLLBACK")
+                yield None
+                return
+        try:
+            yield con
+        except BaseException:
+            con.execute("ROLLBACK")
+            raise
+        con.execute("COMMIT")
+    except sqlite3.OperationalError as exc:  # a full disk, a read-only folder, ...
+        raise OSError(f"{path}: {exc}") from exc
+    except sqlite3.DatabaseError as exc:
+        raise ValueError(f"{path} is not a results database of this runner: {exc}") from exc
+    finally:
+        con.close()
+
+
+def _begin(con: sqlite3.Connection, path: Path) -> None:
+    """Take the write lock (``BEGIN IMMEDIATE``), saying so if another writer holds it for
+    longer than :data:`LOCK_SAY_S`, and giving up after :data:`LOCK_WAIT_S`."""
+    con.execute("PRAGMA journal_mode = WAL")
+    con.execute("PRAGMA synchronous = FULL")
+    began, said = time.monotonic(), False
+    while True:
+        try:
+            con.execute("BEGIN IMMEDIATE")
+            return
+        except sqlite3.OperationalError as exc:
+            if "locked" not in str(exc) and "busy" not in str(exc):
+                raise
+        waited = time.monotonic() - began
+        if waited >= LOCK_WAIT_S:
+            raise TimeoutError(
+                f"gave up after {waited:.0f} s waiting for {path}: another process has been "
+                "writing it all that time (another experiment into the same folder?)"
+            )
+        if not said:
+            print(
+                f"waiting for {path}: another process is writing it (giving up after "
+                f"{LOCK_WAIT_S:g} s)",
+                file=sys.stderr,
+            )
+            said = True
+
+
+#: How a column's values are stored and read back: SQLite keeps integers, reals and text; a
+#: bool is stored as 0/1 and read back as a bool.
+_KINDS = ("bool", "int", "float", "text")
+
+
+def _kind(value) -> str:
+    import numpy as np
+
+    if isinstance(value, bool | np.bool_):
+        return "bool"
+    if isinstance(value, int | np.integer):
+        return "int"
+    if isinstance(value, float | np.floating):
+        return "float"
+    if isinstance(value, str):
+        return "text"
+    raise ValueError(f"a row holds {type(value).__name__} {value!r}, which a row cannot store")
+
+
+def _stored(value):
+    """A cell as SQLite stores it: None for no value (None, NaN), Python scalars otherwise."""
+    if _na(value):
+        return None
+    kind = _kind(value)
+    if kind == "bool":
+        return int(bool(value))
+    return value.item() if hasattr(value, "item") else value
+
+
+def _quote(name: str) -> str:
+    return '"' + str(name).replace('"', '""') + '"'
+
+
+def _read_database(con: sqlite3.Connection, run_ids: Iterable[str] | None = None) -> pd.DataFrame:
+    """The rows stored (of ``run_ids`` only, if given), in the order they went in."""
+    kinds = dict(con.execute("SELECT name, kind FROM columns"))
+    if run_ids is None:
+        cursor = con.execute("SELECT * FROM rows ORDER BY seq")
+    else:
+        asked = sorted(set(map(str, run_ids)))
+        cursor = con.execute(
+            f"SELECT * FROM rows WHERE run_id IN ({', '.join('?' * len(asked))}) ORDER BY seq",
+            asked,
+        )
+    names = [d[0] for d in cursor.description]
+    records = cursor.fetchall()
+    if not records:
+        return pd.DataFrame()
+    frame = pd.DataFrame.from_records(records, columns=names).drop(columns="seq")
+    for column, kind in kinds.items():
+        if kind == "bool":
+            values = frame[column]
+            frame[column] = values.map(lambda v: None if _na(v) else bool(v))
+            if values.notna().all():
+                frame[column] = frame[column].astype(bool)
+    return _frame(frame)
+
+
+def _frame(frame: pd.DataFrame) -> pd.DataFrame:
+    """Rows with the types a CSV reader gives them: the text columns as text ("" for no
+    value), no value (None) as NaN elsewhere."""
+    if not len(frame):
+        return pd.DataFrame()
+    for column in frame.columns:
+        if column in _TEXT_COLUMNS:
+            frame[column] = frame[column].map(lambda v: "" if _na(v) else str(v))
+        elif not pd.api.types.is_numeric_dtype(frame[column]):
+            values = frame[column].map(lambda v: float("nan") if _na(v) or v in _NO_TEXT else v)
+            numeric = pd.to_numeric(values, errors="coerce")
+            if numeric.notna().sum() == values.notna().sum():  # numbers and no values
+                values = numeric
+            frame[column] = values
+    return ordered_columns(frame.reset_index(drop=True))
+
+
+#: Text a CSV reader reads as no value outside the text columns.
+_NO_TEXT = ("", "nan", "NaN")
+
+
+def _insert(con: sqlite3.Connection, frame: pd.DataFrame) -> None:
+    """Insert ``frame``'s rows (each run's in order) after the rows there, adding a column
+    for each field the database has not seen."""
+    if not len(frame):
+        return
+    kinds = dict(con.execute("SELECT name, kind FROM columns"))
+    for column in frame.columns:
+        if column in kinds or column in ("run_id", "seq"):
+            continue
+        values = [v for v in frame[column] if not _na(v)]
+        kind = _kind(values[0]) if values else "float"
+        con.execute(f"ALTER TABLE rows ADD COLUMN {_quote(column)}")
+        con.execute("INSERT INTO columns (name, kind) VALUES (?, ?)", (column, kind))
+    start = con.execute("SELECT COALESCE(MAX(seq), -1) + 1 FROM rows").fetchone()[0]
+    names = ["run_id", "seq", *(c for c in frame.columns if c not in ("run_id", "seq"))]
+    cells = [
+        [str(r["run_id"]), start + k, *(_stored(r[c]) for c in names[2:])]
+        for k, r in enumerate(frame.to_dict(orient="records"))
+    ]
+    con.executemany(
+        f"INSERT INTO rows ({', '.join(map(_quote, names))}) "
+        f"VALUES ({', '.join('?' * len(names))})",
+        cells,
+    )
+
+
+def _na(value) -> bool:
+    """No value: None, or a float NaN (pandas' missing value)."""
+    try:
+        return value is None or bool(pd.isna(value))
+    except (TypeError, ValueError):  # a list or other container: not missing
+        return False
+
+
+def _delete(con: sqlite3.Connection, run_ids: Iterable[str]) -> None:
+    con.executemany("DELETE FROM rows WHERE run_id = ?", [(str(r),) for r in set(run_ids)])
+
+
+def load_runs(folder: Path, complete: bool = True, warn: bool = True) -> pd.DataFrame:
+    """The rows stored in ``folder`` (an empty frame if there are none): ``runs.sqlite``'s,
+    or, in a folder without one, ``runs.csv``'s.
+
+    A ``runs.csv`` is read as before the database: a row cut off midway is dropped (with a
+    warning), and with ``complete`` the rows of incomplete runs (:func:`incomplete_runs`) are
+    left out too (with a warning): they are not done, and the runner runs them again. A
+    database holds whole runs only.
 
     Raises
     ------
     ValueError
-        If the file was written with another :data:`FORMAT_VERSION` or is no runs table.
+        If ``runs.sqlite`` is not a database of this runner or of a newer schema, or the CSV
+        was written with another :data:`FORMAT_VERSION` or is no runs table.
+    TimeoutError
+        Never for a read (readers do not wait for writers).
     """
-    path = Path(folder) / "runs.csv"
+    folder = Path(folder)
+    with _database(folder, write=False) as con:
+        if con is not None:
+            return _read_database(con)
+    return _load_csv(folder, complete, warn)
+
+
+def _load_csv(folder: Path, complete: bool, warn: bool) -> pd.DataFrame:
+    path = folder / CSV_NAME
     if not path.exists():
         return pd.DataFrame()
     frame = _read_table(path, warn)
@@ -240,19 +508,44 @@ def load_runs(folder: Path, complete: bool = True, warn: bool = True) -> pd.Data
                 warnings.warn(
                     f"{path}: {len(partial)} incomplete run{'s' * (len(partial) > 1)} (rows "
                     "missing) left out; they are run again",
-                    stacklevel=2,
+                    stacklevel=3,
                 )
             frame = frame[~frame["run_id"].isin(partial)].reset_index(drop=True)
     return frame
 
 
-def write_runs(frame: pd.DataFrame, folder: Path) -> None:
-    """Write ``runs.csv`` (and ``runs.parquet`` when pyarrow imports), each atomically.
+def _migrate_into(con: sqlite3.Connection, folder: Path, warn: bool = True) -> int:
+    """Within a write transaction on a database that has no rows yet: insert the complete
+    runs of ``folder/runs.csv``, if there is one; return how many runs came in."""
+    if con.execute("SELECT 1 FROM rows LIMIT 1").fetchone() is not None:
+        return 0
+    legacy = _load_csv(folder, complete=True, warn=warn)
+    _insert(con, legacy)
+    return legacy["run_id"].nunique() if len(legacy) else 0
 
-    This replaces the file: to add rows to a folder others may write too, use
-    :func:`commit_runs`."""
+
+def migrate(folder: Path) -> int:
+    """Move ``folder/runs.csv``'s complete runs into ``folder/runs.sqlite`` (none rerun) and
+    export the CSV again from it; return how many runs it holds. A folder whose database
+    holds rows already is left as it is."""
     folder = Path(folder)
-    with atomic_write(folder / "runs.csv") as tmp:
+    with _database(folder, write=True) as con:
+        _migrate_into(con, folder)
+    export_runs(folder)
+    return load_runs(folder)["run_id"].nunique() if (folder / DB_NAME).exists() else 0
+
+
+def export_runs(folder: Path) -> None:
+    """Write ``runs.csv`` (and ``runs.parquet`` when pyarrow imports), each atomically, from
+    the database: what people and diffs read (the database stays the source)."""
+    folder = Path(folder)
+    frame = load_runs(folder, warn=False)
+    if (folder / DB_NAME).exists():
+        _write_exports(frame, folder)
+
+
+def _write_exports(frame: pd.DataFrame, folder: Path) -> None:
+    with atomic_write(folder / CSV_NAME) as tmp:
         frame.to_csv(tmp, index=False)
     try:
         import pyarrow  # noqa: F401
@@ -260,6 +553,18 @@ def write_runs(frame: pd.DataFrame, folder: Path) -> None:
         return
     with atomic_write(folder / "runs.parquet") as tmp:
         frame.to_parquet(tmp, index=False)
+
+
+def write_runs(frame: pd.DataFrame, folder: Path) -> None:
+    """Make ``frame`` the folder's rows (the database's, in one transaction) and export them.
+
+    This replaces every row: to add rows to a folder others may write too, use
+    :func:`commit_runs`."""
+    folder = Path(folder)
+    with _database(folder, write=True) as con:
+        con.execute("DELETE FROM rows")
+        _insert(con, ordered_columns(frame) if len(frame) else frame)
+    _write_exports(load_runs(folder), folder)
 
 
 def _finished_ok(frame: pd.DataFrame) -> set[str]:
@@ -273,52 +578,47 @@ def _finished_ok(frame: pd.DataFrame) -> set[str]:
 def commit_runs(
     folder: Path, rows: Iterable[dict] | pd.DataFrame, if_absent: Iterable[dict] = ()
 ) -> None:
-    """Merge rows into ``folder/runs.csv`` under the folder's lock.
+    """Put rows into ``folder/runs.sqlite`` in one transaction.
 
-    The file is read as it is now (other writers' rows included), the old rows of each run in
-    ``rows`` are replaced by its new ones, the rest is kept, and the whole is written
-    atomically. ``if_absent`` rows (a lost worker's ``failed`` rows) go in only for runs that
-    have no complete, not failed rows in the file: a run that could not be run again keeps its
-    old result.
+    The old rows of each run in ``rows`` are replaced by its new ones, the rest is kept (other
+    writers' rows too). ``if_absent`` rows (a lost worker's ``failed`` rows) go in only for
+    runs that have no complete, not failed rows stored: a run that could not be run again
+    keeps its old result. A folder with only a ``runs.csv`` is migrated first, in the same
+    transaction. The time this takes grows with the rows committed, not with the database.
     """
     new = rows if isinstance(rows, pd.DataFrame) else pd.DataFrame(list(rows))
     fallback = pd.DataFrame(list(if_absent))
     if not len(new) and not len(fallback):
         return
     folder = Path(folder)
-    with locked(folder):
-        current = load_runs(folder, complete=False, warn=False)
+    with _database(folder, write=True) as con:
+        _migrate_into(con, folder)
         if len(fallback):
-            fallback = fallback[~fallback["run_id"].isin(_finished_ok(current))]
+            stored = _read_database(con, fallback["run_id"])
+            fallback = fallback[~fallback["run_id"].isin(_finished_ok(stored))]
             if len(new):
                 fallback = fallback[~fallback["run_id"].isin(set(new["run_id"]))]
-        replaced = set()
         for part in (new, fallback):
             if len(part):
-                replaced |= set(part["run_id"])
-        if len(current):
-            current = current[~current["run_id"].isin(replaced)]
-        parts = [f for f in (current, new, fallback) if len(f)]
-        if not parts:
-            return
-        frame = pd.concat(parts, ignore_index=True) if len(parts) > 1 else parts[0]
-        write_runs(ordered_columns(frame), folder)
+                _delete(con, part["run_id"])
+                _insert(con, part)
 
 
 def prune_runs(folder: Path, keep: Iterable[str]) -> int:
-    """Drop from ``folder/runs.csv``, under the folder's lock, the rows of every run whose id
-    is not in ``keep`` (e.g. the runs of an earlier configuration, whose ids differ from this
-    one's); return how many runs were dropped."""
+    """Drop from the folder's database, in one transaction, the rows of every run whose id is
+    not in ``keep`` (e.g. the runs of an earlier configuration, whose ids differ from this
+    one's), export the rest, and return how many runs were dropped."""
     keep = set(keep)
     folder = Path(folder)
-    with locked(folder):
-        current = load_runs(folder, complete=False, warn=False)
-        if not len(current):
-            return 0
-        stale = set(current["run_id"]) - keep
-        if stale:
-            write_runs(current[current["run_id"].isin(keep)].reset_index(drop=True), folder)
-        return len(stale)
+    if not (folder / DB_NAME).exists() and not (folder / CSV_NAME).exists():
+        return 0
+    with _database(folder, write=True) as con:
+        _migrate_into(con, folder)
+        stored = {r for (r,) in con.execute("SELECT DISTINCT run_id FROM rows")}
+        stale = stored - keep
+        _delete(con, stale)
+    export_runs(folder)
+    return len(stale)
 
 
 def ordered_columns(frame: pd.DataFrame) -> pd.DataFrame:

@@ -287,8 +287,10 @@ def test_the_committed_results_hold_every_run_of_their_experiment_as_the_code_na
     module = importlib.import_module(f"experiments.{name}")
     config = module.config(False)
     ids = {spec.run_id for spec in config.runs()}
-    committed = Path(__file__).resolve().parents[1] / "results" / name / "runs.csv"
-    have = set(pd.read_csv(committed, usecols=["run_id"])["run_id"])
+    from experiments import store
+
+    committed = Path(__file__).resolve().parents[1] / "results" / name
+    have = set(store.load_runs(committed, warn=False)["run_id"])
     assert ids <= have, f"{len(ids - have)} of {len(ids)} runs of {name} are not in {committed}"
 
 

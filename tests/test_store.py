@@ -106,6 +106,13 @@ def _runs_on_disk(folder: Path) -> set[str]:
     return set(store.load_runs(folder, warn=False)["run_id"])
 
 
+def _only_csv(folder: Path) -> Path:
+    """Leave ``folder`` as a runner before the database left it: its ``runs.csv`` only."""
+    for name in (store.DB_NAME, f"{store.DB_NAME}-wal", f"{store.DB_NAME}-shm"):
+        (folder / name).unlink(missing_ok=True)
+    return folder / store.CSV_NAME
+
+
 # ----------------------------------------------------------------------------- concurrency
 
 
@@ -126,7 +133,7 @@ def test_concurrent_commits_keep_every_writers_rows(tmp_path):
         t.join()
     frame = store.load_runs(tmp_path)
     assert len(frame) == 4 * 5 * 2 and frame["run_id"].nunique() == 20
-    assert not list(tmp_path.glob(".runs.csv.*"))  # no temporary file left behind
+    assert not list(tmp_path.glob(".runs.*"))  # no temporary file left behind
 
 
 def _run_in_process(out: str, seed: int) -> None:
@@ -188,8 +195,10 @@ def test_an_interrupted_force_keeps_the_runs_not_redone_yet(tmp_path, stub, monk
 
 @pytest.mark.parametrize("where", ["in a quoted field", "at the end of the row"])
 def test_a_half_written_row_is_dropped_with_a_warning_and_its_run_rerun(tmp_path, stub, where):
+    """A runs.csv of a runner before the database (or cut off by hand): read as it was, and
+    migrated into the database by the next commit."""
     _run(tmp_path)
-    path = tmp_path / "stub" / "runs.csv"
+    path = _only_csv(tmp_path / "stub")
     data = path.read_bytes()
     last = data.rstrip(b"\n").rfind(b"\n") + 1
     # inside the last row's params ("{""min_cover"":6}"), or just before its newline
@@ -207,6 +216,9 @@ def test_a_half_written_row_is_dropped_with_a_warning_and_its_run_rerun(tmp_path
     assert [_min_cover(s) for s in stub] == [6]  # only the cut run is run again
     assert len(rows) == 12 and rows["run_id"].nunique() == 6
     assert rows.groupby("run_id").size().eq(2).all()
+    assert (path.parent / store.DB_NAME).exists()  # migrated, and the CSV exported whole again
+    assert _runs_on_disk(path.parent) == set(rows["run_id"])
+    pd.testing.assert_frame_equal(store._load_csv(path.parent, True, True), rows)
 
 
 @pytest.mark.parametrize("legacy", [False, True])
@@ -214,6 +226,7 @@ def test_a_run_with_only_its_initial_row_is_rerun(tmp_path, stub, legacy):
     _run(tmp_path)
     folder = tmp_path / "stub"
     frame = store.load_runs(folder)
+    _only_csv(folder)
     victim = frame["run_id"].iloc[4]
     frame = frame.drop(
         index=frame.index[(frame["run_id"] == victim) & (frame["phase"] != "initial")]
@@ -435,7 +448,7 @@ def test_sigint_stops_a_running_experiment_within_seconds(tmp_path, how):
         while not (
             (started / "3").exists()
             and (started / "4").exists()
-            and (tmp_path / "stub" / "runs.csv").exists()
+            and (tmp_path / "stub" / store.DB_NAME).exists()
             and {by_cover[1], by_cover[2]} <= _runs_on_disk(tmp_path / "stub")
         ):
             assert proc.poll() is None, proc.communicate()
@@ -492,3 +505,103 @@ def test_prune_refuses_quick_runs(capsys):
     with pytest.raises(SystemExit):
         compare.main(["--quick", "--prune"])
     assert "with --quick it would drop the full runs" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- the database
+
+
+def test_a_file_that_is_not_one_of_our_databases_is_refused_and_left_alone(tmp_path):
+    import sqlite3
+
+    path = tmp_path / store.DB_NAME
+    path.write_bytes(b"terrain,faces\ntank,10\n")
+    with pytest.raises(ValueError, match="is not a results database of this runner"):
+        store.load_runs(tmp_path)
+    with pytest.raises(ValueError, match="is not a results database of this runner"):
+        store.commit_runs(tmp_path, [{"run_id": "a", "status": "ok"}])
+    assert path.read_bytes() == b"terrain,faces\ntank,10\n"
+    path.unlink()
+    con = sqlite3.connect(path)  # another program's SQLite file
+    con.execute("CREATE TABLE notes (x)")
+    con.commit()
+    con.close()
+    with pytest.raises(ValueError, match=r"an SQLite file of another program \(application_id 0x0"):
+        store.commit_runs(tmp_path, [{"run_id": "a", "status": "ok"}])
+
+
+def test_a_database_of_a_newer_schema_is_refused(tmp_path):
+    import sqlite3
+
+    store.commit_runs(tmp_path, [{"run_id": "a", "status": "ok"}])
+    con = sqlite3.connect(tmp_path / store.DB_NAME)
+    con.execute(f"PRAGMA user_version = {store.SCHEMA_VERSION + 1}")
+    con.close()
+    message = rf"newer replan \(results schema {store.SCHEMA_VERSION + 1}; this one reads up to"
+    with pytest.raises(ValueError, match=message):
+        store.load_runs(tmp_path)
+    with pytest.raises(ValueError, match=message):
+        store.commit_runs(tmp_path, [{"run_id": "b", "status": "ok"}])
+
+
+def test_a_writer_that_waits_for_the_lock_says_so_and_gives_up_in_time(
+    tmp_path, monkeypatch, capsys
+):
+    import sqlite3
+
+    store.commit_runs(tmp_path, [{"run_id": "a", "status": "ok"}])
+    monkeypatch.setattr(store, "LOCK_SAY_S", 0.05)
+    monkeypatch.setattr(store, "LOCK_WAIT_S", 0.5)
+    holder = sqlite3.connect(tmp_path / store.DB_NAME, isolation_level=None)
+    holder.execute("BEGIN IMMEDIATE")  # another writer, in the middle of its transaction
+    try:
+        with pytest.raises(TimeoutError, match=r"gave up after \d+ s waiting for .*runs.sqlite"):
+            store.commit_runs(tmp_path, [{"run_id": "b", "status": "ok"}])
+        assert "another process is writing it (giving up after 0.5 s)" in capsys.readouterr().err
+        assert _runs_on_disk(tmp_path) == {"a"}  # readers do not wait for writers
+    finally:
+        holder.execute("ROLLBACK")
+        holder.close()
+    store.commit_runs(tmp_path, [{"run_id": "b", "status": "ok"}])
+    assert _runs_on_disk(tmp_path) == {"a", "b"}
+
+
+def test_every_run_is_in_the_database_before_the_next_one_is_reported(tmp_path, monkeypatch):
+    """A run waits in no buffer: with a large store (before, a SIGKILL lost 3 of 4 finished
+    runs waiting while a 34 MB runs.csv was rewritten), it is committed as it finishes."""
+    folder = tmp_path / "stub"
+    big = pd.DataFrame({"run_id": [f"old{i // 2}" for i in range(20_000)], "status": "ok"})
+    store.write_runs(big.assign(phase="x", format_version=store.FORMAT_VERSION), folder)
+    seen = []
+
+    def execute(executor, specs, context, retries):
+        for k, spec in enumerate(specs):
+            # every run yielded before this one is in the database already
+            seen.append(_runs_on_disk(folder) >= {s.run_id for s in specs[:k]})
+            yield spec, fake_rows(spec, context)
+
+    monkeypatch.setattr(runner, "execute", execute)
+    _run(tmp_path)
+    assert seen == [True] * len(CONFIG.runs())
+    assert _runs_on_disk(folder) >= {s.run_id for s in CONFIG.runs()}
+
+
+def test_a_csv_is_migrated_into_the_database_whole_and_the_export_matches_it(tmp_path, stub):
+    _run(tmp_path)
+    folder = tmp_path / "stub"
+    rows = store.load_runs(folder)
+    _only_csv(folder)
+    assert store.migrate(folder) == rows["run_id"].nunique()
+    pd.testing.assert_frame_equal(store.load_runs(folder), rows)
+    pd.testing.assert_frame_equal(store._load_csv(folder, True, True), rows)
+    assert store.migrate(folder) == rows["run_id"].nunique()  # once only: nothing doubled
+    assert len(store.load_runs(folder)) == len(rows)
+
+
+@pytest.mark.parametrize(
+    "name", sorted(p.parent.name for p in (ROOT / "results").glob(f"*/{store.DB_NAME}"))
+)
+def test_each_committed_runs_csv_is_its_databases_export(name):
+    folder = ROOT / "results" / name
+    pd.testing.assert_frame_equal(
+        store._load_csv(folder, complete=False, warn=True), store.load_runs(folder)
+    )
