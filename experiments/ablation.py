@@ -73,16 +73,13 @@ def table(rows: pd.DataFrame, ceiling: pd.DataFrame | None = None) -> pd.DataFra
     """Per terrain and variant: means over seeds of the last round, collisions and near
     passes counted; ``share of ceiling`` where ``ceiling`` (terrain, seed, ceiling) has the
     run's terrain and seed."""
-    last = analysis.final_phase(rows)
+    last = analysis.final_phase(rows)  # path cost, duration and calc time over the rounds
     last = last[last["status"] != "failed"].copy()
     last["believed - truth"] = last["coverage"] - last["coverage_truth"]
-    totals = rows[rows["phase"] != "initial"].groupby("run_id")
-    last["cost_total"] = last["run_id"].map(totals["cost"].sum())
-    last["duration_total"] = last["run_id"].map(totals["duration_s"].sum())
-    last["calc_total"] = last["run_id"].map(totals["calc_time_s"].sum())
-    last["rounds_flown"] = last["run_id"].map(totals.size())
-    closest = rows.groupby("run_id")["min_clearance_truth_m"].min()
-    last["near"] = last["run_id"].map(closest < analysis.NEAR_PASS_M)
+    last["rounds_flown"] = last["run_id"].map(
+        rows[rows["phase"] != "initial"].groupby("run_id").size()
+    )
+    last["near"] = last["min_clearance_truth_m"] < analysis.NEAR_PASS_M
     hit = analysis.collided_runs(rows)
     last["collided_any"] = last["run_id"].isin(hit)
     order = {v: k for k, v in enumerate(VARIANTS)}
@@ -97,9 +94,9 @@ def table(rows: pd.DataFrame, ceiling: pd.DataFrame | None = None) -> pd.DataFra
             predicted_risk=("predicted_risk", "mean"),
             clearance_m=("clearance_m", "mean"),
             rounds=("rounds_flown", "mean"),
-            path_cost_m=("cost_total", "mean"),
-            duration_s=("duration_total", "mean"),
-            calc_time_s=("calc_total", "mean"),
+            path_cost_m=("cost", "mean"),
+            duration_s=("duration_s", "mean"),
+            calc_time_s=("calc_time_s", "mean"),
         )
         .reset_index()
     )

@@ -15,6 +15,7 @@ __all__ = [
     "collided_runs",
     "experiment_table",
     "final_phase",
+    "paired_bootstrap",
     "format_table",
     "markdown",
     "pareto_front",
@@ -50,9 +51,78 @@ def params_frame(rows: pd.DataFrame, column: str = "params") -> pd.DataFrame:
     return pd.DataFrame(parsed, index=rows.index)
 
 
+#: What a mission of several rounds spends in all: summed over its re-observation rows.
+SUMMED = (
+    "waypoints",
+    "length_m",
+    "turn_rad",
+    "cost",
+    "duration_s",
+    "duration_flown_s",
+    "calc_time_s",
+    "limit_violations",
+)
+#: The closest a mission came, over its rounds: the least of its rows.
+LEAST = ("min_clearance_m", "min_clearance_truth_m", "believed_clearance_m")
+
+
 def final_phase(rows: pd.DataFrame) -> pd.DataFrame:
-    """The last phase of each run (its last row), and the failed runs' rows."""
-    return rows.groupby("run_id", sort=False).tail(1)
+    """The result of each run: its last row (the coverage after its last round; a failed
+    run's one row), with what its rounds spent in all (:data:`SUMMED`, over the rows after
+    ``initial``), the closest it came (:data:`LEAST`, over all its rows) and its predicted
+    collision probability over its rounds (1 - prod(1 - p)). For a run of one round these are
+    that round's own figures."""
+    last = rows.groupby("run_id", sort=False).tail(1).copy()
+    if not len(rows) or "phase" not in rows:
+        return last
+    flown = rows[rows["phase"] != "initial"]
+    by_run = flown.groupby("run_id", sort=False)
+    for column in SUMMED:
+        if column in rows:
+            total = by_run[column].apply(
+                lambda v: pd.to_numeric(v, errors="coerce").sum(min_count=1)
+            )
+            last[column] = last["run_id"].map(total).where(last["phase"] != "initial", last[column])
+    for column in LEAST:
+        if column in rows:
+            least = rows.groupby("run_id")[column].apply(
+                lambda v: pd.to_numeric(v, errors="coerce").min()
+            )
+            last[column] = last["run_id"].map(least)
+    if "predicted_risk" in rows:
+        p = pd.to_numeric(flown["predicted_risk"], errors="coerce")
+        safe = (1.0 - p).groupby(flown["run_id"]).prod(min_count=1)
+        last["predicted_risk"] = 1.0 - last["run_id"].map(safe)
+    return last
+
+
+#: Resamples of a paired bootstrap, and its generator's seed (the intervals are reproducible).
+BOOTSTRAP_RESAMPLES = 10_000
+BOOTSTRAP_SEED = 0
+
+
+def paired_bootstrap(
+    values: np.ndarray, statistic=np.mean, level: float = 0.95
+) -> tuple[float, float, float]:
+    """The statistic of per-seed paired values (one per seed: a difference or a ratio of two
+    planners on the same survey) and its percentile bootstrap interval over the seeds.
+
+    Raises
+    ------
+    ValueError
+        With fewer than 2 seeds (no interval), or a value that is not finite.
+    """
+    v = np.asarray(values, np.float64)
+    if v.ndim != 1 or v.size < 2:
+        raise ValueError(f"a paired interval needs at least 2 seeds; got {v.size}")
+    if not np.isfinite(v).all():
+        raise ValueError(f"paired values must be finite; got {v.tolist()}")
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    picks = rng.integers(0, v.size, size=(BOOTSTRAP_RESAMPLES, v.size))
+    stats = statistic(v[picks], axis=1)
+    tail = 100.0 * (1.0 - level) / 2.0
+    lo, hi = np.percentile(stats, [tail, 100.0 - tail])
+    return float(statistic(v)), float(lo), float(hi)
 
 
 def collided_runs(rows: pd.DataFrame) -> set[str]:

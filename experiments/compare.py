@@ -184,49 +184,94 @@ def table_metrics(rows: pd.DataFrame, table: pd.DataFrame) -> dict[str, int]:
     return out
 
 
-def against_baseline(table: pd.DataFrame) -> pd.DataFrame:
-    """Per terrain and contender: its mean path cost over the baseline's, its mean truth
-    coverage less the baseline's, its collisions, and whether it dominates the baseline
-    (coverage at least the baseline's, cost at most :data:`DOMINATES_AT_COST` of it, no
-    collision)."""
+def against_baseline(rows: pd.DataFrame) -> pd.DataFrame:
+    """Per terrain and contender, paired over the seeds both ran (the same survey each): the
+    mean of its path cost over the baseline's and of its truth coverage less the baseline's,
+    each with a 95 % paired bootstrap interval (:func:`experiments.analysis.paired_bootstrap`;
+    NaN with fewer than 2 seeds), its collisions, and whether it dominates the baseline: only
+    when both intervals exclude no improvement (the coverage gain's low end at least 0, the
+    cost ratio's high end at most :data:`DOMINATES_AT_COST`) and none of its runs collided."""
+    last = analysis.final_phase(rows)
+    hit = analysis.collided_runs(rows)
+    ok = last[last["status"] != "failed"].assign(seed=lambda f: f["seed"].astype(int))
     out = []
-    for terrain, group in table.groupby("terrain", sort=False):
-        base = group[group["planner"] == BASELINE]
+    for terrain, group in ok.groupby("terrain", sort=False):
+        base = group[group["planner"] == BASELINE].set_index("seed")
         if base.empty:
             continue
-        base = base.iloc[0]
-        for _, r in group[group["planner"] != BASELINE].iterrows():
-            ratio = r["cost_mean"] / base["cost_mean"]
-            gain = r["coverage_truth_mean"] - base["coverage_truth_mean"]
-            out.append(
-                {
-                    "terrain": terrain,
-                    "planner": r["planner"],
-                    "cost / paper": ratio,
-                    "truth coverage - paper": gain,
-                    "collisions": int(r["collisions"]),
-                    "dominates": bool(
-                        gain >= 0 and ratio <= DOMINATES_AT_COST and r["collisions"] == 0
-                    ),
-                }
+        for planner, runs in group[group["planner"] != BASELINE].groupby("planner", sort=False):
+            runs = runs.set_index("seed")
+            seeds = sorted(set(runs.index) & set(base.index))
+            cost = pd.to_numeric(runs.loc[seeds, "cost"]).to_numpy()
+            base_cost = pd.to_numeric(base.loc[seeds, "cost"]).to_numpy()
+            gain = (
+                pd.to_numeric(runs.loc[seeds, "coverage_truth"]).to_numpy()
+                - pd.to_numeric(base.loc[seeds, "coverage_truth"]).to_numpy()
             )
+            usable = base_cost > 0
+            ratio, gains = cost[usable] / base_cost[usable], gain
+            record = {"terrain": terrain, "planner": planner, "seeds": len(seeds)}
+            for name, values in (("cost / paper", ratio), ("truth coverage - paper", gains)):
+                if values.size >= 2:
+                    mean, lo, hi = analysis.paired_bootstrap(values)
+                else:
+                    mean, lo, hi = (
+                        (float(np.mean(values)) if values.size else np.nan),
+                        np.nan,
+                        np.nan,
+                    )
+                record |= {name: mean, f"{name} lo": lo, f"{name} hi": hi}
+            collisions = int(group.loc[group["planner"] == planner, "run_id"].isin(hit).sum())
+            record["collisions"] = collisions
+            record["dominates"] = bool(
+                record["truth coverage - paper lo"] >= 0
+                and record["cost / paper hi"] <= DOMINATES_AT_COST
+                and collisions == 0
+            )
+            out.append(record)
     return pd.DataFrame(out)
 
 
 def against_markdown(against: pd.DataFrame) -> str:
-    """The dominance table as markdown."""
+    """The paired comparison with the baseline as markdown."""
     if against.empty:
         return ""
-    text = against.copy()
-    text["cost / paper"] = text["cost / paper"].map("{:.2f}".format)
-    text["truth coverage - paper"] = text["truth coverage - paper"].map("{:+.3f}".format)
+
+    def interval(name: str, fmt: str) -> pd.Series:
+        return against.apply(
+            lambda r: f"{r[name]:{fmt}} [{r[f'{name} lo']:{fmt}}, {r[f'{name} hi']:{fmt}}]",
+            axis=1,
+        )
+
+    text = against[["terrain", "planner", "seeds"]].copy()
+    text["cost / paper [95 %]"] = interval("cost / paper", ".2f")
+    text["truth coverage - paper [95 %]"] = interval("truth coverage - paper", "+.3f")
+    text["collisions"] = against["collisions"]
     text["dominates"] = np.where(against["dominates"], "yes", "")
     return (
-        f"\n\n## Against `{BASELINE}`\n\nMeans over the seeds. A contender dominates "
-        f"`{BASELINE}` on a terrain when its truth coverage is at least `{BASELINE}`'s, its path "
-        f"cost at most {DOMINATES_AT_COST:.2f} of `{BASELINE}`'s, and none of its runs "
-        "collided.\n\n" + analysis.markdown(text) + "\n"
+        f"\n\n## Against `{BASELINE}`\n\nPaired over the seeds both ran (the same survey): "
+        f"means of the per-seed path cost over `{BASELINE}`'s and of the truth coverage less "
+        f"`{BASELINE}`'s (path cost summed over the rounds, coverage after the last), each with "
+        "its 95 % paired bootstrap interval over the seeds. A contender dominates "
+        f"`{BASELINE}` on a terrain only when both intervals exclude no improvement: the "
+        f"coverage gain's low end at least 0 and the cost ratio's high end at most "
+        f"{DOMINATES_AT_COST:.2f}, with no run collided"
+        + (
+            f". With {int(against['seeds'].max())} seeds the intervals are wide"
+            if against["seeds"].max() < 10
+            else ""
+        )
+        + ".\n\n"
+        + analysis.markdown(text)
+        + "\n"
     )
+
+
+def _mission_words(rows: pd.DataFrame) -> str:
+    """How many rounds the runs' missions flew, in words."""
+    rounds = rows[rows["phase"] != "initial"].groupby("run_id").size()
+    most = int(rounds.max()) if len(rounds) else 0
+    return f"up to {most} round{'s' * (most != 1)} flown"
 
 
 def table_markdown(
@@ -246,12 +291,13 @@ def table_markdown(
     intro = (
         f"Error profile **{profiles}** (`replan.errors`); survey tracks spaced by the footprint "
         f"criterion [c] credits, {SURVEY['survey_overlap']:.0%} overlap. "
-        f"Mean ± sd over seeds {', '.join(map(str, seeds))} of the re-observation (one round, "
-        "way points checked against the limits). Coverage is the share of faces imaged, on the "
-        "believed (reconstructed) mesh and on the ground truth; path cost is length + W·turn "
-        "(`replan.cost.plan_cost`); duration is the plan's duration by the motion model, flown "
-        "the re-observation's flying time in the simulation (shorter after a collision); calc "
-        "time is the on-site calculation (reconstruction, evaluation, planning). `collisions` "
+        f"Mean ± sd over seeds {', '.join(map(str, seeds))} of each mission's result "
+        f"({_mission_words(rows)}; way points checked against the limits): coverage after its "
+        "last round, the rest summed over its rounds. Coverage is the share of faces imaged, on "
+        "the believed (reconstructed) mesh and on the ground truth; path cost is length + "
+        "W·turn (`replan.cost.plan_cost`); duration is the plans' duration by the motion model, "
+        "flown the re-observations' flying time in the simulation (shorter after a collision); "
+        "calc time is the on-site calculation (reconstruction, evaluation, planning). `collisions` "
         "counts runs whose hull touched the true seabed (the flight stopped there). ● marks the "
         "planners without a collision whose mean (path cost, truth coverage) no other such "
         "planner's mean dominates on that terrain. `failed` counts runs that raised (left out "
@@ -271,7 +317,7 @@ def table_markdown(
         )
     title = "compare: every planner on every terrain"
     page = analysis.results_page(title, intro, rows, wall_s, text)
-    return page.rstrip("\n") + "\n" + against_markdown(against_baseline(table))
+    return page.rstrip("\n") + "\n" + against_markdown(against_baseline(rows))
 
 
 def save_pareto_figure(rows: pd.DataFrame, table: pd.DataFrame, path: Path) -> None:

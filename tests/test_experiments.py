@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from experiments import scaling, sweep_threshold, sweep_turn_weight
+from experiments import analysis, compare, scaling, sweep_threshold, sweep_turn_weight
 from replan.vehicle import TRI_TON
 
 # -- scaling ----------------------------------------------------------------------------------
@@ -343,3 +343,96 @@ def test_bench_plans_refuses_to_write_and_compare_at_once(capsys):
     with pytest.raises(SystemExit):
         bench_plans.main(["--write", "--against", "HEAD"])
     assert "give one" in capsys.readouterr().err
+
+
+# -- a mission's result over its rounds, and claims with intervals ------------------------------
+
+
+def test_a_missions_result_is_its_last_coverage_and_what_all_its_rounds_spent():
+    rows = pd.DataFrame(
+        [
+            {"run_id": "a", "phase": "initial", "coverage": 0.5, "cost": 0.0, "status": "ok"},
+            {
+                "run_id": "a",
+                "phase": "reobservation_1",
+                "coverage": 0.8,
+                "cost": 40.0,
+                "predicted_risk": 0.01,
+                "min_clearance_truth_m": 0.4,
+                "status": "ok",
+            },
+            {
+                "run_id": "a",
+                "phase": "reobservation_2",
+                "coverage": 0.85,
+                "cost": 10.0,
+                "predicted_risk": 0.02,
+                "min_clearance_truth_m": 0.6,
+                "status": "ok",
+            },
+            {
+                "run_id": "b",
+                "phase": "",
+                "coverage": float("nan"),
+                "cost": float("nan"),
+                "status": "failed",
+            },
+        ]
+    )
+    last = analysis.final_phase(rows).set_index("run_id")
+    assert last.loc["a", "coverage"] == 0.85 and last.loc["a", "cost"] == 50.0
+    assert last.loc["a", "min_clearance_truth_m"] == 0.4
+    assert last.loc["a", "predicted_risk"] == pytest.approx(1 - 0.99 * 0.98)
+    assert np.isnan(last.loc["b", "cost"])  # a failed run spent nothing it could report
+
+
+def test_a_paired_interval_needs_two_seeds_and_is_reproducible():
+    with pytest.raises(ValueError, match="a paired interval needs at least 2 seeds; got 1"):
+        analysis.paired_bootstrap([0.5])
+    with pytest.raises(ValueError, match="paired values must be finite"):
+        analysis.paired_bootstrap([0.5, float("nan")])
+    assert analysis.paired_bootstrap([0.7, 0.7, 0.7]) == pytest.approx((0.7, 0.7, 0.7))
+    mean, lo, hi = analysis.paired_bootstrap([0.1, 0.3, 0.2, 0.6, 0.4])
+    assert lo < mean < hi and mean == pytest.approx(0.32)
+    assert analysis.paired_bootstrap([0.1, 0.3, 0.2, 0.6, 0.4]) == (mean, lo, hi)
+
+
+def test_dominance_is_claimed_only_when_both_paired_intervals_exclude_no_improvement():
+    records = []
+    for seed in range(5):
+        records.append(
+            {
+                "planner": "paper",
+                "seed": seed,
+                "cost": 100.0 + seed,
+                "coverage_truth": 0.80 + 0.01 * seed,
+            }
+        )
+        records.append(
+            {
+                "planner": "cheap",
+                "seed": seed,
+                "cost": 0.5 * (100.0 + seed),
+                "coverage_truth": 0.81 + 0.01 * seed,
+            }
+        )
+        # cheaper too, but on one survey it images less: the gain's interval holds 0
+        records.append(
+            {
+                "planner": "mixed",
+                "seed": seed,
+                "cost": 0.5 * (100.0 + seed),
+                "coverage_truth": 0.80 + 0.01 * seed + (0.02 if seed else -0.08),
+            }
+        )
+    against = compare.against_baseline(_rows(records)).set_index("planner")
+    assert against.loc["cheap", "cost / paper"] == pytest.approx(0.5)
+    assert against.loc["cheap", "truth coverage - paper lo"] == pytest.approx(0.01)
+    assert bool(against.loc["cheap", "dominates"])
+    assert (
+        against.loc["mixed", "truth coverage - paper lo"]
+        < 0
+        < against.loc["mixed", "truth coverage - paper"]
+    )
+    assert not bool(against.loc["mixed", "dominates"])
+    assert (against["seeds"] == 5).all()
