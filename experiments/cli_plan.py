@@ -13,7 +13,7 @@ import errno
 import os
 from pathlib import Path
 
-from replan.validation import seed_arg
+from replan.validation import bool_word, seed_arg
 
 __all__ = ["add_plan_command", "cmd_plan", "reconstruct_params", "parse_origin", "MISSION_FORMATS"]
 
@@ -205,9 +205,12 @@ def _parse_like(default, text: str, full: str):
         return None
     try:
         if isinstance(default, bool):
-            if text.lower() not in ("true", "false", "1", "0", "yes", "no", "on", "off"):
+            value = bool_word(text)
+            if value is None:
                 raise ValueError
-            return text.lower() in ("true", "1", "yes", "on")
+            return value
+        if isinstance(default, str):
+            return text
         if isinstance(default, int):
             return int(text)
         return float(text)

@@ -80,6 +80,7 @@ import numpy as np
 from replan.atomic import atomic_write, write_text
 from replan.geometry import wrap_angle
 from replan.images import Image
+from replan.validation import FALSE_WORDS, TRUE_WORDS, bool_word
 from replan.vehicle import Vehicle
 
 __all__ = [
@@ -125,8 +126,6 @@ _AXES = ("x", "y", "z")
 _PLURAL = {"vertex": "vertices", "point": "points"}
 #: A header's name of an axis column: ``x``, ``X``, ``x_m``, ``x (m)``, ``//X`` ...
 _AXIS_NAME = re.compile(r"^(?:/+|#)?\s*([xyz])(?:$|[\s_(\[])", re.IGNORECASE)
-_TRUE = ("1", "true", "yes")
-_FALSE = ("0", "false", "no")
 
 
 # -- points ---------------------------------------------------------------------------------------
@@ -598,11 +597,11 @@ def read_poses(
                 f"{path}: line {line}, column camera: {camera!r} is not a camera of vehicle "
                 f"{vehicle.name!r}; its cameras: {', '.join(known)}"
             )
-        ok_text = fields.text("ok").lower()
-        if ok_text not in _TRUE + _FALSE:
+        ok = bool_word(fields.text("ok"))
+        if ok is None:
             raise ValueError(
                 f"{path}: line {line}, column ok: {fields.text('ok')!r} is not one of "
-                f"{', '.join(_TRUE + _FALSE)}"
+                f"{', '.join(TRUE_WORDS + FALSE_WORDS)}"
             )
         speed, yaw_rate = fields.number("speed_mps"), fields.number("yaw_rate_dps")
         yaw_rate_rps = _radians(fields.text("yaw_rate_dps"))
@@ -616,7 +615,7 @@ def read_poses(
                 camera=camera,
                 pose=np.array([x, y, z, yaw]),
                 time_s=t,
-                ok=ok_text in _TRUE,
+                ok=ok,
                 speed_mps=speed,
                 yaw_rate_rps=yaw_rate_rps,
             )

@@ -55,6 +55,7 @@ __all__ = [
     "parse",
     "declared",
     "arg_type",
+    "bool_word",
     "seed_arg",
     "SEED",
     "read_mesh_file",
@@ -233,6 +234,17 @@ class Integer(Constraint):
         return f"an integer in [{self.low}, {self.high}]"
 
 
+def bool_word(text: str) -> bool | None:
+    """The bool a word means (true/yes/1/on, false/no/0/off, any case, spaces around it
+    ignored), or None if it means neither: the one reader of words as bools."""
+    word = text.strip().lower()
+    if word in TRUE_WORDS:
+        return True
+    if word in FALSE_WORDS:
+        return False
+    return None
+
+
 class Boolean(Constraint):
     """True or False (numpy's too). As text: true/yes/1/on or false/no/0/off, any case; a
     string given in Python (``'no'``) is not a bool."""
@@ -243,12 +255,10 @@ class Boolean(Constraint):
         raise _Invalid
 
     def _parse(self, text: str) -> bool:
-        word = text.lower()
-        if word in TRUE_WORDS:
-            return True
-        if word in FALSE_WORDS:
-            return False
-        raise _Invalid
+        value = bool_word(text)
+        if value is None:
+            raise _Invalid
+        return value
 
     def _describe(self) -> str:
         return "a bool (true/yes/1/on or false/no/0/off)"

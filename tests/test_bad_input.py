@@ -529,3 +529,16 @@ def test_parameter_errors_survive_a_worker_process():
         Screening(min_cover=-1)
     back = pickle.loads(pickle.dumps(info.value))
     assert str(back) == str(info.value) and back.name == "min_cover"
+
+
+def test_one_reader_of_words_as_bools():
+    """The parameter parser, the pose log's ok column and --reconstruct read words alike."""
+    from experiments.cli_plan import reconstruct_params
+    from replan.validation import Boolean, bool_word, parse
+
+    for word, value in [("Yes", True), (" on ", True), ("0", False), ("OFF", False)]:
+        assert bool_word(word) is value
+        assert parse("flag", word, Boolean()) is value
+    assert bool_word("maybe") is None
+    assert reconstruct_params(["decimate.preserve_border=off"]).decimate.preserve_border is False
+    assert reconstruct_params(["noise.method=support"]).noise.method == "support"

@@ -448,7 +448,10 @@ ROW = "0.0,1.0,2.0,-3.0,0,0,90,downward"
         (f"{POSES_HEADER}\n0.0,1.0,2.0,-3,12.0,0,90,downward\n", r"roll_deg: 12\.0 deg is beyond"),
         (f"{POSES_HEADER},yaw_rad\n{ROW},1.5\n", r"names unknown column\(s\) 'yaw_rad'"),
         (f"{POSES_HEADER}\n{ROW},1\n", r"line 2 has 9 fields; the header names 8"),
-        (f"{POSES_HEADER},ok\n{ROW},maybe\n", r"line 2, column ok: 'maybe' is not one of 1, true"),
+        (
+            f"{POSES_HEADER},ok\n{ROW},maybe\n",
+            r"line 2, column ok: 'maybe' is not one of true, yes, 1, on, false",
+        ),
         (f"{POSES_HEADER}\n", r"holds no poses, only its header"),
         ("", r"the file is empty; expected the header line time_s,x_m"),
         (
