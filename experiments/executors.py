@@ -23,6 +23,7 @@ import shutil
 import signal
 import tempfile
 import threading
+import time
 from collections import Counter
 from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
@@ -54,9 +55,27 @@ def _is_dask(executor: Any) -> bool:
     return type(executor).__module__.split(".")[0] == "distributed"
 
 
+#: How often a pool worker looks whether the process that started it is still there, seconds.
+PARENT_WATCH_S = 1.0
+
+
+def _watch_parent(parent: int) -> None:
+    """End this worker once its parent is gone (it is then another process's child): a main
+    process killed by SIGKILL, an out-of-memory kill or a container stop leaves no worker
+    running on, holding its memory, for good."""
+    while True:
+        time.sleep(PARENT_WATCH_S)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
 def _init_worker(initializer: Callable | None, initargs: tuple) -> None:
-    """A pool worker's start: Ctrl-C is the main process's business, then ``initializer``."""
+    """A pool worker's start: Ctrl-C is the main process's business, a watch on the parent
+    (:func:`_watch_parent`), then ``initializer``."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(
+        target=_watch_parent, args=(os.getppid(),), name="watch-parent", daemon=True
+    ).start()
     if initializer is not None:
         initializer(*initargs)
 

@@ -9,6 +9,7 @@ from this module)."""
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import signal
@@ -482,11 +483,51 @@ def test_sigint_stops_a_running_experiment_within_seconds(tmp_path, how):
 
 
 def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie waiting to be reaped does not)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    return True
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return True
+    return state != "Z"
+
+
+def test_workers_end_when_the_main_process_is_killed(tmp_path):
+    """A SIGKILL of the experiment's main process alone (an out-of-memory kill, a container
+    stop) left its pool workers running for good; they now end within seconds."""
+    from experiments.executors import PARENT_WATCH_S
+
+    started = tmp_path / "started"
+    started.mkdir()
+    script = _SCRIPT.format(
+        tests=str(TESTS), root=str(ROOT), started=str(started), out=str(tmp_path)
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", textwrap.dedent(script)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not ((started / "3").exists() and (started / "4").exists()):
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "the runs did not start"
+            time.sleep(0.1)
+        sleepers = [int((started / n).read_text()) for n in ("3", "4")]
+        proc.kill()  # the main process only, not its group
+        proc.wait(timeout=30)
+        for pid in sleepers:
+            gone = time.monotonic() + 10.0 + 2 * PARENT_WATCH_S
+            while _alive(pid) and time.monotonic() < gone:
+                time.sleep(0.05)
+            assert not _alive(pid), f"worker {pid} outlived its killed parent"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
 
 
 def test_prune_drops_only_the_runs_of_other_configurations(tmp_path):
