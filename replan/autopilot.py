@@ -238,9 +238,22 @@ class MissionItem:
         return "\t".join(fields)
 
 
+#: The largest value of each mission option a vehicle can use: past it, a typo or a unit
+#: error (``--hold 1e308`` was written into the mission file).
+MISSION_LIMITS = {
+    "hold_s": 3600.0,
+    "yaw_rate_dps": 360.0,
+    "acceptance_radius_m": 10.0,
+    "speed_mps": 10.0,
+}
+
+
 def _check_positive(label: str, value: float, zero: bool = False) -> float:
     if not (np.isfinite(value) and (value >= 0 if zero else value > 0)):
         raise ValueError(f"{label}={value!r} must be finite and {'>= 0' if zero else '> 0'}")
+    limit = MISSION_LIMITS[label]
+    if value > limit:
+        raise ValueError(f"{label}={value!r} is more than {limit:g}, more than a vehicle uses")
     return float(value)
 
 

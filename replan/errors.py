@@ -35,7 +35,35 @@ import numpy as np
 from replan.geometry import wrap_angle, yaw_rotation
 from replan.imaging import CLEAR_TANK, DEEP_SEA, Imaging
 
-__all__ = ["DEFAULT_PROFILE", "ErrorProfile", "PROFILES", "profile", "NavState", "control_error"]
+__all__ = [
+    "DEFAULT_PROFILE",
+    "PHYSICAL_LIMITS",
+    "ErrorProfile",
+    "PROFILES",
+    "profile",
+    "NavState",
+    "control_error",
+]
+
+
+#: The largest value of each magnitude a vehicle or site can reach: a value past it is a typo
+#: or a unit error (``reach_radius_m = 1e6`` took 13 GB before it was refused).
+PHYSICAL_LIMITS = {
+    "range_sigma_m": 1.0,
+    "nav_scale_error": 0.1,
+    "heading_bias_deg": 30.0,
+    "heading_walk_deg_per_sqrt_h": 60.0,
+    "nav_walk_m_per_sqrt_m": 1.0,
+    "depth_sigma_m": 5.0,
+    "reach_radius_m": 10.0,
+    "reach_yaw_deg": 180.0,
+    "tracking_sigma_m": 10.0,
+    "altitude_keeping_sigma_m": 5.0,
+    "current_mps": 5.0,
+    "current_response_s": 600.0,
+    "control_time_constant_s": 3600.0,
+    "clearance_m": 10.0,
+}
 
 
 @dataclass(frozen=True)
@@ -113,6 +141,12 @@ class ErrorProfile:
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(
                     f"error profile {self.name!r}: {f.name}={value} must be finite and >= 0"
+                )
+            limit = PHYSICAL_LIMITS.get(f.name)
+            if limit is not None and value > limit:
+                raise ValueError(
+                    f"error profile {self.name!r}: {f.name}={value} is more than {limit:g}, "
+                    "beyond what a vehicle or site reaches (a unit error?)"
                 )
         if self.outlier_fraction >= 1:
             raise ValueError(

@@ -39,6 +39,11 @@ def test_ideal_navigates_perfectly_and_the_others_do_not():
         ({"control_time_constant_s": 0.0}, r"control_time_constant_s must be positive"),
         ({"imaging": "clear"}, r"imaging must be an Imaging or None; got 'clear'"),
         ({"name": ""}, r"needs a non-empty name; got ''"),
+        (
+            {"reach_radius_m": 1e6},
+            r"reach_radius_m=1000000.0 is more than 10, beyond what a vehicle or site reaches",
+        ),
+        ({"current_mps": 7.0}, r"current_mps=7.0 is more than 5, beyond what"),
     ],
 )
 def test_bad_profile_values_are_named(changes, message):
@@ -90,7 +95,7 @@ def test_zero_magnitudes_give_zero_error():
 
 @pytest.mark.parametrize("scale", [0.002, -0.01])
 def test_scale_error_gives_along_track_error_of_distance_times_scale(scale):
-    prof = ErrorProfile("scale", nav_scale_error=1.0)
+    prof = ErrorProfile("scale", nav_scale_error=0.01)
     nav = NavState(0.0, (0.0, 0.0), (0.0, 0.0, 0.0, 0.0), scale=scale, heading_bias_rad=0.0)
     t, xy = _straight_run()
     error, end = nav.advance(prof, np.random.default_rng(0), t, xy)

@@ -471,3 +471,19 @@ def test_write_outputs_writes_each_mission_format_asked_for(tmp_path, monkeypatc
             tmp_path / "bad", _stub_result(plan), ORIGIN, figures=False, mission_formats=["kml"]
         )
     assert not (tmp_path / "bad").exists()  # nothing written
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "message"),
+    [
+        ("hold_s", 1e308, r"hold_s=1e\+308 is more than 3600, more than a vehicle uses"),
+        ("yaw_rate_dps", 1000.0, r"yaw_rate_dps=1000.0 is more than 360"),
+        ("acceptance_radius_m", 50.0, r"acceptance_radius_m=50.0 is more than 10"),
+    ],
+)
+def test_mission_options_past_what_a_vehicle_uses_are_refused(option, value, message, tmp_path):
+    from replan.autopilot import write_qgc_wpl
+
+    with pytest.raises(ValueError, match=message):
+        write_qgc_wpl(tmp_path / "m.waypoints", _plan(), (43.2, 5.3), **{option: value})
+    assert not (tmp_path / "m.waypoints").exists()
