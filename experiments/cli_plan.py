@@ -11,6 +11,7 @@ import argparse
 import dataclasses
 import errno
 import os
+import sys
 from pathlib import Path
 
 from replan.validation import bool_word, seed_arg
@@ -21,6 +22,24 @@ __all__ = ["add_plan_command", "cmd_plan", "reconstruct_params", "parse_origin",
 #: that building the parser imports nothing heavy (a test checks that they agree).
 MISSION_FORMATS = ("wpl", "plan", "cola2")
 _MISSION_FILES = {"wpl": "mission.waypoints", "plan": "mission.plan", "cola2": "mission_cola2.xml"}
+
+
+#: Plan statuses that write no mission: nothing safe to fly came out
+#: (:data:`replan.planning.PLAN_STATUSES`).
+NO_MISSION_STATUSES = ("failed", "infeasible")
+#: Every file ``replan plan`` writes into ``--out``: those a plan did not write this time
+#: (an earlier plan's) are removed, so that a folder never mixes two plans' outputs.
+OUTPUT_NAMES = (
+    "waypoints.csv",
+    "mission.waypoints",
+    "mission.plan",
+    "mission_cola2.xml",
+    "coverage.json",
+    "coverage_before.png",
+    "coverage_after.png",
+    "plan.png",
+    "scene.npz",
+)
 
 
 def risk_arg(text: str) -> float | str:
@@ -317,6 +336,13 @@ def cmd_plan(args: argparse.Namespace) -> int:
     times = ", ".join(f"{k} {v:.2f} s" for k, v in result.stage_times_s.items())
     print(f"calculation phase {result.calc_time_s:.1f} s ({times})")
     out = Path(args.out)
+    if result.plan.status in NO_MISSION_STATUSES:
+        print(
+            f"no mission written: the plan is {result.plan.status} "
+            f"({'; '.join(result.plan.notes) or 'no notes'}); {out}/ is left as it was",
+            file=sys.stderr,
+        )
+        return 1
     written = write_outputs(
         out,
         result,
@@ -330,4 +356,13 @@ def cmd_plan(args: argparse.Namespace) -> int:
     names = ", ".join(path.name for path in written.values())
     view = " (`replan view {out}` draws scene.npz)" if "scene" in written else ""
     print(f"wrote {out}/: {names}{view.format(out=out)}")
+    stale = [
+        out / name
+        for name in OUTPUT_NAMES
+        if (out / name).is_file() and out / name not in set(written.values())
+    ]
+    for path in stale:  # an earlier plan's, which this one's files would be read beside
+        path.unlink()
+    if stale:
+        print(f"removed an earlier plan's {', '.join(p.name for p in stale)} from {out}/")
     return 0

@@ -602,3 +602,43 @@ def test_bad_mission_frames(tmp_path):
     (tmp_path / "x.waypoints").write_text("QGC WPL 120\n")
     with pytest.raises(ValueError, match=r"line 1 is 'QGC WPL 120'; a WPL file starts with"):
         read_qgc_wpl(tmp_path / "x.waypoints")
+
+
+def test_plan_command_writes_no_mission_for_a_failed_plan_and_no_stale_files(
+    herkules, tmp_path, capsys, monkeypatch
+):
+    import dataclasses
+
+    import replan.onsite as onsite
+
+    parser = argparse.ArgumentParser(prog="replan")
+    add_plan_command(parser.add_subparsers(dest="command", required=True))
+    argv = ["plan", "--points", str(herkules / "seabed.xyz"), "--images"]
+    argv += [str(herkules / "poses.csv"), "--param", "min_cover=6", "--no-figures"]
+    argv += ["--out", str(tmp_path), "--time-limit", "20", "--origin", "63.44,10.40"]
+    sparse = ["noise.k_neighbours=4", "noise.std_ratio=3", "noise.radius_m=8"]
+    sparse += ["noise.min_neighbours=2", "triangulate.max_edge_m=12"]
+    sparse += ["triangulate.min_angle_deg=1", "triangulate.max_spike_m=none"]
+    sparse += ["decimate.target_reduction=0", "max_edge_m=1", "max_split_growth=none"]
+    for pair in sparse:
+        argv += ["--reconstruct", pair]
+    args = parser.parse_args([*argv, "--mission-format", "wpl", "plan"])
+    assert args.func(args) == 0
+    assert (tmp_path / "mission.plan").is_file()
+    args = parser.parse_args(argv)  # the WPL file only: the earlier plan's .plan goes
+    assert args.func(args) == 0
+    assert not (tmp_path / "mission.plan").exists()
+    assert "removed an earlier plan's mission.plan" in capsys.readouterr().out
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+
+    real = onsite.plan_from_logs
+
+    def failing(*a, **k):
+        result = real(*a, **k)
+        return dataclasses.replace(result, plan=dataclasses.replace(result.plan, status="failed"))
+
+    monkeypatch.setattr(onsite, "plan_from_logs", failing)
+    args = parser.parse_args(argv)
+    assert args.func(args) == 1
+    assert "no mission written: the plan is failed" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before  # left as it was
