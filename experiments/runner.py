@@ -441,6 +441,9 @@ def report_failures(rows: pd.DataFrame, columns: Sequence[str] = ()) -> int:
     those of :data:`FAILED_COLUMNS` present); return how many there are."""
     failed = failed_runs(rows)
     if len(failed):
+        if "error" in failed and "notes" in failed:  # a plan that failed says why in its notes
+            error = failed["error"].fillna("").astype(str)
+            failed = failed.assign(error=error.where(error != "", failed["notes"]))
         shown = [c for c in (columns or FAILED_COLUMNS) if c in failed.columns]
         print(f"\n{len(failed)} failed runs:\n{failed[shown].to_string(index=False)}")
     return len(failed)
@@ -522,6 +525,12 @@ def experiment_command(
     if args.prune:
         dropped = prune_runs(folder, {r.run_id for r in cfg.runs()})
         print(f"pruned {dropped} runs of other configurations from {folder}")
+    if len(rows) and (rows["status"] == "failed").all():  # nothing to tabulate: say why
+        report_failures(rows, failed_columns)
+        print(
+            f"\nevery one of the {len(cfg.runs())} runs failed; no table written", file=sys.stderr
+        )
+        return 1
     written = report(rows, folder, args.quick, wall_s)
     n_failed = report_failures(rows, failed_columns)
     print(

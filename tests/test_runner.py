@@ -386,3 +386,21 @@ def test_more_local_workers_than_the_cores_carry_are_refused_before_any_starts(t
     ):
         runner.run(TINY, executor=4096, out_dir=tmp_path, progress=False)
     assert not (tmp_path / "tiny" / "runs.csv").exists()  # nothing ran
+
+
+def test_an_experiment_whose_every_run_failed_says_why_instead_of_crashing(
+    tmp_path, monkeypatch, capsys
+):
+    """Before, the report crashed on a missing column and hid the stored reasons."""
+    from experiments import compare
+
+    monkeypatch.setitem(registry._PLANNERS, "failing", f"{__name__}:FailingPlanner")
+    only_failing = ExperimentConfig(
+        "compare", ("tank",), (PlannerSpec("failing"),), mission=MissionConfig.paper()
+    )
+    monkeypatch.setattr(compare, "config", lambda quick, profile: only_failing)
+    assert compare.main(["--serial", "--no-progress", "--out", str(tmp_path)]) == 1
+    captured = capsys.readouterr()
+    assert "RuntimeError: no plan today" in captured.out
+    assert "every one of the 1 runs failed; no table written" in captured.err
+    assert not (tmp_path / "compare" / "table.md").exists()
