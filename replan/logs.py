@@ -80,7 +80,7 @@ import numpy as np
 from replan.atomic import atomic_write, write_text
 from replan.geometry import wrap_angle
 from replan.images import Image
-from replan.validation import FALSE_WORDS, TRUE_WORDS, bool_word
+from replan.validation import FALSE_WORDS, TRUE_WORDS, bool_word, check_ply_counts
 from replan.vehicle import Vehicle
 
 __all__ = [
@@ -226,6 +226,7 @@ def _read_ply(path: Path) -> np.ndarray:
     if vertices is None:
         raise ValueError(f"{path}: holds a {type(loaded).__name__}, not points or a mesh")
     p = np.array(vertices, np.float64).reshape(-1, 3)
+    check_ply_counts(path, {"vertex": len(p)})
     _check_finite(path, p, "vertex")
     return p
 

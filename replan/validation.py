@@ -59,6 +59,7 @@ __all__ = [
     "seed_arg",
     "SEED",
     "read_mesh_file",
+    "check_ply_counts",
     "FLOAT32_RESOLUTION_FRACTION",
 ]
 
@@ -501,6 +502,35 @@ FLOAT32_RESOLUTION_FRACTION = 0.01
 _MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf")
 
 
+def ply_announced(path: Path) -> dict[str, int]:
+    """The element counts a PLY file's header announces (``{"vertex": n, "face": m}``); empty
+    if it has no PLY header."""
+    counts: dict[str, int] = {}
+    with open(path, "rb") as handle:
+        if handle.readline().strip() != b"ply":
+            return counts
+        for _ in range(10_000):  # a header is a few dozen lines
+            line = handle.readline()
+            if not line or line.strip() == b"end_header":
+                break
+            words = line.split()
+            if len(words) == 3 and words[0] == b"element" and words[2].isdigit():
+                counts[words[1].decode("ascii", "replace")] = int(words[2])
+    return counts
+
+
+def check_ply_counts(path: Path, found: Mapping[str, int]) -> None:
+    """``ValueError`` if a PLY file holds fewer elements than its header announces (a file
+    cut off while being written or copied: read as it is, part of the site is missing)."""
+    announced = ply_announced(path)
+    for element, n in found.items():
+        if element in announced and n < announced[element]:
+            raise ValueError(
+                f"{path}: its header announces {announced[element]} {element} elements but the "
+                f"file holds {n} (cut off while being written or copied?)"
+            )
+
+
 def read_mesh_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (V, 3) float64 and faces (F, 3) int64 of a triangle mesh file (trimesh reads
     it, unprocessed).
@@ -539,6 +569,8 @@ def read_mesh_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError(f"{path}: holds no triangle mesh")
     v = np.asarray(tm.vertices, np.float64)
     f = np.asarray(tm.faces)
+    if suffix == ".ply":
+        check_ply_counts(path, {"vertex": len(v), "face": len(f)})
     if f.ndim != 2 or f.shape[1] != 3:
         raise ValueError(f"{path}: faces must be triangles; got shape {f.shape}")
     if f.min() < 0 or f.max() >= len(v):

@@ -642,3 +642,24 @@ def test_plan_command_writes_no_mission_for_a_failed_plan_and_no_stale_files(
     assert args.func(args) == 1
     assert "no mission written: the plan is failed" in capsys.readouterr().err
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before  # left as it was
+
+
+def test_an_ascii_ply_cut_off_halfway_is_refused_not_half_read(tmp_path):
+    """Its header still announces every vertex; read as it was, half the site was planned."""
+    from replan.validation import read_mesh_file
+
+    pts = np.random.default_rng(0).random((50, 3))
+    head = ["ply", "format ascii 1.0", "element vertex 50"]
+    head += ["property float x", "property float y", "property float z"]
+    body = [" ".join(f"{v:.4f}" for v in p) for p in pts]
+    (tmp_path / "whole.ply").write_text("\n".join([*head, "end_header", *body]) + "\n")
+    assert logs.read_points(tmp_path / "whole.ply", min_points=10).shape == (50, 3)
+    (tmp_path / "cut.ply").write_text("\n".join([*head, "end_header", *body[:25]]) + "\n")
+    with pytest.raises(ValueError, match="announces 50 vertex elements but the file holds 25"):
+        logs.read_points(tmp_path / "cut.ply", min_points=10)
+    faces = ["element face 2", "property list uchar int vertex_indices", "end_header"]
+    mesh = [*head[:2], "element vertex 4", *head[3:], *faces]
+    mesh += ["0 0 0", "1 0 0", "0 1 0", "1 1 0", "3 0 1 2"]  # the second face cut off
+    (tmp_path / "cut_mesh.ply").write_text("\n".join(mesh) + "\n")
+    with pytest.raises(ValueError, match="announces 2 face elements but the file holds 1"):
+        read_mesh_file(tmp_path / "cut_mesh.ply")
