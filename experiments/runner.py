@@ -419,6 +419,16 @@ def executor_from_args(args: argparse.Namespace) -> Iterator[Any]:
 def run_from_args(config: ExperimentConfig, args: argparse.Namespace) -> tuple[pd.DataFrame, float]:
     """:func:`run` with the executor and options of :func:`add_executor_arguments`; returns the
     rows and the wall-clock seconds it took."""
+    if not args.force:
+        stored = load_runs(Path(args.out) / config.name, warn=False)
+        done = set(stored["run_id"]) if len(stored) else set()
+        reused = len(done & {r.run_id for r in config.runs()})
+        if reused:
+            print(
+                f"{reused} of {len(config.runs())} runs were done already in "
+                f"{Path(args.out) / config.name} and are reused, not run again (--force runs "
+                "them again)"
+            )
     clock = time.perf_counter()
     with executor_from_args(args) as executor:
         rows = run(

@@ -404,3 +404,6 @@ def test_an_experiment_whose_every_run_failed_says_why_instead_of_crashing(
     assert "RuntimeError: no plan today" in captured.out
     assert "every one of the 1 runs failed; no table written" in captured.err
     assert not (tmp_path / "compare" / "table.md").exists()
+    # run again: what is reused is said on the terminal, not only in a Python warning
+    assert compare.main(["--serial", "--no-progress", "--out", str(tmp_path)]) == 1
+    assert "1 of 1 runs were done already in" in capsys.readouterr().out
