@@ -139,28 +139,35 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"\n{stop}", file=sys.stderr)
         return 130
     rows = pd.concat(parts, ignore_index=True)
-    result = table(rows, _ceiling(args.out))
+    report(rows, args.out, args.quick, wall_s)
+    n_failed = runner.report_failures(rows, ("terrain", "planner", "seed", "error"))
+    return 1 if n_failed else 0
+
+
+def report(rows: pd.DataFrame, out: Path, quick: bool, wall_s: float | None) -> Path:
+    """Write ``out/ablation/table.md`` (quick: ``table_quick.md``) from the rows and print the
+    table; return the file written."""
+    result = table(rows, _ceiling(out))
     intro = (
         f"`{PLANNER}` in the `sea` profile, survey tracks spaced by criterion [c]'s footprint; "
-        "`all`: depth filter, terrain fixes, risk-bounded clearance (1 %), robust views, up to "
-        "2 rounds while a round gains >= 0.002; each row after it switches one part off; `none` "
-        "is how the committed comparisons were made; `+ registration` adds the survey's "
-        "track-to-track registration to `all`. Means over seeds of "
-        "the last round flown; path cost, duration and calculation time summed over rounds; "
-        f"near passes: runs whose hull came within {analysis.NEAR_PASS_M} m of the true seabed; "
-        "predicted risk: the plan's own collision probability (`replan.risk`)."
+        "`all`: `MissionConfig()`'s defaults (the survey's track-to-track registration, the "
+        "depth filter, terrain fixes, the risk-bounded clearance at 1 %, robust views, up to 2 "
+        "rounds while a round gains >= 0.002); each row after it switches one part off; `none` "
+        "is dead reckoning, the fixed clearance and one round, as the comparisons before these "
+        "parts were made. Means over seeds of each mission: coverage after its last round; "
+        "path cost, duration and calculation time summed over its rounds; near passes: runs "
+        f"whose hull came within {analysis.NEAR_PASS_M} m of the true seabed; predicted risk: "
+        "the mission's own collision probability over its rounds (`replan.risk`)."
     )
-    folder = args.out / NAME
-    name = quick_name("table.md", args.quick)
+    path = out / NAME / quick_name("table.md", quick)
     page = analysis.results_page(
         "ablation: what each part of closing the loop buys", intro, rows, wall_s, result.round(3)
     )
-    write_text(folder / name, page)
+    write_text(path, page)
     with pd.option_context("display.width", 240, "display.max_columns", 20):
         print(result.round(3).to_string(index=False))
-    n_failed = runner.report_failures(rows, ("terrain", "planner", "seed", "error"))
-    print(f"\nwrote {folder}/runs.csv and {name}")
-    return 1 if n_failed else 0
+    print(f"\nwrote {path}")
+    return path
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ __all__ = [
     "collided_runs",
     "experiment_table",
     "final_phase",
+    "rounds_words",
     "paired_bootstrap",
     "format_table",
     "markdown",
@@ -123,6 +124,13 @@ def paired_bootstrap(
     tail = 100.0 * (1.0 - level) / 2.0
     lo, hi = np.percentile(stats, [tail, 100.0 - tail])
     return float(statistic(v)), float(lo), float(hi)
+
+
+def rounds_words(rows: pd.DataFrame) -> str:
+    """How many rounds the runs' missions flew, in words (for a table's text)."""
+    rounds = rows[rows["phase"] != "initial"].groupby("run_id").size()
+    most = int(rounds.max()) if len(rounds) else 0
+    return f"up to {most} round{'s' * (most != 1)} flown"
 
 
 def collided_runs(rows: pd.DataFrame) -> set[str]:

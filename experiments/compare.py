@@ -267,13 +267,6 @@ def against_markdown(against: pd.DataFrame) -> str:
     )
 
 
-def _mission_words(rows: pd.DataFrame) -> str:
-    """How many rounds the runs' missions flew, in words."""
-    rounds = rows[rows["phase"] != "initial"].groupby("run_id").size()
-    most = int(rounds.max()) if len(rounds) else 0
-    return f"up to {most} round{'s' * (most != 1)} flown"
-
-
 def table_markdown(
     rows: pd.DataFrame,
     table: pd.DataFrame,
@@ -292,9 +285,10 @@ def table_markdown(
         f"Error profile **{profiles}** (`replan.errors`); survey tracks spaced by the footprint "
         f"criterion [c] credits, {SURVEY['survey_overlap']:.0%} overlap. "
         f"Mean ± sd over seeds {', '.join(map(str, seeds))} of each mission's result "
-        f"({_mission_words(rows)}; way points checked against the limits): coverage after its "
-        "last round, the rest summed over its rounds. Coverage is the share of faces imaged, on "
-        "the believed (reconstructed) mesh and on the ground truth; path cost is length + "
+        f"({analysis.rounds_words(rows)}; way points checked against the limits): coverage "
+        "after its last round, the rest summed over its rounds. Coverage is the share of faces "
+        "imaged, on the believed (reconstructed) mesh and on the ground truth; path cost is "
+        "length + "
         "W·turn (`replan.cost.plan_cost`); duration is the plans' duration by the motion model, "
         "flown the re-observations' flying time in the simulation (shorter after a collision); "
         "calc time is the on-site calculation (reconstruction, evaluation, planning). `collisions` "

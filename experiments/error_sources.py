@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 import pandas as pd
 
@@ -97,23 +98,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     except runner.Interrupted as stop:
         print(f"\n{stop}", file=sys.stderr)
         return 130
+    report(rows, args.out / cfg.name, args.quick, wall_s)
+    n_failed = runner.report_failures(rows, ("terrain", "profile", "planner", "seed", "error"))
+    return 1 if n_failed else 0
+
+
+def report(rows: pd.DataFrame, folder: Path, quick: bool, wall_s: float | None) -> Path:
+    """Write ``folder/table.md`` (quick: ``table_quick.md``) and print the table; return the
+    file written."""
     result = table(rows)
-    folder = args.out / cfg.name
-    name = quick_name("table.md", args.quick)
     intro = (
         "Each source of the `sea` profile alone over the `ideal` world (x1: the sea's "
-        "magnitude, x2: twice it); survey tracks spaced by criterion [c]'s footprint; mean "
-        "over seeds of the re-observation's coverage of the believed mesh and of the truth, and "
+        "magnitude, x2: twice it), flown as `MissionConfig()`'s mission (the vehicle's own "
+        "corrections on: the survey's registration, terrain fixes, the risk budget, up to two "
+        "rounds); survey tracks spaced by criterion [c]'s footprint; mean over seeds of each "
+        "mission's coverage of the believed mesh and of the truth after its last round, and "
         "the runs whose hull touched the seabed."
     )
     title = "error_sources: what each error of the world does to coverage"
     page = analysis.results_page(title, intro, rows, wall_s, result.round(3))
-    write_text(folder / name, page)
+    path = Path(folder) / quick_name("table.md", quick)
+    write_text(path, page)
     with pd.option_context("display.width", 220, "display.max_columns", 20):
         print(result.round(3).to_string(index=False))
-    n_failed = runner.report_failures(rows, ("terrain", "profile", "planner", "seed", "error"))
-    print(f"\nwrote {folder}/runs.csv and {name}")
-    return 1 if n_failed else 0
+    print(f"\nwrote {path}")
+    return path
 
 
 if __name__ == "__main__":

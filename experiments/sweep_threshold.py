@@ -254,7 +254,8 @@ def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None
     text["pareto"] = np.where(table["pareto"], "●", "")
     seeds = sorted(rows["seed"].unique())
     intro = (
-        f"Mean ± sd over seeds {', '.join(map(str, seeds))} of the re-observation (one round, "
+        f"Mean ± sd over seeds {', '.join(map(str, seeds))} of each mission "
+        f"({analysis.rounds_words(rows)}: coverage after the last, path cost summed over them; "
         "way points checked against the limits, as in `compare`). `paper` M=m: Algorithm 1 "
         "keeps a view point only while it covers more than m faces; `cost-benefit` M=m images "
         "at least what that screening images from the paper's view points, buying views by new "

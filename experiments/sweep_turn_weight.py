@@ -219,7 +219,8 @@ def table_markdown(rows: pd.DataFrame, table: pd.DataFrame, wall_s: float | None
     text["W"] = [_w_label(w) for w in table["W"]]
     seeds = sorted(rows["seed"].unique())
     intro = (
-        f"Mean ± sd over seeds {', '.join(map(str, seeds))} of the re-observation (one round, "
+        f"Mean ± sd over seeds {', '.join(map(str, seeds))} of each mission "
+        f"({analysis.rounds_words(rows)}: coverage after the last, path cost summed over them; "
         "way points checked against the limits, as in `compare`). W is the ordering's weight on "
         f"turning, metres per radian; W = {W_DEFAULT:.3f} (speed / yaw rate) is the default, at "
         "which the cost is the duration in metres of surge. Turning in radians."
