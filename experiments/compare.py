@@ -278,7 +278,7 @@ def table_markdown(
     metrics = table_metrics(rows, table)
     text = analysis.format_table(table, list(metrics), metrics)
     text["pareto"] = np.where(table["pareto"], "●", "")
-    text = text.rename(columns=HEADERS)
+    text = text.drop(columns=["share_of_ceiling_seeds"], errors="ignore").rename(columns=HEADERS)
     seeds = sorted(rows["seed"].unique())
     profiles = ", ".join(sorted(rows["profile"].dropna().astype(str).unique()))
     intro = (
