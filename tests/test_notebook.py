@@ -65,5 +65,7 @@ def test_notebook_runs_on_the_fixture_and_states_its_findings(monkeypatch):
 def test_notebook_skips_sections_whose_results_are_missing(monkeypatch, tmp_path):
     nb = _execute(tmp_path, monkeypatch)
     shown = "\n".join(_text(c) for c in nb.cells if c.cell_type == "code")
-    for name in ("compare", "sweep_threshold", "sweep_turn_weight", "scaling", "paper_tank"):
+    for name in ("compare", "sweep_threshold", "sweep_turn_weight"):
+        assert f"{name}: skipped, no runs in" in shown
+    for name in ("scaling", "paper_tank"):
         assert f"{name}: skipped, there is no" in shown

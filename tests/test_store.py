@@ -104,7 +104,8 @@ def _run(out: Path, config: ExperimentConfig = CONFIG, **kwargs) -> pd.DataFrame
 
 
 def _runs_on_disk(folder: Path) -> set[str]:
-    return set(store.load_runs(folder, warn=False)["run_id"])
+    stored = store.load_runs(folder, warn=False)  # no columns while nothing is stored
+    return set(stored["run_id"]) if len(stored) else set()
 
 
 def _only_csv(folder: Path) -> Path:
