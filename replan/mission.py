@@ -78,8 +78,8 @@ class MissionConfig:
     """Options of a mission. The defaults are the mission an AUV team would fly at sea, and
     what the command line flies: the ``sea`` world, survey tracks spaced by criterion [c]'s
     footprint, the survey's tracks registered to each other, the depth filter and terrain
-    fixes on every flight after it, a 1 % collision risk budget, robust views and up to two
-    rounds (``experiments/ablation.py`` measures each part). :meth:`paper` is the mission
+    fixes on every flight after it, a 1 % collision risk budget per round, robust views and
+    up to two rounds (``experiments/ablation.py`` measures each part). :meth:`paper` is the mission
     as the paper flew it (the ideal world, its three tracks, dead reckoning, a fixed
     clearance, one round), which the laboratory checks use.
 
@@ -107,8 +107,9 @@ class MissionConfig:
         predicted error relative to the map), or the profile's
         (:attr:`replan.errors.ErrorProfile.clearance_m`) if ``risk`` is None, stored resolved.
     risk : float or None
-        The mission's collision risk budget, a probability in (0, 0.5) (``--risk``; default
-        0.01, 1 % per mission): unless ``clearance_m`` is given, the clearance is set so that
+        The collision risk budget, a probability in (0, 0.5) (``--risk``; default 0.01),
+        applied to each round's plan (a mission of two rounds spends up to about twice it):
+        unless ``clearance_m`` is given, the clearance is set so that
         :data:`replan.risk.RISK_TRIALS` legs at it stay within it. None: the profile's fixed
         clearance. Every plan records its own predicted collision probability
         (``Round.predicted_risk``) either way.
