@@ -362,7 +362,9 @@ def time_site(side_m: float, planner_names: Sequence[str], seed: int = 0) -> lis
     from replan.mission import MissionConfig, observe_initial, planning_problem
 
     site = build_field(side_m, seed)
-    config = MissionConfig(
+    # the committed field timings fly the mission without the loop-closing parts (dead
+    # reckoning, the fixed clearance): MissionConfig's default is not yet timed at field scale
+    config = MissionConfig.paper(
         profile="sea", survey_altitude_m=FIELD_SURVEY_ALTITUDE_M, **compare.SURVEY
     )
     _reset_peak_rss()
