@@ -37,7 +37,8 @@ def allowance_s(budget_s: float) -> float:
 def problem(terrain_name: str, seed: int = 0) -> PlanningProblem:
     """The first calculation phase's problem on ``terrain_name`` after the sea survey."""
     terrain = load(terrain_name, seed=seed)
-    config = MissionConfig(profile="sea", **SURVEY)
+    # the problems its README figures were measured on: the sea survey, the fixed clearance
+    config = MissionConfig.paper(profile="sea", **SURVEY)
     return planning_problem(
         terrain, TRI_TON, config, observe_initial(terrain, TRI_TON, config, seed=seed)
     )

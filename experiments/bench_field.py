@@ -328,7 +328,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"host: {platform.node()} {platform.machine()}, python {platform.python_version()}")
     site = terrains.load(args.terrain)
     vehicle = TRI_TON
-    config = MissionConfig(
+    # the survey its README figures were measured on (no registration, the fixed clearance)
+    config = MissionConfig.paper(
         profile=args.profile, survey_altitude_m=args.survey_altitude, **compare.SURVEY
     )
     if "survey" in args.parts:
