@@ -77,19 +77,16 @@ def final_phase(rows: pd.DataFrame) -> pd.DataFrame:
     if not len(rows) or "phase" not in rows:
         return last
     flown = rows[rows["phase"] != "initial"]
-    by_run = flown.groupby("run_id", sort=False)
-    for column in SUMMED:
-        if column in rows:
-            total = by_run[column].apply(
-                lambda v: pd.to_numeric(v, errors="coerce").sum(min_count=1)
-            )
-            last[column] = last["run_id"].map(total).where(last["phase"] != "initial", last[column])
-    for column in LEAST:
-        if column in rows:
-            least = rows.groupby("run_id")[column].apply(
-                lambda v: pd.to_numeric(v, errors="coerce").min()
-            )
-            last[column] = last["run_id"].map(least)
+    summed = [c for c in SUMMED if c in rows]
+    totals = flown[summed].apply(pd.to_numeric, errors="coerce").groupby(flown["run_id"])
+    totals = totals.sum(min_count=1)
+    was_flown = last["phase"] != "initial"
+    for column in summed:
+        last[column] = last["run_id"].map(totals[column]).where(was_flown, last[column])
+    least = [c for c in LEAST if c in rows]
+    closest = rows[least].apply(pd.to_numeric, errors="coerce").groupby(rows["run_id"]).min()
+    for column in least:
+        last[column] = last["run_id"].map(closest[column])
     if "predicted_risk" in rows:
         p = pd.to_numeric(flown["predicted_risk"], errors="coerce")
         safe = (1.0 - p).groupby(flown["run_id"]).prod(min_count=1)

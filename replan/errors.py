@@ -47,7 +47,8 @@ __all__ = [
 
 
 #: The largest value of each magnitude a vehicle or site can reach: a value past it is a typo
-#: or a unit error (``reach_radius_m = 1e6`` took 13 GB before it was refused).
+#: or a unit error (issue 30: ``reach_radius_m = 1e6`` took 13 GB before it was refused). Bounds
+#: only: no profile's magnitudes change.
 PHYSICAL_LIMITS = {
     "range_sigma_m": 1.0,
     "nav_scale_error": 0.1,

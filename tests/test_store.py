@@ -429,8 +429,9 @@ sys.exit(runner.experiment_command(
 """
 
 
-@pytest.mark.parametrize("how", ["once", "twice"])
-def test_sigint_stops_a_running_experiment_within_seconds(tmp_path, how):
+def _start_stub_experiment(tmp_path: Path) -> tuple[Path, subprocess.Popen]:
+    """The stub experiment (:data:`_SCRIPT`) in a process of its own session; its runs mark
+    in the folder returned when they start."""
     started = tmp_path / "started"
     started.mkdir()
     script = _SCRIPT.format(
@@ -443,6 +444,12 @@ def test_sigint_stops_a_running_experiment_within_seconds(tmp_path, how):
         text=True,
         start_new_session=True,
     )
+    return started, proc
+
+
+@pytest.mark.parametrize("how", ["once", "twice"])
+def test_sigint_stops_a_running_experiment_within_seconds(tmp_path, how):
+    started, proc = _start_stub_experiment(tmp_path)
     try:
         deadline = time.monotonic() + 120
         by_cover = {_min_cover(s): s.run_id for s in CONFIG.runs()}
@@ -501,17 +508,7 @@ def test_workers_end_when_the_main_process_is_killed(tmp_path):
     stop) left its pool workers running for good; they now end within seconds."""
     from experiments.executors import PARENT_WATCH_S
 
-    started = tmp_path / "started"
-    started.mkdir()
-    script = _SCRIPT.format(
-        tests=str(TESTS), root=str(ROOT), started=str(started), out=str(tmp_path)
-    )
-    proc = subprocess.Popen(
-        [sys.executable, "-c", textwrap.dedent(script)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        start_new_session=True,
-    )
+    started, proc = _start_stub_experiment(tmp_path)
     try:
         deadline = time.monotonic() + 120
         while not ((started / "3").exists() and (started / "4").exists()):
